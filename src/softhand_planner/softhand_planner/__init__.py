@@ -1,0 +1,1 @@
+"""MVBB grasp planning, grasp database and scene filtering for underactuated hands."""

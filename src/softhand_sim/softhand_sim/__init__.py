@@ -1,0 +1,1 @@
+"""Compliant underactuated hand emulator (adaptive synergies) on PyBullet, scenes and teleoperation."""

@@ -1,0 +1,124 @@
+"""The one pose convention of the project.
+
+A pose is a position (x, y, z) in metres and a unit quaternion (x, y, z, w), the order of
+geometry_msgs/Quaternion and of pybullet. Poses are expressed in a named frame (the object frame for
+database grasps, ``world`` in the simulator). Homogeneous 4x4 matrices are used for composition.
+Pure numpy: no rclpy, no pybullet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class PoseError(ValueError):
+    """A malformed pose: non-finite numbers, a zero quaternion, a wrong shape."""
+
+
+def normalize_quaternion(q, tol: float = 1e-6) -> np.ndarray:
+    """Return q / |q| as float array (x, y, z, w); raise PoseError for NaN or near-zero q."""
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.shape != (4,):
+        raise PoseError(f'quaternion must have 4 components (x, y, z, w), got {q.shape[0]}')
+    if not np.all(np.isfinite(q)):
+        raise PoseError(f'quaternion has non-finite components: {q.tolist()}')
+    n = float(np.linalg.norm(q))
+    if n < tol:
+        raise PoseError('quaternion has zero norm')
+    return q / n
+
+
+def quat_to_matrix(q) -> np.ndarray:
+    """3x3 rotation matrix of a unit quaternion (x, y, z, w)."""
+    x, y, z, w = normalize_quaternion(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def matrix_to_quat(m) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a 3x3 rotation matrix, with w >= 0 (a unique sign)."""
+    m = np.asarray(m, dtype=float)[:3, :3]
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0.0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    q = np.asarray(q)
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def rotation_angle(qa, qb) -> float:
+    """Angle in radians of the relative rotation between two quaternions (0..pi)."""
+    d = abs(float(np.dot(normalize_quaternion(qa), normalize_quaternion(qb))))
+    return 2.0 * float(np.arccos(min(1.0, d)))
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform: position (m) and unit quaternion (x, y, z, w)."""
+
+    position: np.ndarray
+    quaternion: np.ndarray
+
+    def __init__(self, position=(0.0, 0.0, 0.0), quaternion=(0.0, 0.0, 0.0, 1.0)):
+        p = np.asarray(position, dtype=float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise PoseError(f'position must be 3 finite numbers, got {np.asarray(position).tolist()}')
+        object.__setattr__(self, 'position', p)
+        object.__setattr__(self, 'quaternion', normalize_quaternion(quaternion))
+
+    @classmethod
+    def from_matrix(cls, t) -> 'Pose':
+        t = np.asarray(t, dtype=float)
+        return cls(t[:3, 3], matrix_to_quat(t[:3, :3]))
+
+    def matrix(self) -> np.ndarray:
+        t = np.eye(4)
+        t[:3, :3] = quat_to_matrix(self.quaternion)
+        t[:3, 3] = self.position
+        return t
+
+    def rotation(self) -> np.ndarray:
+        return quat_to_matrix(self.quaternion)
+
+    def __mul__(self, other: 'Pose') -> 'Pose':
+        """Composition: (a * b) maps b's frame into a's parent frame."""
+        return Pose.from_matrix(self.matrix() @ other.matrix())
+
+    def inverse(self) -> 'Pose':
+        r = self.rotation()
+        return Pose(-r.T @ self.position, matrix_to_quat(r.T))
+
+    def transform_points(self, points) -> np.ndarray:
+        pts = np.asarray(points, dtype=float)
+        return pts @ self.rotation().T + self.position
+
+    def as_list(self) -> list:
+        """[x, y, z, qx, qy, qz, qw]: the row layout of the grasp database."""
+        return [*map(float, self.position), *map(float, self.quaternion)]
+
+    @classmethod
+    def from_list(cls, values) -> 'Pose':
+        v = list(values)
+        if len(v) != 7:
+            raise PoseError(f'a pose list has 7 numbers (x y z qx qy qz qw), got {len(v)}')
+        return cls(v[:3], v[3:])
+
+    def __repr__(self) -> str:
+        p = ', '.join(f'{x:.4f}' for x in self.position)
+        q = ', '.join(f'{x:.4f}' for x in self.quaternion)
+        return f'Pose(position=({p}), quaternion=({q}))'
