@@ -14,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer='softhand developers',
     maintainer_email='softhand@example.org',
-    description='Compliant underactuated hand emulator (adaptive synergies) on PyBullet, scenes and teleoperation.',
+    description='Compliant underactuated hand emulator on PyBullet, scenes and teleoperation.',
     license='BSD-3-Clause',
     extras_require={'test': ['pytest', 'pytest-timeout']},
     entry_points={

@@ -82,7 +82,7 @@ class Pose:
         object.__setattr__(self, 'quaternion', normalize_quaternion(quaternion))
 
     @classmethod
-    def from_matrix(cls, t) -> 'Pose':
+    def from_matrix(cls, t) -> Pose:
         t = np.asarray(t, dtype=float)
         return cls(t[:3, 3], matrix_to_quat(t[:3, :3]))
 
@@ -95,11 +95,11 @@ class Pose:
     def rotation(self) -> np.ndarray:
         return quat_to_matrix(self.quaternion)
 
-    def __mul__(self, other: 'Pose') -> 'Pose':
+    def __mul__(self, other: Pose) -> Pose:
         """Composition: (a * b) maps b's frame into a's parent frame."""
         return Pose.from_matrix(self.matrix() @ other.matrix())
 
-    def inverse(self) -> 'Pose':
+    def inverse(self) -> Pose:
         r = self.rotation()
         return Pose(-r.T @ self.position, matrix_to_quat(r.T))
 
@@ -112,7 +112,7 @@ class Pose:
         return [*map(float, self.position), *map(float, self.quaternion)]
 
     @classmethod
-    def from_list(cls, values) -> 'Pose':
+    def from_list(cls, values) -> Pose:
         v = list(values)
         if len(v) != 7:
             raise PoseError(f'a pose list has 7 numbers (x y z qx qy qz qw), got {len(v)}')
