@@ -1,0 +1,81 @@
+"""The profile launcher supervises real processes: output, node death, ends_profile, Ctrl-C."""
+
+import io
+import os
+import signal
+import stat
+import sys
+import threading
+import time
+
+import pytest
+
+from softhand_task.launcher import PROFILES, NodeProcess, launch, parse_overrides
+
+
+def _script(tmp_path, name, body):
+    path = tmp_path / name
+    path.write_text(f'#!{sys.executable}\n{body}\n')
+    path.chmod(path.stat().st_mode | stat.S_IXUSR)
+    return path
+
+
+def _resolver(tmp_path):
+    return lambda package, executable: tmp_path / executable
+
+
+def test_parse_overrides():
+    assert parse_overrides(['seed:=3', 'gui:=false']) == {'seed': '3', 'gui': 'false'}
+    with pytest.raises(ValueError):
+        parse_overrides(['seed=3'])
+
+
+def test_command_takes_only_accepted_overrides():
+    n = NodeProcess('p', 'e', 'n', {'scene': 'shelf'}, accepts=frozenset({'seed'}))
+    cmd = n.command('/x/e', {'seed': '4', 'other': '1'})
+    assert cmd == ['/x/e', '--ros-args', '-p', 'scene:=shelf', '-p', 'seed:=4']
+
+
+def test_profiles_name_installed_executables():
+    exes = {'sim_node', 'teleop_keyboard', 'teleop_joy', 'planner_node', 'task_node'}
+    for profile in PROFILES.values():
+        for node in profile:
+            assert node.executable in exes
+
+
+def test_ends_profile_status_and_stops_the_others(tmp_path):
+    _script(tmp_path, 'server', 'import time\nprint("server up", flush=True)\ntime.sleep(60)')
+    _script(tmp_path, 'task', 'import time, sys\ntime.sleep(0.5)\nprint("task done", flush=True)\nsys.exit(3)')
+    profile = [NodeProcess('p', 'server', 'server'), NodeProcess('p', 'task', 'task', ends_profile=True)]
+    out = io.StringIO()
+    t0 = time.monotonic()
+    rc = launch(profile, resolve=_resolver(tmp_path), out=out, stop_timeout=3.0)
+    assert rc == 3
+    assert time.monotonic() - t0 < 10
+    text = out.getvalue()
+    assert '[server] server up' in text and '[task] task done' in text
+
+
+def test_a_dying_node_fails_the_profile(tmp_path):
+    _script(tmp_path, 'server', 'import time\ntime.sleep(60)')
+    _script(tmp_path, 'bad', 'import sys\nsys.exit(7)')
+    profile = [NodeProcess('p', 'server', 'server'), NodeProcess('p', 'bad', 'bad')]
+    rc = launch(profile, resolve=_resolver(tmp_path), out=io.StringIO(), stop_timeout=3.0)
+    assert rc == 7
+
+
+def test_sigint_stops_every_node(tmp_path):
+    pidfile = tmp_path / 'pids'
+    body = (f'import os, time\nopen({str(pidfile)!r}, "a").write(f"{{os.getpid()}}\\n")\n'
+            'time.sleep(60)')
+    _script(tmp_path, 'a', body)
+    _script(tmp_path, 'b', body)
+    profile = [NodeProcess('p', 'a', 'a'), NodeProcess('p', 'b', 'b')]
+    threading.Timer(1.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+    rc = launch(profile, resolve=_resolver(tmp_path), out=io.StringIO(), stop_timeout=3.0)
+    assert rc == 0
+    pids = [int(x) for x in pidfile.read_text().split()]
+    assert len(pids) == 2
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)

@@ -1,0 +1,174 @@
+"""The subcommands of ./softhand, run inside the prepared environment (venv, colcon install sourced).
+
+Kept free of rclpy: it only resolves executables and starts processes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+PACKAGES = ('softhand_sim', 'softhand_planner', 'softhand_task')
+
+# bench NAME -> module with main(argv); each prints one JSON object with --json.
+BENCHMARKS = {
+    'emulator': 'softhand_sim.benchmarks.emulator_bench',
+    'teleop': 'softhand_sim.benchmarks.teleop_bench',
+    'mvbb': 'softhand_planner.benchmarks.mvbb_bench',
+    'db': 'softhand_planner.benchmarks.db_bench',
+}
+
+
+def find_executable(package: str, executable: str) -> pathlib.Path:
+    """Resolve an executable exactly as `ros2 run` does.
+
+    The first AMENT_PREFIX_PATH entry that registers the package in the ament index is its prefix; the
+    executable is a file of that exact name with the executable bit anywhere under <prefix>/lib/<pkg>/.
+    """
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = pathlib.Path(get_package_prefix(package))
+    except PackageNotFoundError:
+        raise SystemExit(f'softhand run: package {package!r} not found in AMENT_PREFIX_PATH '
+                         f'({os.environ.get("AMENT_PREFIX_PATH", "")!r})') from None
+    base = prefix / 'lib' / package
+    matches = sorted(p for p in base.rglob(executable)
+                     if p.is_file() and os.access(p, os.X_OK)) if base.is_dir() else []
+    if not matches:
+        available = sorted(p.name for p in base.rglob('*') if p.is_file() and os.access(p, os.X_OK)) \
+            if base.is_dir() else []
+        raise SystemExit(f'softhand run: no executable {executable!r} in package {package!r} '
+                         f'(available: {", ".join(available) or "none"})')
+    if len(matches) > 1:
+        raise SystemExit(f'softhand run: several executables named {executable!r}: '
+                         + ', '.join(map(str, matches)))
+    return matches[0]
+
+
+def cmd_run(args) -> int:
+    exe = find_executable(args.package, args.executable)
+    os.execv(str(exe), [str(exe), *args.args])
+    return 0  # not reached
+
+
+def cmd_launch(args) -> int:
+    from softhand_task.launcher import PROFILES, launch
+
+    if args.profile not in PROFILES:
+        print(f'softhand launch: unknown profile {args.profile!r}; profiles: {", ".join(sorted(PROFILES))}',
+              file=sys.stderr)
+        return 2
+    return launch(PROFILES[args.profile], extra_args=args.args, resolve=find_executable)
+
+
+def cmd_bench(args) -> int:
+    if args.name not in BENCHMARKS:
+        print(f'softhand bench: unknown benchmark {args.name!r}; benchmarks: {", ".join(BENCHMARKS)}',
+              file=sys.stderr)
+        return 2
+    argv = [*(['--json'] if args.json else []), *args.args]
+    return subprocess.call([sys.executable, '-m', BENCHMARKS[args.name], *argv])
+
+
+def cmd_demo(args) -> int:
+    return subprocess.call([sys.executable, '-m', 'softhand_task.demo', *args.args])
+
+
+def _junit_counts(paths) -> dict:
+    total = {'tests': 0, 'failures': 0, 'errors': 0, 'skipped': 0}
+    for path in paths:
+        try:
+            root = ET.parse(path).getroot()
+        except (ET.ParseError, OSError):
+            continue
+        suites = [root] if root.tag == 'testsuite' else root.findall('testsuite')
+        for s in suites:
+            for k in total:
+                total[k] += int(s.get(k, 0))
+    return total
+
+
+def cmd_test(args) -> int:
+    """Package unit tests through `colcon test` (colcon.meta gives their pytest arguments), then the
+    system tests in tests/ with pytest. Fails when any test fails or when no test ran."""
+    os.chdir(ROOT)
+    extra = list(args.args)
+    results = ROOT / 'build' / 'softhand-test-results'
+    results.mkdir(parents=True, exist_ok=True)
+    for old in results.glob('*.xml'):
+        old.unlink()
+
+    print('== package tests (colcon test) ==', flush=True)
+    colcon = [str(pathlib.Path(sys.executable).parent / 'colcon'), '--log-base', 'log', 'test',
+              '--event-handlers', 'console_direct+']
+    if extra:
+        colcon += ['--pytest-args', *extra]
+    rc_colcon = subprocess.call(colcon)
+
+    print('== system tests (tests/) ==', flush=True)
+    junit = results / 'system.xml'
+    rc_sys = subprocess.call([sys.executable, '-m', 'pytest', 'tests', '-v', '-rfEs',
+                              f'--junitxml={junit}', *extra])
+
+    xmls = [ROOT / 'build' / p / 'pytest.xml' for p in PACKAGES] + [junit]
+    c = _junit_counts(p for p in xmls if p.exists())
+    failed = c['failures'] + c['errors']
+    passed = c['tests'] - failed - c['skipped']
+    print(f'\nsofthand test: colcon exit {rc_colcon}, system tests exit {rc_sys}')
+    print(f'{passed} passed, {failed} failed, {c["skipped"]} skipped')
+    if c['tests'] == 0:
+        print('softhand test: no test ran: that is a failure', file=sys.stderr)
+        return 1
+    if rc_colcon != 0 or rc_sys not in (0,) or failed:
+        return 1
+    return 0
+
+
+def cmd_env(args) -> int:
+    for key in ('VIRTUAL_ENV', 'PATH', 'AMENT_PREFIX_PATH', 'PYTHONPATH', 'LD_LIBRARY_PATH',
+                'ROS_AUTOMATIC_DISCOVERY_RANGE', 'RMW_IMPLEMENTATION'):
+        if key in os.environ:
+            print(f'export {key}="{os.environ[key]}"')
+    return 0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog='softhand', description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest='cmd', required=True)
+    s = sub.add_parser('demo', help='the shelf-picking demo (see --help of softhand_task.demo)')
+    s.add_argument('args', nargs=argparse.REMAINDER)
+    s.set_defaults(func=cmd_demo)
+    s = sub.add_parser('test', help='the whole test suite; extra args go to pytest')
+    s.add_argument('args', nargs=argparse.REMAINDER)
+    s.set_defaults(func=cmd_test)
+    s = sub.add_parser('run', help='run an installed executable as `ros2 run PKG EXE` does')
+    s.add_argument('package')
+    s.add_argument('executable')
+    s.add_argument('args', nargs=argparse.REMAINDER)
+    s.set_defaults(func=cmd_run)
+    s = sub.add_parser('launch', help='start a profile of nodes as separate processes')
+    s.add_argument('profile')
+    s.add_argument('args', nargs=argparse.REMAINDER, help='extra arguments, e.g. seed:=3')
+    s.set_defaults(func=cmd_launch)
+    s = sub.add_parser('bench', help='run a benchmark: ' + ', '.join(BENCHMARKS))
+    s.add_argument('name')
+    s.add_argument('--json', action='store_true', help='print one JSON object')
+    s.add_argument('args', nargs=argparse.REMAINDER)
+    s.set_defaults(func=cmd_bench)
+    s = sub.add_parser('env', help='print export lines for the project environment')
+    s.set_defaults(func=cmd_env)
+    args = p.parse_args(argv)
+    try:
+        return args.func(args)
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())
