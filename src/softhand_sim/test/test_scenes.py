@@ -1,0 +1,164 @@
+"""Scenes: competition geometry, seeded collision-free placement, spawning in real pybullet."""
+
+import itertools
+
+import numpy as np
+import pybullet as p
+import pytest
+import trimesh
+
+from softhand_sim import scenes
+from softhand_sim.poses import Pose
+
+
+class BoxObject:
+    """A plain box with the ObjectSpec interface the scenes use (id, mesh, rest_pose, spawn, mass)."""
+
+    def __init__(self, oid, size, mass=0.2):
+        self.id = oid
+        self.size = tuple(size)
+        self.mass = mass
+        self.mesh = trimesh.creation.box(extents=size)
+
+    def rest_pose(self):
+        return Pose((0.0, 0.0, 0.5 * self.size[2]))
+
+    def spawn(self, client, pose, friction=0.8):
+        half = [0.5 * s for s in self.size]
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
+        body = p.createMultiBody(self.mass, col, -1, list(pose.position), list(pose.quaternion),
+                                 physicsClientId=client)
+        p.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=client)
+        return body
+
+
+def _objects(n, seed=3, hi=(0.08, 0.12, 0.2)):
+    rng = np.random.default_rng(seed)
+    return [BoxObject(f'box{k}', rng.uniform([0.03, 0.03, 0.03], hi)) for k in range(n)]
+
+
+def _bounds(fixtures, prefix):
+    lo = np.min([f.pose.position - f.half_extents() for f in fixtures if f.name.startswith(prefix)], axis=0)
+    hi = np.max([f.pose.position + f.half_extents() for f in fixtures if f.name.startswith(prefix)], axis=0)
+    return lo, hi
+
+
+def _world_vertices(obj, pose):
+    return pose.transform_points(obj.mesh.vertices)
+
+
+def test_shelf_geometry_matches_competition():
+    sc = scenes.shelf_scene(_objects(5))
+    names = {f.name: f for f in sc.fixtures}
+    base, top, back = names['shelf_base'], names['shelf_top'], names['shelf_back']
+    left, right, lip = names['shelf_side_left'], names['shelf_side_right'], names['shelf_lip']
+    bottom_z = base.pose.position[2] + base.half_extents()[2]
+    top_z = top.pose.position[2] - top.half_extents()[2]
+    assert bottom_z == pytest.approx(0.5)
+    assert top_z - bottom_z == pytest.approx(0.3)
+    width = ((left.pose.position[1] - left.half_extents()[1])
+             - (right.pose.position[1] + right.half_extents()[1]))
+    assert width == pytest.approx(0.5)
+    front_x = lip.pose.position[0] - lip.half_extents()[0]
+    assert front_x == pytest.approx(0.8)
+    assert (back.pose.position[0] - back.half_extents()[0]) - front_x == pytest.approx(0.3)
+    assert lip.size[2] == pytest.approx(0.04)
+    lo, hi = _bounds(sc.fixtures, 'box_')
+    assert hi - lo == pytest.approx([0.5, 0.5, 0.3])
+    # the start is 0.8 m in front of the shelf, at mid height
+    assert sc.hand_start.position[0] == pytest.approx(0.0)
+    assert sc.hand_start.rotation()[:, 2] == pytest.approx([1.0, 0.0, 0.0])
+
+
+def test_shelf_placement_is_seeded_and_collision_free():
+    objs = _objects(5)
+    a = scenes.shelf_scene(objs, seed=7)
+    b = scenes.shelf_scene(objs, seed=7)
+    c = scenes.shelf_scene(objs, seed=8)
+    assert [q.as_list() for q in a.object_poses] == [q.as_list() for q in b.object_poses]
+    assert [q.as_list() for q in a.object_poses] != [q.as_list() for q in c.object_poses]
+    inner_lo = np.array([0.8 + scenes.WALL, -0.25, 0.5])
+    inner_hi = np.array([1.1, 0.25, 0.8])
+    for sc in (a, c):
+        verts = [_world_vertices(o, q) for o, q in zip(sc.objects, sc.object_poses)]
+        for v in verts:
+            assert np.all(v >= inner_lo - 1e-9) and np.all(v <= inner_hi + 1e-9)
+            assert v[:, 2].min() == pytest.approx(0.5 + scenes.DROP_GAP)
+            for fx in sc.fixtures:
+                assert not np.any(fx.contains(v, margin=-1e-6)), fx.name
+        # pairwise: the objects' xy rectangles do not overlap
+        rects = [v[[0, 1, 3, 2], :2] for v in verts]  # trimesh box vertex order: a footprint loop
+        for r1, r2 in itertools.combinations(rects, 2):
+            assert not scenes.rectangles_overlap(_hull4(r1), _hull4(r2))
+
+
+def _hull4(pts):
+    centre = pts.mean(axis=0)
+    order = np.argsort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))
+    return pts[order]
+
+
+def test_rectangles_overlap():
+    a = scenes._rect_corners(0.0, 0.0, 0.0, (0.1, 0.05))
+    assert scenes.rectangles_overlap(a, scenes._rect_corners(0.15, 0.0, 0.0, (0.1, 0.05)))
+    assert not scenes.rectangles_overlap(a, scenes._rect_corners(0.25, 0.0, 0.0, (0.1, 0.05)))
+    # rotated 45 deg: the corner reaches 0.106 m along x, so two such squares 0.2 apart touch no more
+    d = scenes._rect_corners(0.0, 0.0, np.pi / 4, (0.05, 0.05))
+    assert not scenes.rectangles_overlap(d, scenes._rect_corners(0.16, 0.0, np.pi / 4, (0.05, 0.05)))
+    assert scenes.rectangles_overlap(d, scenes._rect_corners(0.13, 0.0, np.pi / 4, (0.05, 0.05)))
+
+
+def test_basket_has_ten_objects_and_four_targets():
+    sc = scenes.basket_scene(_objects(10, seed=5, hi=(0.08, 0.15, 0.08)), seed=2)
+    assert len(sc.objects) == 10 and len(sc.object_poses) == 10
+    targets = [k for k in sc.regions if k.startswith('target_')]
+    assert len(targets) == 4
+    lo, hi = _bounds(sc.fixtures, 'basket_')
+    for o, q in zip(sc.objects, sc.object_poses):
+        v = _world_vertices(o, q)
+        assert np.all(v[:, :2] >= lo[:2]) and np.all(v[:, :2] <= hi[:2])
+        for fx in sc.fixtures:
+            assert not np.any(fx.contains(v, margin=-1e-6)), fx.name
+
+
+def test_bad_input_is_rejected_clearly():
+    with pytest.raises(scenes.SceneError, match='unknown scene'):
+        scenes.build_scene('kitchen', _objects(1))
+    with pytest.raises(scenes.SceneError, match='seed'):
+        scenes.build_scene('shelf', _objects(1), seed=-1)
+    with pytest.raises(scenes.PlacementError, match='tall'):
+        scenes.shelf_scene([BoxObject('pole', (0.05, 0.05, 0.4))])
+    with pytest.raises(scenes.PlacementError, match='no collision-free placement'):
+        scenes.shelf_scene([BoxObject(f'b{k}', (0.2, 0.2, 0.1)) for k in range(4)])
+    with pytest.raises(scenes.SceneError, match='poses given'):
+        scenes.table_scene(_objects(2), object_poses=[Pose()])
+
+
+def test_table_with_given_poses():
+    objs = _objects(2)
+    poses = [Pose((0.5, 0.1, 0.5)), [0.6, -0.1, 0.5, 0, 0, 0, 1]]
+    sc = scenes.table_scene(objs, object_poses=poses)
+    assert sc.object_poses[1].as_list() == [0.6, -0.1, 0.5, 0.0, 0.0, 0.0, 1.0]
+
+
+@pytest.mark.parametrize('name', scenes.SCENE_NAMES)
+def test_spawned_scene_settles_in_pybullet(name):
+    n = {'table': 3, 'shelf': 5, 'basket': 10}[name]
+    sc = scenes.build_scene(name, _objects(n, hi=(0.08, 0.12, 0.08 if name == 'basket' else 0.2)), seed=1)
+    client = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -9.81, physicsClientId=client)
+        p.setTimeStep(0.001, physicsClientId=client)
+        bodies = sc.spawn(client)
+        assert len(bodies.fixture_bodies) == len(sc.fixtures)
+        for _ in range(500):
+            p.stepSimulation(physicsClientId=client)
+        region = next(iter(sc.regions.values()))
+        for body, start in zip(bodies.object_bodies, sc.object_poses):
+            pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=client)
+            # nothing falls through or gets thrown out: still above its support and inside the region
+            assert pos[2] > region.z
+            assert region.contains_xy(np.array(pos[:2]), margin=-0.02)[0]
+            assert np.linalg.norm(np.array(pos[:2]) - start.position[:2]) < 0.05
+    finally:
+        p.disconnect(client)
