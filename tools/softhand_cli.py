@@ -24,35 +24,14 @@ BENCHMARKS = {
 }
 
 
-def find_executable(package: str, executable: str) -> pathlib.Path:
-    """Resolve an executable exactly as `ros2 run` does.
-
-    The first AMENT_PREFIX_PATH entry that registers the package in the ament index is its prefix; the
-    executable is a file of that exact name with the executable bit anywhere under <prefix>/lib/<pkg>/.
-    """
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+def cmd_run(args) -> int:
+    from softhand_task.launcher import find_executable
 
     try:
-        prefix = pathlib.Path(get_package_prefix(package))
-    except PackageNotFoundError:
-        raise SystemExit(f'softhand run: package {package!r} not found in AMENT_PREFIX_PATH '
-                         f'({os.environ.get("AMENT_PREFIX_PATH", "")!r})') from None
-    base = prefix / 'lib' / package
-    matches = sorted(p for p in base.rglob(executable)
-                     if p.is_file() and os.access(p, os.X_OK)) if base.is_dir() else []
-    if not matches:
-        available = sorted(p.name for p in base.rglob('*') if p.is_file() and os.access(p, os.X_OK)) \
-            if base.is_dir() else []
-        raise SystemExit(f'softhand run: no executable {executable!r} in package {package!r} '
-                         f'(available: {", ".join(available) or "none"})')
-    if len(matches) > 1:
-        raise SystemExit(f'softhand run: several executables named {executable!r}: '
-                         + ', '.join(map(str, matches)))
-    return matches[0]
-
-
-def cmd_run(args) -> int:
-    exe = find_executable(args.package, args.executable)
+        exe = find_executable(args.package, args.executable)
+    except LookupError as e:
+        print(f'softhand run: {e}', file=sys.stderr)
+        return 2
     os.execv(str(exe), [str(exe), *args.args])
     return 0  # not reached
 
@@ -64,7 +43,7 @@ def cmd_launch(args) -> int:
         print(f'softhand launch: unknown profile {args.profile!r}; profiles: {", ".join(sorted(PROFILES))}',
               file=sys.stderr)
         return 2
-    return launch(PROFILES[args.profile], extra_args=args.args, resolve=find_executable)
+    return launch(PROFILES[args.profile], extra_args=args.args)
 
 
 def cmd_bench(args) -> int:

@@ -11,6 +11,7 @@ No rclpy import: this is process supervision only.
 from __future__ import annotations
 
 import os
+import pathlib
 import selectors
 import signal
 import subprocess
@@ -81,11 +82,39 @@ def parse_overrides(extra_args) -> dict:
     return overrides
 
 
+def find_executable(package: str, executable: str) -> pathlib.Path:
+    """Resolve an executable exactly as `ros2 run` does.
+
+    The first AMENT_PREFIX_PATH entry that registers the package in the ament index is its prefix; the
+    executable is a file of that exact name with the executable bit anywhere under <prefix>/lib/<pkg>/.
+    """
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = pathlib.Path(get_package_prefix(package))
+    except PackageNotFoundError:
+        raise LookupError(f'package {package!r} not found in AMENT_PREFIX_PATH '
+                         f'({os.environ.get("AMENT_PREFIX_PATH", "")!r})') from None
+    base = prefix / 'lib' / package
+    matches = sorted(p for p in base.rglob(executable)
+                     if p.is_file() and os.access(p, os.X_OK)) if base.is_dir() else []
+    if not matches:
+        available = sorted(p.name for p in base.rglob('*') if p.is_file() and os.access(p, os.X_OK)) \
+            if base.is_dir() else []
+        raise LookupError(f'no executable {executable!r} in package {package!r} '
+                         f'(available: {", ".join(available) or "none"})')
+    if len(matches) > 1:
+        raise LookupError(f'several executables named {executable!r}: '
+                         + ', '.join(map(str, matches)))
+    return matches[0]
+
+
 class _Stop(Exception):
     pass
 
 
-def launch(profile, extra_args=(), resolve=None, stop_timeout: float = 8.0, out=sys.stdout) -> int:
+def launch(profile, extra_args=(), resolve=find_executable, stop_timeout: float = 8.0,
+           out=sys.stdout) -> int:
     """Run a profile until Ctrl-C, SIGTERM, a node's death, or the exit of an ``ends_profile`` node."""
     try:
         overrides = parse_overrides(extra_args)
@@ -97,6 +126,12 @@ def launch(profile, extra_args=(), resolve=None, stop_timeout: float = 8.0, out=
         print(f'softhand launch: no node of this profile takes {", ".join(sorted(unknown))}', file=sys.stderr)
         return 2
 
+    try:
+        exes = {n.name: resolve(n.package, n.executable) for n in profile}
+    except LookupError as e:
+        print(f'softhand launch: {e} (was the workspace built?)', file=sys.stderr)
+        return 2
+
     def on_signal(signum, frame):
         raise _Stop(signal.Signals(signum).name)
 
@@ -106,7 +141,7 @@ def launch(profile, extra_args=(), resolve=None, stop_timeout: float = 8.0, out=
     status = 0
     try:
         for node in profile:
-            cmd = node.command(resolve(node.package, node.executable), overrides)
+            cmd = node.command(exes[node.name], overrides)
             print(f'[launch] {node.name}: {" ".join(cmd)}', file=out, flush=True)
             p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                  stdin=None if node.needs_stdin else subprocess.DEVNULL,

@@ -45,7 +45,8 @@ def test_profiles_name_installed_executables():
 
 def test_ends_profile_status_and_stops_the_others(tmp_path):
     _script(tmp_path, 'server', 'import time\nprint("server up", flush=True)\ntime.sleep(60)')
-    _script(tmp_path, 'task', 'import time, sys\ntime.sleep(0.5)\nprint("task done", flush=True)\nsys.exit(3)')
+    _script(tmp_path, 'task',
+            'import time, sys\ntime.sleep(0.5)\nprint("task done", flush=True)\nsys.exit(3)')
     profile = [NodeProcess('p', 'server', 'server'), NodeProcess('p', 'task', 'task', ends_profile=True)]
     out = io.StringIO()
     t0 = time.monotonic()

@@ -1,0 +1,219 @@
+"""System-test harness: real node processes, a probe node, bounded waits.
+
+Nodes are started as separate processes from their installed executables (resolved through the ament
+index as `ros2 run` does), on the test process's own ROS_DOMAIN_ID (tests/conftest.py reserves it), and
+always stopped, SIGINT first, at the end of the test.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import tempfile
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+from softhand_sim.interface_spec import LiveNode
+from softhand_task.launcher import find_executable
+
+
+class NodeProcess:
+    """A node started from its installed executable; its output goes to a log file."""
+
+    def __init__(self, package, executable, *ros_args, params=None, remaps=None):
+        exe = find_executable(package, executable)
+        cmd = [str(exe)]
+        extra = []
+        for k, v in (params or {}).items():
+            extra += ['-p', f'{k}:={_param_text(v)}']
+        for a, b in (remaps or {}).items():
+            extra += ['-r', f'{a}:={b}']
+        extra += list(ros_args)
+        if extra:
+            cmd += ['--ros-args', *extra]
+        self.cmd = cmd
+        self.log = tempfile.NamedTemporaryFile('w+b', prefix=f'{executable}-', suffix='.log', delete=False)
+        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, env=os.environ.copy())
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def output(self) -> str:
+        self.log.flush()
+        with open(self.log.name, 'rb') as f:
+            return f.read().decode(errors='replace')
+
+    def stop(self, timeout=8.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        return self.proc.returncode
+
+    def kill(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(5)
+
+
+def _param_text(v) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, (list, tuple)):
+        return '[' + ','.join(_param_text(x) if not isinstance(x, str) else f"'{x}'" for x in v) + ']'
+    return str(v)
+
+
+@contextlib.contextmanager
+def running(*args, **kwargs):
+    """Context manager around NodeProcess that prints the node's output when the test fails."""
+    node = NodeProcess(*args, **kwargs)
+    ok = False
+    try:
+        yield node
+        ok = True
+    finally:
+        node.stop()
+        if not ok:
+            print(f'--- output of {" ".join(node.cmd)} ---\n{node.output()[-6000:]}')
+
+
+class Probe:
+    """A test-side node with its own executor; every wait is bounded."""
+
+    def __init__(self, name='probe'):
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context)
+        self.node = Node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def spin_for(self, seconds: float):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(0.0, end - time.monotonic())))
+
+    def wait_for(self, predicate, timeout: float, what: str = 'condition'):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            value = predicate()
+            if value:
+                return value
+            self.executor.spin_once(timeout_sec=0.05)
+        raise TimeoutError(f'timed out after {timeout:.1f} s waiting for {what}')
+
+    def call(self, client, request, timeout: float = 10.0):
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise TimeoutError(f'service {client.srv_name} not available after {timeout} s')
+        future = client.call_async(request)
+        self.wait_for(future.done, timeout, f'reply of {client.srv_name}')
+        return future.result()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _fq(name: str, ns: str) -> str:
+    return name if name.startswith('/') else (ns.rstrip('/') + '/' + name)
+
+
+def _types(pairs) -> dict:
+    return {name: types[0] if len(types) == 1 else ','.join(sorted(types)) for name, types in pairs}
+
+
+_PARAM_TYPE_NAMES = {1: 'bool', 2: 'integer', 3: 'double', 4: 'string', 5: 'byte_array', 6: 'bool_array',
+                     7: 'integer_array', 8: 'double_array', 9: 'string_array'}
+
+
+def _param_value(v):
+    from rcl_interfaces.msg import ParameterType as T
+    return {T.PARAMETER_BOOL: lambda: v.bool_value, T.PARAMETER_INTEGER: lambda: v.integer_value,
+            T.PARAMETER_DOUBLE: lambda: v.double_value, T.PARAMETER_STRING: lambda: v.string_value,
+            T.PARAMETER_BYTE_ARRAY: lambda: list(v.byte_array_value),
+            T.PARAMETER_BOOL_ARRAY: lambda: list(v.bool_array_value),
+            T.PARAMETER_INTEGER_ARRAY: lambda: list(v.integer_array_value),
+            T.PARAMETER_DOUBLE_ARRAY: lambda: list(v.double_array_value),
+            T.PARAMETER_STRING_ARRAY: lambda: list(v.string_array_value)}.get(v.type, lambda: None)()
+
+
+def live_interface(probe: Probe, node_name: str, namespace: str = '/', settle: float = 2.0,
+                   timeout: float = 30.0) -> LiveNode:
+    """Read a node's endpoints, their QoS and its parameters from the graph.
+
+    Waits until the node is discovered and its endpoint set has not changed for `settle` seconds.
+    """
+    n = probe.node
+
+    def snapshot():
+        try:
+            return tuple(tuple(sorted((a, tuple(b)) for a, b in get(node_name, namespace)))
+                         for get in (n.get_publisher_names_and_types_by_node,
+                                     n.get_subscriber_names_and_types_by_node,
+                                     n.get_service_names_and_types_by_node))
+        except Exception:  # the node is not discovered yet
+            return None
+
+    probe.wait_for(lambda: (node_name, namespace) in n.get_node_names_and_namespaces(), timeout,
+                   f'node {node_name} in the graph')
+    last, since = None, time.monotonic()
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        snap = snapshot()
+        if snap != last:
+            last, since = snap, time.monotonic()
+        elif snap is not None and time.monotonic() - since >= settle:
+            break
+        probe.spin_for(0.1)
+    pubs, subs, srvs = last
+    live = LiveNode(publishers=_types(pubs), subscriptions=_types(subs), services=_types(srvs))
+    for kind, getter, names in (('publishers', n.get_publishers_info_by_topic, live.publishers),
+                                ('subscriptions', n.get_subscriptions_info_by_topic, live.subscriptions)):
+        for topic in names:
+            for info in getter(topic):
+                if info.node_name == node_name and info.node_namespace == namespace:
+                    q = info.qos_profile
+                    live.qos[(kind, topic)] = {
+                        'reliability': 'reliable' if q.reliability == ReliabilityPolicy.RELIABLE
+                        else 'best_effort',
+                        'durability': 'transient_local' if q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                        else 'volatile'}
+    live.parameters = _parameters(probe, _fq(node_name, namespace))
+    return live
+
+
+def _parameters(probe: Probe, fq_node: str) -> dict:
+    from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters
+
+    lst = probe.call(probe.node.create_client(ListParameters, f'{fq_node}/list_parameters'),
+                     ListParameters.Request())
+    names = list(lst.result.names)
+    if not names:
+        return {}
+    desc = probe.call(probe.node.create_client(DescribeParameters, f'{fq_node}/describe_parameters'),
+                      DescribeParameters.Request(names=names))
+    vals = probe.call(probe.node.create_client(GetParameters, f'{fq_node}/get_parameters'),
+                      GetParameters.Request(names=names))
+    out = {}
+    for d, v in zip(desc.descriptors, vals.values):
+        rng = None
+        if d.floating_point_range:
+            r = d.floating_point_range[0]
+            rng = [r.from_value, r.to_value, r.step]
+        elif d.integer_range:
+            r = d.integer_range[0]
+            rng = [r.from_value, r.to_value, r.step]
+        out[d.name] = {'type': _PARAM_TYPE_NAMES.get(d.type, f'type{d.type}'), 'read_only': d.read_only,
+                       'range': rng, 'default': _param_value(v)}
+    return out
