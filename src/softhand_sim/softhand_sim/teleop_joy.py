@@ -1,0 +1,111 @@
+"""teleop_joy: sensor_msgs/Joy -> wrist twist and synergy commands, with configurable axes and buttons,
+so any joystick driver (joy_linux, a web gamepad bridge, a recorded bag) can drive the hand."""
+
+from __future__ import annotations
+
+import rclpy
+from geometry_msgs.msg import TwistStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import Joy
+from std_msgs.msg import Float64
+
+from softhand_sim.teleop_keyboard import fill_twist
+from softhand_sim.teleop_mapping import JoyConfig, JoyTeleop
+
+
+def _frange(lo, hi):
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+def _irange(lo, hi):
+    return [IntegerRange(from_value=lo, to_value=hi, step=1)]
+
+
+class TeleopJoy(Node):
+    """Joy -> commands (mapping in softhand_sim.teleop_mapping.JoyTeleop).
+
+    Parameters: axes (6 indices: linear x y z, angular x y z; -1 unused), scales (6: m/s or rad/s per
+    unit axis, negative flips), deadzone, enable_button (dead-man, -1 none), close_button, open_button,
+    synergy_rate (1/s while a synergy button is held), synergy_axis (-1 none), synergy_axis_rest
+    (+1 or -1: the trigger's value at rest = open), frame_id of the twists.
+    Subscriptions: joy (sensor_msgs/Joy).
+    Publishers: wrist_twist_command (geometry_msgs/TwistStamped), synergy_command (std_msgs/Float64).
+    """
+
+    def __init__(self):
+        super().__init__('teleop_joy')
+        d = JoyConfig()
+        ro = {'read_only': True}
+        self.declare_parameter('axes', list(d.axes), ParameterDescriptor(
+            description='axis indices for linear x y z, angular x y z (-1 = unused)', **ro))
+        self.declare_parameter('scales', list(d.scales), ParameterDescriptor(
+            description='twist per unit axis value (m/s, rad/s); negative flips the axis', **ro))
+        self.declare_parameter('deadzone', d.deadzone, ParameterDescriptor(
+            description='axis values below this read 0', floating_point_range=_frange(0.0, 0.95), **ro))
+        for name, value, text in (('enable_button', d.enable_button, 'dead-man button, -1 = none'),
+                                  ('close_button', d.close_button, 'button closing the synergy'),
+                                  ('open_button', d.open_button, 'button opening the synergy'),
+                                  ('synergy_axis', d.synergy_axis, 'synergy trigger axis, -1 = none')):
+            self.declare_parameter(name, value, ParameterDescriptor(
+                description=text, integer_range=_irange(-1, 63), **ro))
+        self.declare_parameter('synergy_rate', d.synergy_rate, ParameterDescriptor(
+            description='synergy change per second while a button is held',
+            floating_point_range=_frange(0.05, 20.0), **ro))
+        self.declare_parameter('synergy_axis_rest', d.synergy_axis_rest, ParameterDescriptor(
+            description='value of the synergy trigger at rest (= open): 1 or -1',
+            floating_point_range=_frange(-1.0, 1.0), **ro))
+        self.declare_parameter('frame_id', 'world', ParameterDescriptor(
+            description="frame of the twists: 'world' or the hand's base link", **ro))
+        gp = self.get_parameter
+        config = JoyConfig(axes=tuple(gp('axes').value), scales=tuple(float(s) for s in gp('scales').value),
+                           deadzone=gp('deadzone').value, enable_button=gp('enable_button').value,
+                           close_button=gp('close_button').value, open_button=gp('open_button').value,
+                           synergy_rate=gp('synergy_rate').value, synergy_axis=gp('synergy_axis').value,
+                           synergy_axis_rest=gp('synergy_axis_rest').value)
+        self.mapper = JoyTeleop(config)
+        self.frame_id = gp('frame_id').value
+        self._last_stamp = None
+        self._was_zero = True
+        self.twist_pub = self.create_publisher(TwistStamped, 'wrist_twist_command', 10)
+        self.synergy_pub = self.create_publisher(Float64, 'synergy_command', 10)
+        self.create_subscription(Joy, 'joy', self._on_joy, 10)
+
+    def _on_joy(self, msg: Joy) -> None:
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        if stamp == 0.0:  # drivers that do not stamp: the receive time
+            stamp = self.get_clock().now().nanoseconds * 1e-9
+        dt = 0.0 if self._last_stamp is None else stamp - self._last_stamp
+        self._last_stamp = stamp
+        cmd = self.mapper.update(list(msg.axes), list(msg.buttons), dt)
+        if self.mapper.problems:
+            self.get_logger().warning('bad Joy message: ' + '; '.join(self.mapper.problems),
+                                      throttle_duration_sec=2.0)
+        if cmd.synergy is not None:
+            self.synergy_pub.publish(Float64(data=float(cmd.synergy)))
+        if cmd.is_zero_twist and self._was_zero:
+            return  # the hand is already stopped: no stream of zeros
+        self._was_zero = cmd.is_zero_twist
+        out = TwistStamped()
+        out.header.stamp = self.get_clock().now().to_msg()
+        out.header.frame_id = self.frame_id
+        self.twist_pub.publish(fill_twist(out, cmd))
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TeleopJoy()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
