@@ -1,0 +1,177 @@
+"""The SQLite grasp store: keys, resume sets, stale separation, refusal of bad files, quality score."""
+
+import sqlite3
+import threading
+
+import pytest
+
+from softhand_planner.grasp_db import (
+    GraspDB,
+    GraspDBError,
+    Provenance,
+    UnknownObjectError,
+    check_provenance,
+    default_db_path,
+    pose_key,
+    quality_score,
+)
+from softhand_sim.poses import Pose
+
+PROV = Provenance('soap', 'm1', 'softhand', 'h1', 'c1', 'cfg1')
+
+
+def _result(success=True, margin=0.1, slip=0.01):
+    return {'success': success, 'object_rise': 0.19, 'lift_margin': margin, 'slip': slip,
+            'shake_survived': None, 'contact_count': 7, 'peak_penetration': 0.001, 'sim_time': 2.5,
+            'wall_time': 1.0, 'reason': 'lifted' if success else 'dropped', 'finger_forces': [1.0, 2.0]}
+
+
+def _fill(db, prov=PROV, n=4):
+    db.set_current(prov, {'seed': 0}, n)
+    for k in range(n):
+        db.add_trial(prov, k, Pose((0.01 * k, 0, 0.05)), _result(success=k % 2 == 0, margin=0.05 * k),
+                     seed=k, box_index=0, candidate_score=1.0)
+
+
+def test_roundtrip_order_and_resume_set(tmp_path):
+    path = tmp_path / 'g.sqlite'
+    with GraspDB(path) as db:
+        _fill(db)
+        assert len(db.finished(PROV)) == 4
+        # the same trial again is ignored, the first row kept
+        assert not db.add_trial(PROV, 0, Pose((0.0, 0, 0.05)), _result(success=False), seed=0)
+        got = db.grasps('soap', 'softhand')
+        assert [g.candidate_index for g in got] == [2, 0]          # quality: margin 0.1 beats 0.0
+        assert got[0].quality > got[1].quality > 0
+        assert got[0].pose.position[0] == pytest.approx(0.02)
+        assert len(db.grasps('soap', 'softhand', successful_only=False)) == 4
+        row = db.rows('soap')[0]
+        assert row['extra'] == '{"finger_forces": [1.0, 2.0]}'
+        assert db.stats()[0]['success_rate'] == pytest.approx(0.5)
+    # reopening finds the same content (WAL checkpointed or not)
+    with GraspDB(path, readonly=True) as db:
+        assert len(db.rows()) == 4
+        with pytest.raises(GraspDBError, match='read-only'):
+            db.add_trial(PROV, 9, Pose(), _result(), seed=0)
+
+
+def test_stale_rows_are_separated(tmp_path):
+    with GraspDB(tmp_path / 'g.sqlite') as db:
+        _fill(db)
+        new = Provenance('soap', 'm2', 'softhand', 'h1', 'c1', 'cfg1')   # the mesh changed
+        _fill(db, new, 2)
+        assert [g.candidate_index for g in db.grasps('soap', 'softhand')] == [0]
+        assert len(db.rows()) == 2 and len(db.rows(include_stale=True)) == 6
+        assert db.stale_count() == 4
+        with pytest.raises(GraspDBError, match='stale'):
+            db.grasps('soap', 'softhand', mesh_hash='m1')
+        rep = check_provenance(db, [PROV])
+        assert not rep.fresh and rep.stale == (('soap', 'mesh hash'),)
+        assert check_provenance(db, [new]).fresh
+        assert db.prune_stale() == 4 and db.stale_count() == 0
+
+
+def test_provenance_report_missing_and_incomplete(tmp_path):
+    with GraspDB(tmp_path / 'g.sqlite') as db:
+        db.set_current(PROV, {}, 5)
+        db.add_trial(PROV, 0, Pose(), _result(), seed=0)
+        rep = check_provenance(db, [PROV, Provenance('drill', 'm', 'softhand', 'h1', 'c1', 'cfg1')])
+        assert rep.missing == ('drill',) and rep.incomplete == (('soap', 1, 5),)
+        assert 'missing: drill' in rep.summary()
+
+
+def test_unknown_object_and_empty_answers(tmp_path):
+    with GraspDB(tmp_path / 'g.sqlite') as db:
+        with pytest.raises(UnknownObjectError, match='holds no objects'):
+            db.grasps('nothing', 'softhand')
+        _fill(db)
+        with pytest.raises(UnknownObjectError, match="no grasps of object 'drill'.*holds: soap"):
+            db.grasps('drill', 'softhand')
+        assert db.stats('threefinger') == []
+
+
+def test_not_sqlite_is_refused(tmp_path):
+    path = tmp_path / 'g.sqlite'
+    path.write_text('object,rotation,translation,success\nsoap,1,0,0\n')
+    with pytest.raises(GraspDBError, match='not a SQLite database'):
+        GraspDB(path)
+    assert path.read_text().startswith('object')   # never overwritten
+
+
+def test_foreign_sqlite_is_refused(tmp_path):
+    path = tmp_path / 'other.sqlite'
+    con = sqlite3.connect(path)
+    con.execute('CREATE TABLE songs (title TEXT)')
+    con.commit()
+    con.close()
+    with pytest.raises(GraspDBError, match='another application.*songs'):
+        GraspDB(path)
+
+
+def test_damaged_file_is_refused(tmp_path):
+    path = tmp_path / 'g.sqlite'
+    with GraspDB(path) as db:
+        db.set_current(PROV, {}, 300)
+        for k in range(300):   # several pages of rows
+            db.add_trial(PROV, k, Pose((0.001 * k, 0, 0)), _result(), seed=k)
+    data = bytearray(path.read_bytes())
+    assert len(data) > 8 * 4096
+    data[4096 * 3: 4096 * 6] = b'\xa5' * (3 * 4096)   # scribble over pages 4..6
+    path.write_bytes(bytes(data))
+    with pytest.raises(GraspDBError, match='damaged|not a grasp database'):
+        GraspDB(path)
+
+
+def test_truncated_header_refused_and_missing_readonly(tmp_path):
+    path = tmp_path / 'g.sqlite'
+    with GraspDB(path) as db:
+        _fill(db)
+    path.write_bytes(path.read_bytes()[:10])
+    with pytest.raises(GraspDBError, match='not a SQLite database'):
+        GraspDB(path)
+    with pytest.raises(GraspDBError, match='no grasp database'):
+        GraspDB(tmp_path / 'none.sqlite', readonly=True)
+
+
+def test_two_writers_do_not_corrupt(tmp_path):
+    path = tmp_path / 'g.sqlite'
+    GraspDB(path).close()
+    errors = []
+
+    def writer(offset):
+        try:
+            with GraspDB(path) as db:
+                db.set_current(PROV, {}, 60)
+                for k in range(60):
+                    db.add_trial(PROV, (k + offset) % 60, Pose((0.001 * ((k + offset) % 60), 0, 0)),
+                                 _result(), seed=0)
+        except Exception as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=writer, args=(o,)) for o in (0, 30)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not errors
+    with GraspDB(path) as db:
+        rows = db.rows()
+        assert len(rows) == 60 and len({r['candidate_index'] for r in rows}) == 60
+
+
+def test_quality_score_and_keys(monkeypatch, tmp_path):
+    assert quality_score(False, 1.0, 0.0, True) == 0.0
+    full = quality_score(True, 0.2, 0.0, True)
+    assert full == pytest.approx(1.0)
+    assert quality_score(True, 0.2, 0.0, None) == pytest.approx(0.9)
+    assert quality_score(True, 0.075, 0.025, False) == pytest.approx(0.25 + 0.15)
+    assert quality_score(True, float('nan'), None, None) == pytest.approx(0.1)
+    assert pose_key([0, 0, 0, 0, 0, 0, 1]) == pose_key([1e-9, 0, 0, 0, 0, 0, 1])
+    assert pose_key([0, 0, 0, 0, 0, 0, 1]) != pose_key([1e-5, 0, 0, 0, 0, 0, 1])
+    with pytest.raises(ValueError, match='7 finite'):
+        pose_key([0, 0, float('nan'), 0, 0, 0, 1])
+    monkeypatch.setenv('SOFTHAND_GRASP_DB', str(tmp_path / 'x.sqlite'))
+    assert default_db_path() == tmp_path / 'x.sqlite'
+    monkeypatch.delenv('SOFTHAND_GRASP_DB')
+    monkeypatch.setenv('XDG_DATA_HOME', str(tmp_path))
+    assert default_db_path() == tmp_path / 'softhand' / 'grasps.sqlite'
