@@ -1,0 +1,406 @@
+"""The generic compliant underactuated hand emulator on pybullet (paper Sect. 5.2).
+
+One outer control step (10 ms) = 10 physics substeps of 1 ms. The controller's commands (synergy sigma,
+wrist pose) arrive once per outer step; at every substep the emulator re-reads the state and evaluates
+its torque law (synergy_emulation.md, "One emulator update"):
+
+    tau_c = J^T f_c                (contact torques on the underactuated joints, from pybullet contacts)
+    f     = clamp(A tau_c + B s)   (eq. 4, tendon tension, 0 <= f <= tendon_force_max)
+    tau   = R^T f - E (q - q_rest) + G(q) - soft limit springs          (eqs. 6, 8)
+
+Underactuated joints are torque driven; the matched half of each rolling pair gets its partner's torque
+and is coupled to it by a JOINT_GEAR constraint, so for a pair tau_c is the mean of the contact torques
+about its two axes (the pair's generalised force per half). The synergy joint (the virtual wire) is a
+rate-limited position servo whose angle is sigma; the palm is servoed by a fixed constraint moved every
+substep along a minimum-jerk path. All pybullet calls go through ``softhand_sim.physics``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from softhand_sim import physics
+from softhand_sim.hand_model import HandModel, load_hand_model
+from softhand_sim.poses import Pose, rotation_angle
+
+
+class SimulationExploded(RuntimeError):
+    """The physics blew up: non-finite state or joint speeds at pybullet's cap."""
+
+
+@dataclass(frozen=True)
+class Contact:
+    link: str
+    other_body: int
+    position: tuple
+    normal: tuple          # world, pointing from the other body toward the hand link
+    normal_force: float    # N
+    friction_force: tuple  # world friction force on the hand link, N
+
+
+def _min_jerk(x: float) -> float:
+    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
+
+
+def _slerp(q0, q1, angle, s):
+    if angle < 1e-9:
+        return q1
+    so = math.sin(angle)
+    a, b = math.sin((1.0 - s) * angle) / so, math.sin(s * angle) / so
+    q = [a * x + b * y for x, y in zip(q0, q1)]
+    n = math.sqrt(sum(x * x for x in q))
+    return [x / n for x in q]
+
+
+class HandEmulator:
+    """A compliant underactuated hand in a pybullet client.
+
+    Parameters: client_id, model (HandModel or URDF path / hand name), base_pose (palm link frame);
+    keywords: contact_feedback (True), gravity_compensation (True), friction ({link: mu}, default the
+    model's), synergy_speed (sigma units/s of the tendon servo, 2.0), limit_margin (rad, 0.1) and
+    limit_stiffness (N m/rad, 1.0) of the soft joint-limit springs, tendon_force_max (default the model's
+    cap; None in the model = no cap), wrist_speed (m/s, 0.25) and wrist_angular_speed (rad/s, 1.5) for
+    paths without an explicit duration.
+    """
+
+    physics_dt = physics.PHYSICS_DT
+    substeps = 10
+    control_dt = physics.PHYSICS_DT * 10
+
+    def __init__(self, client_id: int, model, base_pose: Pose | None = None, *, contact_feedback: bool = True,
+                 gravity_compensation: bool = True, friction: dict | None = None, synergy_speed: float = 2.0,
+                 limit_margin: float = 0.1, limit_stiffness: float = 1.0, tendon_force_max=None,
+                 wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5):
+        if not isinstance(model, HandModel):
+            model = load_hand_model(model)
+        self.model = model
+        self.cid = client_id
+        self.contact_feedback = bool(contact_feedback)
+        self.gravity_compensation = bool(gravity_compensation)
+        if not (synergy_speed > 0 and wrist_speed > 0 and wrist_angular_speed > 0):
+            raise ValueError('synergy_speed, wrist_speed and wrist_angular_speed must be > 0')
+        self.synergy_speed = float(synergy_speed)
+        self.wrist_speed, self.wrist_angular_speed = float(wrist_speed), float(wrist_angular_speed)
+        base_pose = base_pose or Pose()
+        self.hand = physics.HandBody(client_id, model, base_pose, friction)
+        self.body_id = self.hand.body
+        h = self.hand
+        self._movable = list(h.movable)
+        self._names = [self._joint_name(i) for i in self._movable]
+        pos = {i: k for k, i in enumerate(self._movable)}
+        self._u_pos = [pos[h.joint_index[n]] for n in model.underactuated]
+        self._m_pos = [pos[h.joint_index[n]] for n in model.matched]
+        self._a_pos = [pos[h.joint_index[n]] for n in model.actuated]
+        self._drive_idx = [h.joint_index[n] for n in model.underactuated + model.matched]
+        self._drive_pos = self._u_pos + self._m_pos
+        self._drive_from_u = list(range(len(model.underactuated))) + [int(k) for k in model.m_to_u]
+        # synergy law, constant R: plain-Python rows for the per-substep maths (tiny fixed-size arrays)
+        syn = model.synergy
+        mats = syn.matrices()
+        self._n_a, self._n_u = syn.n_a, syn.n_u
+        self._A = mats.A.tolist()
+        self._B = mats.B.tolist()
+        self._Rt = model.R.T.tolist()
+        self._E = np.diag(model.E).tolist()
+        self._q_rest = model.q_rest.tolist()
+        self._s_off = syn.sigma_offset.tolist()
+        cap = model.tendon_force_max if tendon_force_max is None else np.broadcast_to(
+            np.asarray(tendon_force_max, dtype=float), (self._n_a,))
+        self._f_max = [math.inf] * self._n_a if cap is None else [float(x) for x in cap]
+        if not (limit_margin >= 0 and limit_stiffness >= 0):
+            raise ValueError('limit_margin and limit_stiffness must be >= 0')
+        self._k_lim = float(limit_stiffness)
+        # soft-limit zones never include the rest pose (no spring pushing the hand off its rest)
+        self._zone_lo = [min(lo + limit_margin, r) for lo, r in zip(model.lower_u, self._q_rest)]
+        self._zone_hi = [max(hi - limit_margin, r) for hi, r in zip(model.upper_u, self._q_rest)]
+        self._build_contact_tables()
+        self._sigma_cmd = [0.0] * self._n_a
+        self._t = 0.0
+        self._wrist_path = None
+        self._wrist_target = (base_pose.position.tolist(), base_pose.quaternion.tolist())
+        self._last_contacts = ()
+        self._tau_c = [0.0] * self._n_u
+        self._f = [0.0] * self._n_a
+        self._tau = [0.0] * len(self._drive_idx)
+        self._q = [0.0] * len(self._movable)
+        self._dq = [0.0] * len(self._movable)
+        self.step_timing = {'steps': 0, 'physics_s': 0.0, 'total_s': 0.0}
+        self.reset_state()
+
+    def _joint_name(self, index: int) -> str:
+        return next(n for n, i in self.hand.joint_index.items() if i == index)
+
+    def _build_contact_tables(self) -> None:
+        """For every hand link, the rolling/underactuated axes between it and the base, with weights:
+        tau_c[k] = sum_axes w * axis . ((p - o) x F) with w = 1 (single joint) or 1/2 (each rolling half)."""
+        m, h = self.model, self.hand
+        axes = []                                  # (u index k, pybullet link index of the axis, local axis)
+        for k, u in enumerate(m.underactuated):
+            partners = [mm for mm, uu in m.matched_to.items() if uu == u]
+            w = 1.0 / (1 + len(partners))
+            for j in [u] + partners:
+                axes.append((k, h.joint_index[j], m.joints[j].axis.tolist(), w))
+        self._axes = axes
+        self._axis_links = [a[1] for a in axes]
+        # ancestors: axis a acts on link L when the axis's child link is L or an ancestor of L
+        parent_of = {j.child: j.parent for j in m.joints.values()}
+        link_of_index = {i: name for name, i in h.link_index.items()}
+        self._link_axes = {}
+        for li, lname in link_of_index.items():
+            chain, cur = set(), lname
+            while cur in parent_of:
+                chain.add(cur)
+                cur = parent_of[cur]
+            self._link_axes[li] = [ai for ai, a in enumerate(axes) if link_of_index[a[1]] in chain]
+
+    # ---- commands ---------------------------------------------------------------------------------
+    def command_synergy(self, sigma) -> None:
+        """Synergy command, 0 open .. 1 closed (scalar, or one value per synergy). Documented clamp: values
+        outside [0, 1] are clamped; NaN/inf keep the previous command (a warning-free no-op)."""
+        vals = np.broadcast_to(np.asarray(sigma, dtype=float).reshape(-1), (self._n_a,))
+        for k, v in enumerate(vals):
+            if math.isfinite(v):
+                self._sigma_cmd[k] = min(1.0, max(0.0, float(v)))
+        for k, pa in enumerate(self._a_pos):
+            self.hand.position_motor(self._movable[pa], self._sigma_cmd[k], force=1.0,
+                                     max_velocity=self.synergy_speed, gain=0.5)
+
+    def command_wrist(self, pose: Pose, duration: float | None = None) -> None:
+        """Servo the palm link frame to `pose` along a minimum-jerk path from the current target.
+        duration None: from wrist_speed / wrist_angular_speed (at least one control step)."""
+        if not isinstance(pose, Pose):
+            raise TypeError(f'command_wrist needs a Pose, got {type(pose).__name__}')
+        p0, q0 = self._current_wrist_target()
+        p1, q1 = pose.position.tolist(), pose.quaternion.tolist()
+        if sum(a * b for a, b in zip(q0, q1)) < 0:
+            q1 = [-x for x in q1]
+        dist = math.dist(p0, p1)
+        angle = rotation_angle(q0, q1)
+        if duration is None:
+            duration = max(dist / self.wrist_speed, angle / self.wrist_angular_speed, self.control_dt)
+        elif not (math.isfinite(duration) and duration >= 0):
+            raise ValueError(f'duration must be a finite number >= 0, got {duration}')
+        half = math.acos(max(-1.0, min(1.0, sum(a * b for a, b in zip(q0, q1)))))
+        self._wrist_path = (self._t, max(float(duration), self.physics_dt), p0, p1, q0, q1, half)
+
+    def _current_wrist_target(self):
+        return list(self._wrist_target[0]), list(self._wrist_target[1])
+
+    def set_base_pose(self, pose: Pose) -> None:
+        """Teleport the hand (set-up only, e.g. before a trial): base, constraint target, path cleared."""
+        self.hand.reset_base(pose)
+        self._wrist_path = None
+        self._wrist_target = (pose.position.tolist(), pose.quaternion.tolist())
+        self.hand.move_base(*self._wrist_target)
+
+    def reset_state(self) -> None:
+        """Open hand at rest (q_rest, matched halves with their partner, synergy 0), zero velocities,
+        wrist target = current base pose."""
+        m = self.model
+        q = dict(zip(m.underactuated, self._q_rest))
+        q.update({mm: q[u] for mm, u in m.matched_to.items()})
+        q.update({a: 0.0 for a in m.actuated})
+        self.hand.reset_joints(q)
+        self._sigma_cmd = [0.0] * self._n_a
+        self.command_synergy(0.0)
+        pos, orn = self.hand.base_pose_raw()
+        self._wrist_target = (list(pos), list(orn))
+        self._wrist_path = None
+        self.hand.move_base(*self._wrist_target)
+        self._tau_c = [0.0] * self._n_u
+        self._f = [0.0] * self._n_a
+        self._last_contacts = ()
+
+    # ---- stepping ---------------------------------------------------------------------------------
+    def control_step(self) -> None:
+        """One 10 ms outer step: 10 substeps of 1 ms, the torque law re-evaluated at each."""
+        for _ in range(self.substeps):
+            self._substep()
+
+    def _substep(self) -> None:
+        t0 = time.perf_counter()
+        h = self.hand
+        if self._wrist_path is not None:
+            self._advance_wrist()
+        states = h.joint_states(self._movable)
+        q = [s[0] for s in states]
+        dq = [s[1] for s in states]
+        self._q, self._dq = q, dq
+        cap = 0.99 * physics.VELOCITY_CAP
+        for v in dq:
+            if not (abs(v) < cap):   # also catches NaN
+                self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP})')
+        q_u = [q[i] for i in self._u_pos]
+        # eq. 7: s = sigma + offset, sigma the synergy joint's angle (the tendon servo)
+        s = [q[p] + off for p, off in zip(self._a_pos, self._s_off)]
+        if self.contact_feedback:
+            tau_c = self._contact_torques()
+        else:
+            self._last_contacts = ()
+            tau_c = None
+        # eq. 4 with the tendon clamp 0 <= f <= f_max (a tendon cannot push)
+        f = []
+        for a in range(self._n_a):
+            v = sum(b * x for b, x in zip(self._B[a], s))
+            if tau_c is not None:
+                v += sum(c * x for c, x in zip(self._A[a], tau_c))
+            f.append(min(self._f_max[a], max(0.0, v)))
+        self._f = f
+        # eqs. 8 and 6: tau = R^T f - E (q - q_rest) (+ G) - soft limit springs
+        tau_u = []
+        k_lim = self._k_lim
+        for k in range(self._n_u):
+            qk = q_u[k]
+            t = sum(r * x for r, x in zip(self._Rt[k], f)) - self._E[k] * (qk - self._q_rest[k])
+            if qk > self._zone_hi[k]:
+                t -= k_lim * (qk - self._zone_hi[k])
+            elif qk < self._zone_lo[k]:
+                t += k_lim * (self._zone_lo[k] - qk)
+            tau_u.append(t)
+        tau = [tau_u[k] for k in self._drive_from_u]
+        if self.gravity_compensation:
+            g = h.gravity_torques(q, self._wrist_target[1] if self._wrist_path is None else
+                                  h.base_pose_raw()[1])
+            tau = [t + g[p] for t, p in zip(tau, self._drive_pos)]
+        self._tau = tau
+        h.apply_torques(self._drive_idx, tau)
+        t1 = time.perf_counter()
+        physics.step(self.cid)
+        t2 = time.perf_counter()
+        self._t += self.physics_dt
+        st = self.step_timing
+        st['steps'] += 1
+        st['physics_s'] += t2 - t1
+        st['total_s'] += t2 - t0
+
+    def _advance_wrist(self) -> None:
+        t0, dur, p0, p1, q0, q1, half = self._wrist_path
+        x = min(1.0, (self._t + self.physics_dt - t0) / dur)
+        s = _min_jerk(x)
+        pos = [a + s * (b - a) for a, b in zip(p0, p1)]
+        orn = _slerp(q0, q1, half, s)
+        self._wrist_target = (pos, orn)
+        self.hand.move_base(pos, orn)
+        if x >= 1.0:
+            self._wrist_path = None
+
+    def _contact_torques(self) -> list:
+        """tau_c on the underactuated joints from all contacts on the hand, batched: one contact query,
+        one cached link-frame query, forces and moments summed per link, then per axis."""
+        h = self.hand
+        cs = h.contacts()
+        self._last_contacts = cs
+        tau_c = [0.0] * self._n_u
+        if not cs:
+            self._tau_c = tau_c
+            return tau_c
+        per_link = {}
+        for c in cs:
+            li = c[3]
+            fx, fy, fz = physics.contact_force_on_a(c)
+            px, py, pz = c[5]
+            acc = per_link.get(li)
+            if acc is None:
+                acc = per_link[li] = [0.0] * 6
+            acc[0] += fx
+            acc[1] += fy
+            acc[2] += fz
+            acc[3] += py * fz - pz * fy      # moment about the world origin, p x F
+            acc[4] += pz * fx - px * fz
+            acc[5] += px * fy - py * fx
+        frames = h.link_frames(self._axis_links)
+        axes = self._axes
+        sub = {}                             # per axis: summed (F, M) of the touched links below it
+        for li, acc in per_link.items():
+            for ai in self._link_axes.get(li, ()):
+                s = sub.get(ai)
+                if s is None:
+                    sub[ai] = list(acc)
+                else:
+                    for i in range(6):
+                        s[i] += acc[i]
+        for ai, (fx, fy, fz, mx, my, mz) in sub.items():
+            k, _, axis, w = axes[ai]
+            o, qo = frames[ai]
+            a = physics.quat_rotate(qo, axis)
+            # axis . (M - o x F): the moment about the joint point o
+            tx = mx - (o[1] * fz - o[2] * fy)
+            ty = my - (o[2] * fx - o[0] * fz)
+            tz = mz - (o[0] * fy - o[1] * fx)
+            tau_c[k] += w * (a[0] * tx + a[1] * ty + a[2] * tz)
+        self._tau_c = tau_c
+        return tau_c
+
+    def _explode(self, why: str) -> None:
+        raise SimulationExploded(f'hand {self.model.name!r} simulation exploded at t = {self._t:.3f} s: '
+                                 f'{why}; the state is garbage (check inertias, time step, gains)')
+
+    def check_finite(self) -> None:
+        """Raise SimulationExploded when the base or joints hold non-finite numbers."""
+        pos, orn = self.hand.base_pose_raw()
+        if not physics.finite(*pos, *orn, *self._q, *self._dq):
+            self._explode('non-finite base pose or joint state')
+
+    # ---- reading ----------------------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated seconds since construction."""
+        return self._t
+
+    @property
+    def sigma_command(self):
+        return self._sigma_cmd[0] if self._n_a == 1 else list(self._sigma_cmd)
+
+    @property
+    def tendon_force(self) -> list:
+        """The tendon tension f of the last substep (one per synergy)."""
+        return list(self._f)
+
+    @property
+    def contact_torques(self) -> np.ndarray:
+        """tau_c on the underactuated joints (model.underactuated order) at the last substep."""
+        return np.array(self._tau_c)
+
+    def joint_state(self) -> tuple:
+        """(names, q, dq, effort) of every movable joint, the synergy joint included (effort = tendon
+        force f), from the last substep's reading (a fresh read before the first step)."""
+        states = self.hand.joint_states(self._movable)
+        q = [s[0] for s in states]
+        dq = [s[1] for s in states]
+        eff = [0.0] * len(q)
+        for t, p in zip(self._tau, self._drive_pos):
+            eff[p] = t
+        for f, p in zip(self._f, self._a_pos):
+            eff[p] = f
+        return list(self._names), q, dq, eff
+
+    def underactuated_state(self) -> tuple:
+        """(q_u, dq_u) as numpy arrays in model.underactuated order, read now."""
+        _, q, dq, _ = self.joint_state()
+        return np.array([q[i] for i in self._u_pos]), np.array([dq[i] for i in self._u_pos])
+
+    def base_pose(self) -> Pose:
+        pos, orn = self.hand.base_pose_raw()
+        return Pose(pos, orn)
+
+    def grasp_frame_pose(self) -> Pose:
+        return Pose.from_matrix(self.base_pose().matrix() @ self.model.T_base_grasp)
+
+    def contacts(self) -> list:
+        """Contacts of the last substep (empty with contact_feedback off: then read fresh)."""
+        cs = self._last_contacts if self.contact_feedback else self.hand.contacts()
+        out = []
+        for c in cs:
+            fx, fy, fz = physics.contact_force_on_a(c)
+            n, fn = c[7], c[9]
+            out.append(Contact(self.hand.link_name.get(c[3], str(c[3])), c[2], tuple(c[5]), tuple(n), fn,
+                               (fx - fn * n[0], fy - fn * n[1], fz - fn * n[2])))
+        return out
+
+    def close(self) -> None:
+        """Release the gravity-copy client (the hand body stays in the caller's client)."""
+        self.hand.close()

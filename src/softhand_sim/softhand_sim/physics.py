@@ -1,0 +1,272 @@
+"""The one narrow pybullet boundary of the emulator (and of scenes/objects for client creation).
+
+Measured settings (../shared/reference/synergy_emulation.md, "Settings that were needed"):
+inertia from the URDF file, 1 ms steps looped in Python (no numSubSteps), velocity motors disabled so the
+joints are torque driven, JOINT_GEAR constraints coupling the two halves of a rolling pair, gravity
+compensation from a fixed-base copy of the hand in a second DIRECT client (calculateInverseDynamics
+refuses a floating base), link frames read from pybullet's cache (computeForwardKinematics=0, the frames
+the contacts were solved with), and 100 rad/s as pybullet's joint-speed cap (a reading at the cap means
+the simulation blew up).
+"""
+
+from __future__ import annotations
+
+import math
+
+import pybullet as pb
+import pybullet_data
+
+from softhand_sim.poses import Pose
+
+PHYSICS_DT = 0.001
+GRAVITY = -9.81
+SOLVER_ITERATIONS = 50
+VELOCITY_CAP = 100.0          # rad/s: pybullet clamps joint speeds here
+GEAR_MAX_FORCE = 50.0         # N m, the rolling-pair coupling (JOINT_GEAR, gearRatio -1, erp 0.2)
+GEAR_ERP = 0.2
+BASE_MAX_FORCE = 200.0        # N, the servoed base constraint
+
+
+class PhysicsError(RuntimeError):
+    """pybullet refused something (a URDF that does not load, a lost client)."""
+
+
+def make_client(gui: bool = False, solver_iterations: int = SOLVER_ITERATIONS, dt: float = PHYSICS_DT) -> int:
+    """A pybullet client with the project's settings: gravity, 1 ms step, solver iterations."""
+    cid = pb.connect(pb.GUI if gui else pb.DIRECT)
+    if cid < 0:
+        raise PhysicsError('cannot connect to pybullet' + (' (GUI needs a display)' if gui else ''))
+    pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=cid)
+    pb.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
+    pb.setTimeStep(dt, physicsClientId=cid)
+    pb.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), numSubSteps=0,
+                                 deterministicOverlappingPairs=1, physicsClientId=cid)
+    return cid
+
+
+def disconnect(cid: int) -> None:
+    try:
+        pb.disconnect(physicsClientId=cid)
+    except pb.error:
+        pass
+
+
+def load_plane(cid: int, friction: float = 0.5) -> int:
+    """The ground plane z = 0 (pybullet_data plane.urdf) with the given lateral friction."""
+    body = pb.loadURDF('plane.urdf', physicsClientId=cid)
+    pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=cid)
+    return body
+
+
+def step(cid: int) -> None:
+    pb.stepSimulation(physicsClientId=cid)
+
+
+def save_state(cid: int) -> int:
+    return pb.saveState(physicsClientId=cid)
+
+
+def restore_state(cid: int, state_id: int) -> None:
+    pb.restoreState(stateId=state_id, physicsClientId=cid)
+
+
+def remove_state(cid: int, state_id: int) -> None:
+    pb.removeState(state_id, physicsClientId=cid)
+
+
+def remove_body(cid: int, body: int) -> None:
+    pb.removeBody(body, physicsClientId=cid)
+
+
+def body_pose(cid: int, body: int) -> Pose:
+    """Pose of a body's base inertial (centre-of-mass) frame in the world."""
+    pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=cid)
+    return Pose(pos, orn)
+
+
+def body_velocity(cid: int, body: int) -> tuple:
+    return pb.getBaseVelocity(body, physicsClientId=cid)
+
+
+def reset_body(cid: int, body: int, pose: Pose) -> None:
+    pb.resetBasePositionAndOrientation(body, pose.position.tolist(), pose.quaternion.tolist(),
+                                       physicsClientId=cid)
+    pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
+
+
+def contact_points(cid: int, body_a: int, body_b: int | None = None) -> tuple:
+    """Raw pybullet contact tuples with body_a as A (normal on B points toward A)."""
+    if body_b is None:
+        return pb.getContactPoints(bodyA=body_a, physicsClientId=cid)
+    return pb.getContactPoints(bodyA=body_a, bodyB=body_b, physicsClientId=cid)
+
+
+def contact_force_on_a(c) -> tuple:
+    """World force on body A of one contact tuple: normal part plus friction with the sign rule
+    s = sign((d1 x d2) . n): getContactPoints(bodyA=X) flips the normal toward X but not the friction
+    directions (synergy_emulation.md, second probe)."""
+    n, fn = c[7], c[9]
+    f1, d1, f2, d2 = c[10], c[11], c[12], c[13]
+    cx = d1[1] * d2[2] - d1[2] * d2[1]
+    cy = d1[2] * d2[0] - d1[0] * d2[2]
+    cz = d1[0] * d2[1] - d1[1] * d2[0]
+    s = 1.0 if cx * n[0] + cy * n[1] + cz * n[2] >= 0.0 else -1.0
+    return (fn * n[0] + s * (f1 * d1[0] + f2 * d2[0]),
+            fn * n[1] + s * (f1 * d1[1] + f2 * d2[1]),
+            fn * n[2] + s * (f1 * d1[2] + f2 * d2[2]))
+
+
+def set_gravity(cid: int, g) -> None:
+    pb.setGravity(float(g[0]), float(g[1]), float(g[2]), physicsClientId=cid)
+
+
+class HandBody:
+    """A hand URDF loaded into a client with the measured settings, plus its fixed-base gravity copy.
+
+    Joint and link indices are pybullet's; `joint_index[name]`, `link_index[link name]` map names.
+    The base (palm) is servoed by a fixed constraint whose pivot is the palm *link* frame (not its COM).
+    """
+
+    def __init__(self, cid: int, model, base_pose: Pose, friction: dict | None = None):
+        self.cid = cid
+        self.model = model
+        flags = pb.URDF_USE_INERTIA_FROM_FILE
+        try:
+            com_pose = self._com_pose_guess(base_pose)
+            self.body = pb.loadURDF(str(model.urdf_path), com_pose[0], com_pose[1], flags=flags,
+                                    physicsClientId=cid)
+        except pb.error as e:
+            raise PhysicsError(f'pybullet cannot load {model.urdf_path}: {e}') from e
+        self.joint_index, self.link_index = {}, {model.base_link: -1}
+        self.movable = []                      # pybullet indices of non-fixed joints, in index order
+        for i in range(pb.getNumJoints(self.body, physicsClientId=cid)):
+            info = pb.getJointInfo(self.body, i, physicsClientId=cid)
+            name, link = info[1].decode(), info[12].decode()
+            self.joint_index[name] = i
+            self.link_index[link] = i
+            if info[2] != pb.JOINT_FIXED:
+                self.movable.append(i)
+        self.link_name = {v: k for k, v in self.link_index.items()}
+        dyn = pb.getDynamicsInfo(self.body, -1, physicsClientId=cid)
+        self.com_offset = tuple(dyn[3])        # base COM in the palm link frame (inertial rpy is 0)
+        if any(abs(x) > 1e-9 for x in dyn[4][:3]):
+            raise PhysicsError('the hand base inertial frame must not be rotated (rpy 0)')
+        self.reset_base(base_pose)
+        # velocity motors off: the joints are torque driven (setting 5)
+        pb.setJointMotorControlArray(self.body, self.movable, pb.VELOCITY_CONTROL,
+                                     forces=[0.0] * len(self.movable), physicsClientId=cid)
+        for link, mu in (friction if friction is not None else model.link_friction).items():
+            if link in self.link_index:
+                pb.changeDynamics(self.body, self.link_index[link], lateralFriction=mu, physicsClientId=cid)
+        neg = tuple(-x for x in self.com_offset)
+        self.base_constraint = pb.createConstraint(
+            self.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], parentFramePosition=neg,
+            childFramePosition=base_pose.position.tolist(),
+            childFrameOrientation=base_pose.quaternion.tolist(), physicsClientId=cid)
+        pb.changeConstraint(self.base_constraint, maxForce=BASE_MAX_FORCE, physicsClientId=cid)
+        # rolling pairs: JOINT_GEAR coupling matched -> underactuated half (setting 3)
+        self.gears = []
+        for m, u in model.matched_to.items():
+            im, iu = self.joint_index[m], self.joint_index[u]
+            axis = model.joints[m].axis.tolist()
+            c = pb.createConstraint(self.body, im, self.body, iu, pb.JOINT_GEAR, axis, [0, 0, 0], [0, 0, 0],
+                                    physicsClientId=cid)
+            pb.changeConstraint(c, gearRatio=-1.0, maxForce=GEAR_MAX_FORCE, erp=GEAR_ERP, physicsClientId=cid)
+            self.gears.append(c)
+        # gravity copy: fixed base at the origin, gravity rotated into the palm frame per call (setting 6)
+        self.gcid = pb.connect(pb.DIRECT)
+        self.gbody = pb.loadURDF(str(model.urdf_path), useFixedBase=True, flags=flags,
+                                 physicsClientId=self.gcid)
+        self._g_quat = None
+
+    # ---- base -------------------------------------------------------------------------------------
+    def _com_pose_guess(self, pose: Pose):
+        return pose.position.tolist(), pose.quaternion.tolist()
+
+    def _com_of(self, pose: Pose):
+        off = pose.rotation() @ list(self.com_offset)
+        return (pose.position + off).tolist(), pose.quaternion.tolist()
+
+    def reset_base(self, pose: Pose) -> None:
+        """Teleport the palm link frame to pose (set-up only, never during a trial) with zero velocity."""
+        pos, orn = self._com_of(pose)
+        pb.resetBasePositionAndOrientation(self.body, pos, orn, physicsClientId=self.cid)
+        pb.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
+
+    def move_base(self, position, quaternion) -> None:
+        """Move the base constraint's target (palm link frame) to (position, quaternion) lists."""
+        pb.changeConstraint(self.base_constraint, jointChildPivot=position,
+                            jointChildFrameOrientation=quaternion, maxForce=BASE_MAX_FORCE,
+                            physicsClientId=self.cid)
+
+    def base_pose_raw(self) -> tuple:
+        """(position, quaternion) of the palm link frame in the world, as tuples."""
+        pos, orn = pb.getBasePositionAndOrientation(self.body, physicsClientId=self.cid)
+        m = pb.getMatrixFromQuaternion(orn)
+        ox, oy, oz = self.com_offset
+        return ((pos[0] - m[0] * ox - m[1] * oy - m[2] * oz,
+                 pos[1] - m[3] * ox - m[4] * oy - m[5] * oz,
+                 pos[2] - m[6] * ox - m[7] * oy - m[8] * oz), orn)
+
+    def base_velocity(self) -> tuple:
+        return pb.getBaseVelocity(self.body, physicsClientId=self.cid)
+
+    # ---- joints -----------------------------------------------------------------------------------
+    def joint_states(self, indices) -> tuple:
+        return pb.getJointStates(self.body, indices, physicsClientId=self.cid)
+
+    def reset_joints(self, q: dict) -> None:
+        for name, v in q.items():
+            pb.resetJointState(self.body, self.joint_index[name], float(v), 0.0, physicsClientId=self.cid)
+
+    def apply_torques(self, indices, torques) -> None:
+        pb.setJointMotorControlArray(self.body, indices, pb.TORQUE_CONTROL, forces=torques,
+                                     physicsClientId=self.cid)
+
+    def position_motor(self, index: int, target: float, force: float, max_velocity: float,
+                       gain: float = 0.1) -> None:
+        pb.setJointMotorControl2(self.body, index, pb.POSITION_CONTROL, targetPosition=target, force=force,
+                                 maxVelocity=max_velocity, positionGain=gain, physicsClientId=self.cid)
+
+    def gravity_torques(self, q_all, base_quat) -> tuple:
+        """G(q) for every movable joint (index order), the palm oriented by base_quat."""
+        if base_quat != self._g_quat:
+            m = pb.getMatrixFromQuaternion(base_quat)     # row-major R; palm-frame gravity = R^T g
+            set_gravity(self.gcid, (m[6] * GRAVITY, m[7] * GRAVITY, m[8] * GRAVITY))
+            self._g_quat = base_quat
+        n = len(q_all)
+        return pb.calculateInverseDynamics(self.gbody, q_all, [0.0] * n, [0.0] * n, physicsClientId=self.gcid)
+
+    # ---- links and contacts -------------------------------------------------------------------------
+    def link_frames(self, indices) -> tuple:
+        """Cached (computeForwardKinematics=0) link frames: for each index (position, quaternion)."""
+        st = pb.getLinkStates(self.body, indices, computeForwardKinematics=0, physicsClientId=self.cid)
+        return [(s[4], s[5]) for s in st]
+
+    def contacts(self) -> tuple:
+        return pb.getContactPoints(bodyA=self.body, physicsClientId=self.cid)
+
+    def jacobian(self, link: int, q_all, local=(0.0, 0.0, 0.0)) -> tuple:
+        """pybullet's own Jacobian (base DOFs first, in the base COM frame): for tests only."""
+        n = len(q_all)
+        return pb.calculateJacobian(self.body, link, list(local), list(q_all), [0.0] * n, [0.0] * n,
+                                    physicsClientId=self.cid)
+
+    def close(self) -> None:
+        disconnect(self.gcid)
+
+
+def quat_rotate(q, v) -> tuple:
+    """Rotate vector v by unit quaternion q (x, y, z, w), plain Python (tiny fixed-size maths)."""
+    x, y, z, w = q
+    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
+    tx = 2.0 * (y * v[2] - z * v[1])
+    ty = 2.0 * (z * v[0] - x * v[2])
+    tz = 2.0 * (x * v[1] - y * v[0])
+    return (v[0] + w * tx + (y * tz - z * ty),
+            v[1] + w * ty + (z * tx - x * tz),
+            v[2] + w * tz + (x * ty - y * tx))
+
+
+def finite(*values) -> bool:
+    return all(math.isfinite(v) for v in values)
