@@ -1,0 +1,763 @@
+"""The pick-from-shelf state machine (competition task 2; paper Sect. 7.2, online phase).
+
+Plain Python, no rclpy: the task node feeds it observations (sim time, wall time, the pose of the grasp
+frame H, the objects' poses from the simulator's scene, service replies) and executes what it returns
+(a target pose of H, a synergy command, a request to the planner). Every pose is of the grasp frame H
+(z out of the palm toward the object, y along the fingers) in the world frame; the node converts to the
+hand base with the hand model's T_base_grasp.
+
+One attempt, after the 2016 team's machine (reference competition.md):
+
+    wait -> select -> parking -> aligning -> approaching -> grasping -> lifting -> withdrawing
+         -> moving -> releasing -> verifying -> select ...
+
+- select: remaining objects (still on the shelf, not given up), front-most first; ask the planner for
+  each until one has a grasp not tried yet. None for any: done, saying why.
+- parking: rotate to the grasp orientation at a safe pose in front of the shelf (x <= safe_x).
+- aligning: straight to the pre-grasp, ``standoff`` behind the grasp along -z of H.
+- approaching: straight line to the grasp. grasping: close. lifting: +``lift`` in world z; the object must
+  have risen with the hand. withdrawing: back along the approach line, out to the safe pose (raised).
+- moving: above the box; the object counts as dropped when more than ``drop_distance`` from the palm.
+- releasing: open, then shake along the palm normal so the object falls. verifying: the simulator's
+  scene must show the object at rest inside the box: +5.
+- recovering (after a failed grasp): open, back out of the shelf along the approach line; the object is
+  tried again with its next grasp (grasps are remembered in the object frame, so a moved object does not
+  get the same grasp twice) until ``max_attempts``.
+- failed: the simulator reset (its clock went back), it stopped advancing, or the planner did not answer
+  after bounded retries. Nothing waits without a bound.
+
+Motion targets are min-jerk interpolations (position lerp, quaternion slerp) evaluated on a motion clock
+that advances with sim time but at most ``max_motion_step`` per update, so a starved task moves slower,
+never in jumps. Determinism: the same observations give the same commands.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from softhand_sim.poses import Pose, rotation_angle
+
+POINTS_PER_OBJECT = 5   # competition scoring: +5 per object extracted and placed in the box
+
+
+class State(StrEnum):
+    WAIT = 'wait'
+    SELECT = 'select'
+    PARKING = 'parking'
+    ALIGNING = 'aligning'
+    APPROACHING = 'approaching'
+    GRASPING = 'grasping'
+    LIFTING = 'lifting'
+    WITHDRAWING = 'withdrawing'
+    MOVING = 'moving'
+    RELEASING = 'releasing'
+    VERIFYING = 'verifying'
+    RECOVERING = 'recovering'
+    DONE = 'done'
+    FAILED = 'failed'
+
+
+FINAL_STATES = (State.DONE, State.FAILED)
+# states in which the hand holds (or is about to hold) the object
+_CARRYING = (State.LIFTING, State.WITHDRAWING, State.MOVING)
+
+
+class TaskError(ValueError):
+    """Bad configuration or bad input to the state machine."""
+
+
+@dataclass(frozen=True)
+class TaskGeometry:
+    """The fixed geometry the task needs, in the world frame (metres).
+
+    shelf_lo/hi: the shelf's inner space (objects inside it are still to be picked); box_lo/hi: the box's
+    inner space from its bottom to its rim; safe_x: the hand parks and turns at x <= safe_x, clear of the
+    shelf front; drop_height: height of H above the box rim when releasing.
+    """
+
+    shelf_lo: tuple
+    shelf_hi: tuple
+    box_lo: tuple
+    box_hi: tuple
+    safe_x: float
+    drop_height: float = 0.3
+
+    @classmethod
+    def from_scene(cls, scene, clearance: float = 0.3, drop_height: float = 0.3) -> TaskGeometry:
+        """From a softhand_sim.scenes Scene with 'shelf' and 'box' regions and 'box_*' fixtures.
+
+        clearance: distance kept between H and the shelf front while turning (about the hand's length
+        from palm centre to fingertip, 0.235 m, plus a margin)."""
+        try:
+            shelf, box = scene.regions['shelf'], scene.regions['box']
+        except KeyError as exc:
+            raise TaskError(f'scene {scene.name!r} has no {exc} region: not a shelf scene') from None
+        rim = max(fx.pose.position[2] + 0.5 * fx.size[2] for fx in scene.fixtures
+                  if fx.name.startswith('box_'))
+        return cls((shelf.x[0], shelf.y[0], shelf.z), (shelf.x[1], shelf.y[1], shelf.z + shelf.height),
+                   (box.x[0], box.y[0], box.z), (box.x[1], box.y[1], float(rim)),
+                   float(shelf.x[0] - clearance), float(drop_height))
+
+    def in_shelf(self, p, margin: float = 0.03) -> bool:
+        return _inside(p, self.shelf_lo, self.shelf_hi, margin)
+
+    def in_box(self, p, margin: float = 0.0) -> bool:
+        return _inside(p, self.box_lo, self.box_hi, margin)
+
+    def box_drop_point(self) -> np.ndarray:
+        lo, hi = np.asarray(self.box_lo), np.asarray(self.box_hi)
+        return np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2] + self.drop_height])
+
+
+def _inside(p, lo, hi, margin) -> bool:
+    p = np.asarray(p, dtype=float)
+    return bool(np.all(p >= np.asarray(lo) - margin) and np.all(p <= np.asarray(hi) + margin))
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """Timings (s of sim time unless marked wall), distances (m) and limits of the task."""
+
+    max_attempts: int = 3          # grasps tried per object before giving it up
+    standoff: float = 0.10         # pre-grasp distance behind the grasp, along -z of H
+    lift: float = 0.07             # raise after closing (the 2016 machine: +7 cm)
+    t_park: float = 1.0            # the 2016 timings: parking 1 s, approach 1.5 s, close 1 s,
+    t_align: float = 1.0           # raise 0.5 s, move 1 s
+    t_approach: float = 1.5
+    t_close: float = 1.0
+    t_hold: float = 0.3            # keep the hand closed still before lifting
+    t_lift: float = 0.5
+    t_withdraw: float = 1.5
+    t_move: float = 2.0
+    t_open: float = 0.6
+    shakes: int = 2                # two 15 cm shakes (2016)
+    shake_amplitude: float = 0.15
+    t_shake: float = 0.3           # one leg of a shake
+    settle_timeout: float = 1.5    # extra sim time for the palm to reach a motion's end
+    verify_timeout: float = 3.0    # sim time for the released object to come to rest
+    v_max: float = 0.4             # m/s and rad/s caps that stretch long motions
+    w_max: float = 1.5
+    drop_distance: float = 0.2     # object farther than this from the palm: dropped (2016 rule)
+    lift_check: float = 0.025      # the object must rise at least this much with the hand
+    reach_tol: float = 0.03        # palm within this distance (m) and
+    reach_angle: float = 0.25      # this angle (rad) of a motion's end counts as arrived
+    rest_speed: float = 0.02       # m/s: a released object slower than this is at rest
+    sigma_open: float = 0.0
+    sigma_closed: float = 1.0
+    planner_timeout: float = 20.0  # wall s for one planner reply
+    planner_retries: int = 3       # further tries after a timeout or an error, then fail
+    planner_retry_delay: float = 2.0   # wall s between tries
+    sim_timeout: float = 10.0      # wall s without sim time advancing while working: fail
+    max_motion_step: float = 0.05  # s of motion time per update at most
+    same_grasp_distance: float = 0.01  # object-frame grasps this close (m and 0.2 rad) are the same
+    same_grasp_angle: float = 0.2
+
+    def __post_init__(self):
+        for name, value in self.__dict__.items():
+            if isinstance(value, float) and not math.isfinite(value):
+                raise TaskError(f'{name} must be finite, got {value}')
+        if self.max_attempts < 1:
+            raise TaskError(f'max_attempts must be >= 1, got {self.max_attempts}')
+        for name in ('t_park', 't_align', 't_approach', 't_close', 't_lift', 't_withdraw', 't_move',
+                     't_open', 't_shake', 'v_max', 'w_max', 'planner_timeout', 'sim_timeout',
+                     'max_motion_step', 'drop_distance'):
+            if getattr(self, name) <= 0.0:
+                raise TaskError(f'{name} must be > 0, got {getattr(self, name)}')
+        if self.planner_retries < 0 or self.shakes < 0:
+            raise TaskError('planner_retries and shakes must be >= 0')
+
+
+@dataclass
+class Observation:
+    """What the node saw at one update: sim time t, wall (monotonic) time, the pose of H (None before
+    the first wrist pose), every task object's pose from the simulator's scene, and whether the node
+    noticed that the simulator was reset."""
+
+    t: float
+    wall: float
+    palm: Pose | None
+    objects: dict
+    sim_reset: bool = False
+
+
+@dataclass(frozen=True)
+class PlanRequest:
+    """Ask the planner for ranked grasps (poses of H in the world) of one object at its pose."""
+
+    request_id: int
+    object_id: str
+    object_pose: Pose
+    palm: Pose | None
+
+
+@dataclass
+class Command:
+    """What the node executes now: H target (None: leave the hand alone), synergy (None: unchanged),
+    and a planner request to send (answer it with ShelfTask.on_plan)."""
+
+    palm_target: Pose | None = None
+    synergy: float | None = None
+    request: PlanRequest | None = None
+
+
+@dataclass
+class ObjectRecord:
+    """The task's account of one object, for the summary table."""
+
+    object_id: str
+    attempts: int = 0
+    result: str = 'not tried'      # placed | lost | gave up | no grasp | not tried | in progress
+    grasp: str = ''                # the grasp used last: rank in the planner's list and object-frame pose
+    t_first: float | None = None   # sim time of the first attempt's start
+    t_end: float | None = None
+    failures: list = field(default_factory=list)
+    tried: list = field(default_factory=list)   # grasps tried, as poses in the object frame
+
+    @property
+    def time(self) -> float:
+        if self.t_first is None or self.t_end is None:
+            return 0.0
+        return self.t_end - self.t_first
+
+    def as_dict(self) -> dict:
+        return {'object': self.object_id, 'grasp': self.grasp, 'attempts': self.attempts,
+                'result': self.result, 'time': round(self.time, 3), 'failures': list(self.failures)}
+
+
+def min_jerk(s: float) -> float:
+    """Min-jerk time scaling 10 s^3 - 15 s^4 + 6 s^5 on [0, 1] (zero velocity and acceleration at ends)."""
+    s = min(1.0, max(0.0, s))
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def slerp(qa, qb, s: float) -> np.ndarray:
+    """Spherical interpolation of unit quaternions (x, y, z, w), the short way round."""
+    qa = np.asarray(qa, dtype=float)
+    qb = np.asarray(qb, dtype=float)
+    d = float(np.dot(qa, qb))
+    if d < 0.0:
+        qb, d = -qb, -d
+    if d > 0.9995:
+        q = qa + s * (qb - qa)
+    else:
+        th = math.acos(d)
+        q = (math.sin((1.0 - s) * th) * qa + math.sin(s * th) * qb) / math.sin(th)
+    return q / np.linalg.norm(q)
+
+
+def interpolate(a: Pose, b: Pose, s: float) -> Pose:
+    return Pose((1.0 - s) * a.position + s * b.position, slerp(a.quaternion, b.quaternion, s))
+
+
+def translated(p: Pose, offset) -> Pose:
+    return Pose(p.position + np.asarray(offset, dtype=float), p.quaternion)
+
+
+@dataclass
+class _Segment:
+    start: Pose
+    goal: Pose
+    duration: float
+
+
+class _Path:
+    """Straight segments through waypoints, min-jerk on each, on the motion clock."""
+
+    def __init__(self, start: Pose, waypoints, cfg: TaskConfig):
+        self.segments = []
+        prev = start
+        for goal, nominal in waypoints:
+            dist = float(np.linalg.norm(goal.position - prev.position))
+            ang = rotation_angle(prev.quaternion, goal.quaternion)
+            self.segments.append(_Segment(prev, goal, max(nominal, dist / cfg.v_max, ang / cfg.w_max)))
+            prev = goal
+        self.goal = prev
+        self.duration = sum(s.duration for s in self.segments)
+
+    def at(self, tau: float) -> Pose:
+        for seg in self.segments:
+            if tau < seg.duration:
+                return interpolate(seg.start, seg.goal, min_jerk(tau / seg.duration))
+            tau -= seg.duration
+        return self.goal
+
+
+@dataclass
+class _Attempt:
+    """The grasp being executed: H poses in the world."""
+
+    object_id: str
+    grasp: Pose
+    pre: Pose
+    safe: Pose
+    object_start: np.ndarray   # object position when the attempt began (for the lift check)
+
+
+class ShelfTask:
+    """The state machine. Call update(obs) at every tick and execute the returned Command; answer each
+    PlanRequest with on_plan(); start() leaves WAIT. summary(), score and reason report the run."""
+
+    def __init__(self, geometry: TaskGeometry, config: TaskConfig | None = None):
+        self.geometry = geometry
+        self.cfg = config or TaskConfig()
+        self.state = State.WAIT
+        self.reason = ''
+        self.records: dict[str, ObjectRecord] = {}
+        self.transitions: list = []   # (sim time, from, to, why)
+        self.score = 0
+        self._started = False
+        self._obs: Observation | None = None
+        self._last_t: float | None = None
+        self._t_progress_wall: float | None = None
+        self._state_t0 = 0.0          # sim time of entering the state
+        self._clock = 0.0             # motion clock of the state
+        self._path: _Path | None = None
+        self._target: Pose | None = None
+        self._sigma: float | None = None
+        self._attempt: _Attempt | None = None
+        self._queue: list | None = None   # select: objects still to ask the planner about
+        self._no_grasp: list = []     # select: objects with no untried grasp in this round
+        self._pending: PlanRequest | None = None
+        self._pending_sent = False
+        self._pending_wall = 0.0
+        self._planner_tries = 0
+        self._retry_at: float | None = None
+        self._next_id = 1
+        self._replies: list = []
+        self._rest_since: float | None = None
+        self._last_obj_pos: tuple | None = None   # verifying: (sim time, object position)
+        self._wait_wall: float | None = None
+
+    # ---- inputs -----------------------------------------------------------------------------------
+    def start(self) -> tuple[bool, str]:
+        """Leave WAIT (the start service). Returns (accepted, message)."""
+        if self.state != State.WAIT:
+            return False, f'task already {self.state.value}'
+        self._started = True
+        return True, 'task started'
+
+    def on_plan(self, request_id: int, grasps, error: str | None = None, labels=None) -> None:
+        """The planner's reply to a PlanRequest: grasps = ranked poses of H in the world (may be empty),
+        or error = why the call failed (service missing, call failed). labels name the grasps."""
+        self._replies.append((request_id, list(grasps or []), error, list(labels or [])))
+
+    # ---- the step ---------------------------------------------------------------------------------
+    def update(self, obs: Observation) -> Command:
+        if not isinstance(obs, Observation) or not math.isfinite(obs.t) or not math.isfinite(obs.wall):
+            raise TaskError(f'update() needs an Observation with finite t and wall, got {obs!r}')
+        if self.state in FINAL_STATES:
+            return Command(request=None)
+        prev_t = self._last_t
+        if obs.sim_reset or (prev_t is not None and obs.t < prev_t - 1e-6):
+            self._fail(obs, f'simulator reset at sim time {obs.t:.2f} s (clock went back from '
+                            f'{prev_t if prev_t is not None else 0.0:.2f} s): stopping')
+            return Command()
+        dt = 0.0 if prev_t is None else obs.t - prev_t
+        if self._t_progress_wall is None or dt > 0.0:
+            self._t_progress_wall = obs.wall
+        self._last_t = obs.t
+        self._obs = obs
+        self._clock += min(max(dt, 0.0), self.cfg.max_motion_step)
+
+        if not self.records and obs.objects:
+            self.records = {k: ObjectRecord(k) for k in sorted(obs.objects)}
+        self.score = POINTS_PER_OBJECT * sum(self.geometry.in_box(p.position) for k, p in obs.objects.items()
+                                             if k in self.records)
+        if self._target is None and obs.palm is not None:
+            self._target = obs.palm
+
+        if self.state == State.WAIT:
+            if self._started:
+                # leave only with a scene and a palm pose; the simulator gets sim_timeout to give both
+                if obs.objects and obs.palm is not None:
+                    self._goto(State.SELECT, obs, 'started')
+                elif self._wait_wall is None:
+                    self._wait_wall = obs.wall
+                elif obs.wall - self._wait_wall > self.cfg.sim_timeout:
+                    missing = 'objects in the scene' if not obs.objects else 'a wrist pose'
+                    self._fail(obs, f'no {missing} from the simulator in {self.cfg.sim_timeout:.0f} s')
+            return Command()
+        # sim time must advance while the machine works (the planner's wait is on wall time)
+        if self.state != State.SELECT and obs.wall - self._t_progress_wall > self.cfg.sim_timeout:
+            self._fail(obs, f'simulator time did not advance for {self.cfg.sim_timeout:.0f} s: stopping')
+            return Command()
+
+        request = getattr(self, '_do_' + self.state.value)(obs)
+        if self.state in FINAL_STATES:
+            return Command(synergy=self._sigma if self.state == State.DONE else None)
+        target = self._path.at(self._clock) if self._path is not None else self._target
+        if target is not None:
+            self._target = target
+        return Command(palm_target=self._target, synergy=self._sigma, request=request)
+
+    # ---- reports ----------------------------------------------------------------------------------
+    @property
+    def finished(self) -> bool:
+        return self.state in FINAL_STATES
+
+    @property
+    def current_object(self) -> str:
+        return self._attempt.object_id if self._attempt is not None else ''
+
+    def placed(self) -> list:
+        """Objects the simulator's last scene shows inside the box."""
+        if self._obs is None:
+            return []
+        return sorted(k for k, p in self._obs.objects.items() if k in self.records
+                      and self.geometry.in_box(p.position))
+
+    def summary(self) -> list:
+        return [r.as_dict() for r in self.records.values()]
+
+    # ---- transitions ------------------------------------------------------------------------------
+    def _goto(self, state: State, obs: Observation, why: str = '', waypoints=None) -> None:
+        self.transitions.append((obs.t, self.state.value, state.value, why))
+        self.state = state
+        self._state_t0 = obs.t
+        self._clock = 0.0
+        self._rest_since = None
+        if state == State.SELECT:
+            self._queue = None
+        start = self._target if self._target is not None else obs.palm
+        self._path = _Path(start, waypoints, self.cfg) if waypoints and start is not None else None
+
+    def _finish(self, obs, reason: str) -> None:
+        self.reason = reason
+        for r in self.records.values():
+            if r.result in ('not tried', 'in progress'):
+                r.result = 'no grasp' if r.result == 'not tried' else 'gave up'
+        self._goto(State.DONE, obs, reason)
+
+    def _fail(self, obs, reason: str) -> None:
+        self.reason = reason
+        for r in self.records.values():
+            if r.result == 'in progress':
+                r.result = 'interrupted'
+                r.t_end = obs.t
+        self._path = None
+        self._goto(State.FAILED, obs, reason)
+
+    def _arrived(self, obs) -> tuple[bool, bool]:
+        """(finished, reached): the path is over and the palm is at its end, or the settle time ran out."""
+        if self._path is None:
+            return True, True
+        if self._clock < self._path.duration:
+            return False, False
+        goal = self._path.goal
+        if obs.palm is not None:
+            close = (float(np.linalg.norm(obs.palm.position - goal.position)) <= self.cfg.reach_tol
+                     and rotation_angle(obs.palm.quaternion, goal.quaternion) <= self.cfg.reach_angle)
+        else:
+            close = True
+        if close:
+            return True, True
+        return obs.t - self._state_t0 >= self._path.duration + self.cfg.settle_timeout, False
+
+    def _object_pos(self, obs, object_id):
+        p = obs.objects.get(object_id)
+        return None if p is None else p.position
+
+    def _remaining(self, obs) -> list:
+        """Objects still on the shelf and not given up, front-most (smallest x) first."""
+        out = []
+        for k, r in self.records.items():
+            p = obs.objects.get(k)
+            if p is None:
+                if r.result in ('not tried', 'in progress'):
+                    r.result, r.t_end = 'lost', obs.t
+                continue
+            if self.geometry.in_box(p.position):
+                if r.result != 'placed':
+                    r.result, r.t_end = 'placed', obs.t
+                continue
+            if not self.geometry.in_shelf(p.position):
+                if r.result in ('not tried', 'in progress'):
+                    r.result, r.t_end = 'lost', obs.t
+                continue
+            if r.attempts >= self.cfg.max_attempts:
+                if r.result in ('not tried', 'in progress'):
+                    r.result, r.t_end = 'gave up', obs.t
+                continue
+            out.append((float(p.position[0]), k))
+        return [k for _, k in sorted(out)]
+
+    # ---- select -----------------------------------------------------------------------------------
+    def _do_select(self, obs):
+        if self._queue is None:   # a new round: every remaining object, front-most first
+            self._queue = self._remaining(obs)
+            self._no_grasp = []
+            if not self._queue:
+                self._finish(obs, f'no object left to try: {self._tally()}')
+                return None
+        # planner replies
+        for rid, grasps, error, labels in self._replies:
+            if self._pending is None or rid != self._pending.request_id:
+                continue   # a late reply to a request already given up: ignored
+            req = self._pending
+            self._pending = None
+            if error:
+                self._planner_tries += 1
+                self._retry_at = obs.wall + self.cfg.planner_retry_delay
+                if self._planner_tries > self.cfg.planner_retries:
+                    self._fail(obs, f'planner failed {self._planner_tries} times for {req.object_id}: '
+                                    f'{error}')
+                    return None
+                self._queue.insert(0, req.object_id)
+                continue
+            self._planner_tries = 0
+            choice = self._choose(req, grasps, labels, obs)
+            if choice is not None:
+                self._replies = []
+                return None
+            self._no_grasp.append(req.object_id)
+        self._replies = []
+        if self._pending is not None:
+            if obs.wall - self._pending_wall > self.cfg.planner_timeout:
+                self._planner_tries += 1
+                oid = self._pending.object_id
+                self._pending = None
+                if self._planner_tries > self.cfg.planner_retries:
+                    self._fail(obs, f'planner did not answer for {oid} in {self.cfg.planner_timeout:.0f} s, '
+                                    f'{self._planner_tries} times: stopping')
+                    return None
+                self._queue.insert(0, oid)
+                self._retry_at = obs.wall   # a timeout already waited long enough
+            else:
+                return None
+        if self._retry_at is not None and obs.wall < self._retry_at:
+            return None
+        self._retry_at = None
+        while self._queue:
+            oid = self._queue.pop(0)
+            pose = obs.objects.get(oid)
+            if pose is None:
+                continue
+            self._pending = PlanRequest(self._next_id, oid, pose, obs.palm)
+            self._next_id += 1
+            self._pending_wall = obs.wall
+            return self._pending
+        # every remaining object asked: none has an untried grasp
+        why = ', '.join(f'{k} ({self._why_no_grasp(k)})' for k in self._no_grasp)
+        self._no_grasp = []
+        self._finish(obs, f'no feasible grasp for any remaining object: {why}')
+        return None
+
+    def _tally(self) -> str:
+        by = {}
+        for k, r in self.records.items():
+            by.setdefault(r.result, []).append(k)
+        return '; '.join(f'{res}: {", ".join(ks)}' for res, ks in sorted(by.items()))
+
+    def _why_no_grasp(self, object_id) -> str:
+        r = self.records[object_id]
+        if r.tried:
+            return f'{len(r.tried)} grasp(s) tried, no other feasible'
+        return 'the planner found no collision-free grasp'
+
+    def _choose(self, req: PlanRequest, grasps, labels, obs) -> _Attempt | None:
+        """The first grasp not tried before (compared in the object frame); start the attempt."""
+        rec = self.records[req.object_id]
+        obj_now = obs.objects.get(req.object_id, req.object_pose)
+        inv = req.object_pose.inverse()
+        for rank, g in enumerate(grasps):
+            local = inv * g
+            if any(float(np.linalg.norm(local.position - t.position)) < self.cfg.same_grasp_distance
+                   and rotation_angle(local.quaternion, t.quaternion) < self.cfg.same_grasp_angle
+                   for t in rec.tried):
+                continue
+            # the object may have moved a little since the request: follow it
+            g_now = obj_now * local
+            rec.tried.append(local)
+            rec.attempts += 1
+            rec.result = 'in progress'
+            if rec.t_first is None:
+                rec.t_first = obs.t
+            label = labels[rank] if rank < len(labels) and labels[rank] else f'#{rank + 1}'
+            p = local.position
+            rec.grasp = f'{label} @({p[0]:+.3f},{p[1]:+.3f},{p[2]:+.3f})'
+            self._start_attempt(req.object_id, g_now, obs)
+            return self._attempt
+        return None
+
+    def _start_attempt(self, object_id, grasp: Pose, obs) -> None:
+        z = grasp.rotation()[:, 2]
+        pre = translated(grasp, -self.cfg.standoff * z)
+        safe_pos = pre.position.copy()
+        safe_pos[0] = min(safe_pos[0], self.geometry.safe_x)
+        safe = Pose(safe_pos, grasp.quaternion)
+        self._attempt = _Attempt(object_id, grasp, pre, safe, obs.objects[object_id].position.copy())
+        self._sigma = self.cfg.sigma_open
+        self._goto(State.PARKING, obs, f'{object_id}: attempt {self.records[object_id].attempts}',
+                   [(safe, self.cfg.t_park)])
+
+    # ---- one attempt --------------------------------------------------------------------------------
+    def _do_parking(self, obs):
+        done, reached = self._arrived(obs)
+        if done:
+            if not reached:
+                return self._failed_attempt(obs, 'could not reach the safe pose')
+            self._goto(State.ALIGNING, obs, 'at the safe pose', [(self._attempt.pre, self.cfg.t_align)])
+        return None
+
+    def _do_aligning(self, obs):
+        done, reached = self._arrived(obs)
+        if done:
+            if not reached:
+                return self._failed_attempt(obs, 'could not reach the pre-grasp pose')
+            self._goto(State.APPROACHING, obs, 'aligned', [(self._attempt.grasp, self.cfg.t_approach)])
+        return None
+
+    def _do_approaching(self, obs):
+        done, _ = self._arrived(obs)   # blocked short of the grasp: close anyway, the lift check decides
+        if done:
+            self._goto(State.GRASPING, obs, 'at the grasp')
+            self._path = None
+        return None
+
+    def _do_grasping(self, obs):
+        s = min(1.0, self._clock / self.cfg.t_close)
+        self._sigma = self.cfg.sigma_open + (self.cfg.sigma_closed - self.cfg.sigma_open) * min_jerk(s)
+        if self._clock >= self.cfg.t_close + self.cfg.t_hold:
+            a = self._attempt
+            pos = self._object_pos(obs, a.object_id)
+            if pos is not None:
+                a.object_start = pos.copy()
+            top = translated(self._target, (0.0, 0.0, self.cfg.lift))
+            self._goto(State.LIFTING, obs, 'closed', [(top, self.cfg.t_lift)])
+        return None
+
+    def _holding(self, obs) -> tuple[bool, str]:
+        pos = self._object_pos(obs, self._attempt.object_id)
+        if pos is None:
+            return False, 'object vanished from the scene'
+        palm = obs.palm.position if obs.palm is not None else self._target.position
+        d = float(np.linalg.norm(pos - palm))
+        if d > self.cfg.drop_distance:
+            return False, f'dropped ({d:.2f} m from the palm)'
+        return True, ''
+
+    def _do_lifting(self, obs):
+        ok, why = self._holding(obs)
+        if not ok:
+            return self._failed_attempt(obs, why)
+        done, _ = self._arrived(obs)
+        if done:
+            a = self._attempt
+            rise = float(self._object_pos(obs, a.object_id)[2] - a.object_start[2])
+            if rise < self.cfg.lift_check:
+                return self._failed_attempt(obs, f'not lifted (rose {rise * 100:.1f} cm)')
+            up = (0.0, 0.0, self.cfg.lift)
+            self._goto(State.WITHDRAWING, obs, f'lifted {rise * 100:.1f} cm',
+                       [(translated(a.pre, up), self.cfg.t_withdraw),
+                        (translated(a.safe, up), self.cfg.t_withdraw)])
+        return None
+
+    def _do_withdrawing(self, obs):
+        ok, why = self._holding(obs)
+        if not ok:
+            return self._failed_attempt(obs, why)
+        done, _ = self._arrived(obs)
+        if done:
+            drop = Pose(self.geometry.box_drop_point(), self._target.quaternion)
+            self._goto(State.MOVING, obs, 'out of the shelf', [(drop, self.cfg.t_move)])
+        return None
+
+    def _do_moving(self, obs):
+        ok, why = self._holding(obs)
+        if not ok:
+            pos = self._object_pos(obs, self._attempt.object_id)
+            if pos is not None and self.geometry.in_box(pos, margin=0.05):
+                return self._release(obs, f'{why} over the box')
+            return self._failed_attempt(obs, why)
+        done, _ = self._arrived(obs)
+        if done:
+            return self._release(obs, 'over the box')
+        return None
+
+    def _release(self, obs, why):
+        # open while still, then shake along the horizontal part of the palm normal (away from the palm)
+        here = self._target
+        z = here.rotation()[:, 2].copy()
+        z[2] = 0.0
+        n = float(np.linalg.norm(z))
+        u = z / n if n > 1e-3 else np.array([1.0, 0.0, 0.0])
+        back = translated(here, -self.cfg.shake_amplitude * u)
+        legs = [(here, self.cfg.t_open)]
+        for _ in range(self.cfg.shakes):
+            legs += [(back, self.cfg.t_shake), (here, self.cfg.t_shake)]
+        self._goto(State.RELEASING, obs, why, legs)
+        return None
+
+    def _do_releasing(self, obs):
+        s = min(1.0, self._clock / self.cfg.t_open)
+        self._sigma = self.cfg.sigma_closed + (self.cfg.sigma_open - self.cfg.sigma_closed) * min_jerk(s)
+        done, _ = self._arrived(obs)
+        if done:
+            self._sigma = self.cfg.sigma_open
+            self._last_obj_pos = None
+            self._goto(State.VERIFYING, obs, 'released')
+        return None
+
+    def _do_verifying(self, obs):
+        a = self._attempt
+        pos = self._object_pos(obs, a.object_id)
+        rec = self.records[a.object_id]
+        if pos is not None:
+            last = self._last_obj_pos
+            if last is None or obs.t > last[0]:
+                if last is not None:
+                    speed = float(np.linalg.norm(pos - last[1])) / (obs.t - last[0])
+                    if speed > self.cfg.rest_speed:
+                        self._rest_since = None
+                    elif self._rest_since is None:
+                        self._rest_since = last[0]
+                self._last_obj_pos = (obs.t, pos.copy())
+            at_rest = self._rest_since is not None and obs.t - self._rest_since >= 0.2
+            if at_rest and self.geometry.in_box(pos):
+                rec.result, rec.t_end = 'placed', obs.t
+                self._attempt = None
+                self._goto(State.SELECT, obs, f'{a.object_id} in the box')
+                return None
+        if obs.t - self._state_t0 >= self.cfg.verify_timeout:
+            if pos is not None and self.geometry.in_box(pos):
+                rec.result, rec.t_end = 'placed', obs.t
+                self._attempt = None
+                self._goto(State.SELECT, obs, f'{a.object_id} in the box (still moving)')
+                return None
+            where = 'not in the scene' if pos is None else f'at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f})'
+            return self._failed_attempt(obs, f'not in the box after release: {where}')
+        return None
+
+    def _failed_attempt(self, obs, why):
+        a = self._attempt
+        rec = self.records[a.object_id]
+        rec.failures.append(why)
+        self._sigma = self.cfg.sigma_open
+        palm = self._target.position
+        waypoints = [(self._target, self.cfg.t_open)]
+        if palm[0] > self.geometry.safe_x + 1e-3:
+            # back out along the approach line, keeping the height reached, then to the safe pose
+            dz = max(0.0, float(palm[2] - a.grasp.position[2]))
+            waypoints += [(translated(a.pre, (0.0, 0.0, dz)), self.cfg.t_withdraw),
+                          (translated(a.safe, (0.0, 0.0, dz)), self.cfg.t_withdraw)]
+        self._goto(State.RECOVERING, obs, f'{a.object_id}: {why}', waypoints)
+        return None
+
+    def _do_recovering(self, obs):
+        done, _ = self._arrived(obs)
+        if done:
+            oid = self._attempt.object_id
+            rec = self.records[oid]
+            pos = self._object_pos(obs, oid)
+            if pos is not None and self.geometry.in_box(pos):
+                rec.result, rec.t_end = 'placed', obs.t
+            elif rec.attempts >= self.cfg.max_attempts or pos is None or not self.geometry.in_shelf(pos):
+                rec.t_end = obs.t
+                rec.result = 'gave up' if pos is not None and self.geometry.in_shelf(pos) else 'lost'
+            self._attempt = None
+            self._goto(State.SELECT, obs, 'recovered')
+        return None
