@@ -34,9 +34,9 @@ SHELF_LIP_HEIGHT = 0.04
 BOX_OUTER = (0.5, 0.5, 0.3)
 
 # Preferred objects per scene (used when present in the object library; the rest is filled from it).
-_SHELF_OBJECTS = ('large_clamp', 'soap', 'power_drill', 'cracker_box', 'book')
-_BASKET_OBJECTS = ('water_bottle', 'scissors', 'hammer', 'mug', 'banana', 'tomato_soup_can',
-                   'tennis_ball', 'foam_brick', 'large_marker', 'mustard_bottle')
+_SHELF_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book')
+_BASKET_OBJECTS = ('water_bottle', 'hammer', 'mug', 'banana', 'tomato_soup_can', 'tennis_ball',
+                   'foam_brick', 'large_marker', 'rubiks_cube', 'tuna_can')
 
 
 class SceneError(ValueError):
@@ -44,7 +44,12 @@ class SceneError(ValueError):
 
 
 class PlacementError(SceneError):
-    """No collision-free placement was found for an object in its region."""
+    """No collision-free placement was found for an object in its region. ``final``: retrying with
+    other random draws cannot help (an object taller than the region)."""
+
+    def __init__(self, message: str, final: bool = False):
+        super().__init__(message)
+        self.final = final
 
 
 def _yaw_quaternion(yaw: float) -> np.ndarray:
@@ -105,6 +110,10 @@ class Region:
     z: float
     height: float
     stacking: bool = False   # objects may go in layers (a basket); otherwise one layer only
+    margin: float = 0.01     # clearance between objects and to the region's edges (m)
+    # None: uniform random yaw; else yaw = k * 90 deg + uniform(-jitter, jitter), objects roughly
+    # square to the region (a packed shelf; fully random yaw cannot fit the five competition objects)
+    yaw_jitter: float | None = None
 
     def contains_xy(self, xy, margin: float = 0.0) -> np.ndarray:
         xy = np.atleast_2d(xy)
@@ -148,8 +157,22 @@ def rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-def place_footprints(footprints, region: Region, rng: np.random.Generator, *, margin: float = 0.01,
-                     max_tries: int = 400, names=None) -> list:
+def place_footprints(footprints, region: Region, rng: np.random.Generator, *, margin: float | None = None,
+                     max_tries: int = 300, restarts: int = 150, names=None) -> list:
+    """Seeded random collision-free placement (see _place_once); a dead end (an object that finds no
+    room after the others took theirs) starts over, continuing the same random stream, up to
+    ``restarts`` times, so the result stays a function of the seed."""
+    margin = region.margin if margin is None else margin
+    for attempt in range(restarts + 1):
+        try:
+            return _place_once(footprints, region, rng, margin, max_tries, names)
+        except PlacementError as e:
+            if attempt == restarts or e.final:
+                raise
+
+
+def _place_once(footprints, region: Region, rng: np.random.Generator, margin: float, max_tries: int,
+                names) -> list:
     """Seeded random collision-free placement of footprints in a region (competition.md: random x, y
     and yaw inside the region until collision-free). Returns one (x, y, z, yaw) per footprint: the
     rectangle centre and the support height of its layer. With region.stacking, an object that finds
@@ -166,7 +189,7 @@ def place_footprints(footprints, region: Region, rng: np.random.Generator, *, ma
         fp, name = footprints[k], names[k]
         if fp.height > region.height:
             raise PlacementError(f'{name} is {fp.height:.3f} m tall; region {region.name!r} leaves '
-                                 f'{region.height:.3f} m')
+                                 f'{region.height:.3f} m', final=True)
         layer = len(layer_z) - 1
         done = False
         while not done:
@@ -176,7 +199,11 @@ def place_footprints(footprints, region: Region, rng: np.random.Generator, *, ma
             for _ in range(max_tries):
                 x = rng.uniform(region.x[0], region.x[1])
                 y = rng.uniform(region.y[0], region.y[1])
-                yaw = rng.uniform(-math.pi, math.pi)
+                if region.yaw_jitter is None:
+                    yaw = rng.uniform(-math.pi, math.pi)
+                else:
+                    j = region.yaw_jitter
+                    yaw = 0.5 * math.pi * int(rng.integers(4)) + rng.uniform(-j, j)
                 corners = _rect_corners(x, y, yaw, fp.half)
                 if not np.all(region.contains_xy(corners, margin)):
                     continue
@@ -270,7 +297,7 @@ def _resolve_objects(objects, preferred, count):
         if isinstance(o, str):
             try:
                 out.append(library.get_object(o))
-            except KeyError as exc:
+            except (KeyError, ValueError) as exc:
                 raise SceneError(f'unknown object {o!r}: {exc}') from exc
         else:
             out.append(o)
@@ -352,7 +379,7 @@ def shelf_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
     ]
     box_xy = (0.3, 0.65)
     fixtures += _open_box('box', box_xy, 0.0, BOX_OUTER, _BOX_COLOR)
-    shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP)
+    shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP, margin=0.004, yaw_jitter=0.1)
     regions = {'shelf': shelf, 'box': _open_box_region('box', box_xy, 0.0, BOX_OUTER, True)}
     objs = _resolve_objects(objects, _SHELF_OBJECTS, 5)
     return Scene('shelf', fixtures, objs, _place(objs, shelf, seed, object_poses), regions,
