@@ -396,6 +396,10 @@ class ShelfTask:
 
     # ---- reports ----------------------------------------------------------------------------------
     @property
+    def started(self) -> bool:
+        return self._started
+
+    @property
     def finished(self) -> bool:
         return self.state in FINAL_STATES
 

@@ -1,0 +1,329 @@
+"""task_node: the pick-from-shelf task over ROS 2, a thin adapter around softhand_task.shelf_task."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.srv import GetPlan
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
+
+from softhand_sim.poses import Pose, PoseError
+from softhand_sim.scenes import build_scene
+from softhand_task.shelf_task import (
+    FINAL_STATES,
+    Observation,
+    ShelfTask,
+    State,
+    TaskConfig,
+    TaskError,
+    TaskGeometry,
+)
+
+WORLD = 'world'
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SCENE_QOS = LATCHED   # the simulator's scene is latched (transient local) so a late joiner gets it
+
+
+def pose_from_msg(p) -> Pose:
+    """geometry_msgs/Pose -> Pose (raises PoseError for NaN or a zero quaternion)."""
+    return Pose((p.position.x, p.position.y, p.position.z),
+                (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w))
+
+
+def pose_to_msg(pose: Pose, msg) -> None:
+    """Fill a geometry_msgs/Pose from a Pose."""
+    (msg.position.x, msg.position.y, msg.position.z) = map(float, pose.position)
+    (msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w) = map(float, pose.quaternion)
+
+
+def objects_from_scene(msg: MarkerArray, namespace: str = 'objects') -> dict:
+    """Object id -> world pose from the simulator's scene markers (namespace ``namespace``; the id is
+    the marker's text). Markers with bad poses are skipped."""
+    out = {}
+    for m in msg.markers:
+        if m.ns != namespace or not m.text:
+            continue
+        try:
+            out[m.text] = pose_from_msg(m.pose)
+        except PoseError:
+            continue
+    return out
+
+
+def _desc(text, *, read_only=False, lo=None, hi=None, step=None, integer=False) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=text, read_only=read_only)
+    if lo is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=int(step or 1))]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi),
+                                                         step=float(step or 0.0))]
+    return d
+
+
+class TaskNode(Node):
+    """The shelf task (competition task 2): picks every object of the shelf into the box.
+
+    Observes the simulator (sim time, the wrist pose, the objects in its scene), asks the planner for
+    ranked grasps, steers the wrist along the state machine's targets and commands the synergy.
+
+    Parameters: seed (recorded in the summary; the simulator places the objects), autostart,
+    max_attempts, hand, tick_rate, planner_service, planner_timeout, planner_retries, sim_timeout,
+    summary_path, exit_on_finish.
+    Publishers: state (std_msgs/String, latched), /diagnostics (diagnostic_msgs/DiagnosticArray),
+    wrist_pose_command (geometry_msgs/PoseStamped), synergy_command (std_msgs/Float64).
+    Subscriptions: wrist_pose (geometry_msgs/PoseStamped), scene (visualization_msgs/MarkerArray).
+    Services: start (std_srvs/Trigger). Client: plan_grasps (nav_msgs/GetPlan).
+    """
+
+    def __init__(self):
+        super().__init__('task_node')
+        self.declare_parameter('seed', 0, _desc(
+            'the scene seed, recorded in the summary (the simulator places the objects)',
+            read_only=True, lo=0, hi=2 ** 31 - 1, integer=True))
+        self.declare_parameter('autostart', False, _desc(
+            'start as soon as the simulator reports a scene and a wrist pose', read_only=True))
+        self.declare_parameter('max_attempts', 3, _desc(
+            'grasps tried per object before giving it up', read_only=True, lo=1, hi=20, integer=True))
+        self.declare_parameter('hand', 'softhand', _desc(
+            'hand model (softhand_sim.hands) whose grasp frame H the planner\'s grasps are of',
+            read_only=True))
+        self.declare_parameter('tick_rate', 50.0, _desc(
+            'state machine updates per second of wall time', read_only=True, lo=5.0, hi=200.0))
+        self.declare_parameter('planner_service', 'plan_grasps', _desc(
+            'name of the planner\'s nav_msgs/GetPlan service', read_only=True))
+        self.declare_parameter('planner_timeout', 20.0, _desc(
+            'wall seconds to wait for one planner reply', read_only=True, lo=0.5, hi=600.0))
+        self.declare_parameter('planner_retries', 3, _desc(
+            'further planner tries after a timeout or an error before the task fails', read_only=True,
+            lo=0, hi=100, integer=True))
+        self.declare_parameter('sim_timeout', 15.0, _desc(
+            'wall seconds without sim time advancing (or without a first scene) before the task fails',
+            read_only=True, lo=1.0, hi=600.0))
+        self.declare_parameter('summary_path', '', _desc(
+            'write the JSON summary of the run here when the task ends ("" = do not)', read_only=True))
+        self.declare_parameter('exit_on_finish', True, _desc(
+            'exit when the task ends (status 0 done, 1 failed), which ends the launch profile',
+            read_only=True))
+        gp = self.get_parameter
+        self.seed = int(gp('seed').value)
+        self.autostart = bool(gp('autostart').value)
+        self.summary_path = str(gp('summary_path').value)
+        self.exit_on_finish = bool(gp('exit_on_finish').value)
+        cfg = TaskConfig(max_attempts=int(gp('max_attempts').value),
+                         planner_timeout=float(gp('planner_timeout').value),
+                         planner_retries=int(gp('planner_retries').value),
+                         sim_timeout=float(gp('sim_timeout').value))
+        self.T_base_grasp = self._grasp_frame(str(gp('hand').value))
+        # the shelf's fixed geometry (no objects): the same for every seed
+        self.task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg)
+
+        self.state_pub = self.create_publisher(String, 'state', LATCHED)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.wrist_pub = self.create_publisher(PoseStamped, 'wrist_pose_command', 10)
+        self.synergy_pub = self.create_publisher(Float64, 'synergy_command', 10)
+        self.create_subscription(PoseStamped, 'wrist_pose', self._on_wrist, 10)
+        self.create_subscription(MarkerArray, 'scene', self._on_scene, SCENE_QOS)
+        self.create_service(Trigger, 'start', self._on_start)
+        self.planner = self.create_client(GetPlan, str(gp('planner_service').value))
+
+        self.palm: Pose | None = None
+        self.objects: dict = {}
+        self.wall0 = time.monotonic()
+        self.sim0: float | None = None
+        self.exit_status: int | None = None
+        self._last_state = None
+        self._finished_at = None
+        self._publish_state()
+        self.create_timer(1.0 / float(gp('tick_rate').value), self._tick, clock=self._wall_clock())
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._wall_clock())
+
+    def _wall_clock(self):
+        from rclpy.clock import Clock, ClockType
+        return Clock(clock_type=ClockType.STEADY_TIME)
+
+    @staticmethod
+    def _grasp_frame(hand: str) -> Pose:
+        from softhand_sim.hand_model import load_hand_model
+        from softhand_sim.hands import hand_urdf_path
+        return Pose.from_matrix(load_hand_model(hand_urdf_path(hand)).T_base_grasp)
+
+    # ---- inputs -----------------------------------------------------------------------------------
+    def _on_wrist(self, msg: PoseStamped):
+        try:
+            self.palm = pose_from_msg(msg.pose) * self.T_base_grasp   # H = base * T_base_grasp
+        except PoseError as e:
+            self.get_logger().warning(f'ignoring a bad wrist_pose: {e}', throttle_duration_sec=5.0)
+
+    def _on_scene(self, msg: MarkerArray):
+        objs = objects_from_scene(msg)
+        if objs:
+            self.objects = objs
+
+    def _on_start(self, request, response):
+        response.success, response.message = self.task.start()
+        if response.success:
+            self.wall0 = time.monotonic()
+        return response
+
+    def _sim_time(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # ---- the tick ---------------------------------------------------------------------------------
+    def _tick(self):
+        if self.exit_status is not None:
+            return
+        if self.autostart and self.task.state == State.WAIT and not self.task.started:
+            self.task.start()
+            self.wall0 = time.monotonic()
+        t = self._sim_time()
+        obs = Observation(t, time.monotonic(), self.palm, dict(self.objects))
+        try:
+            cmd = self.task.update(obs)
+        except TaskError as e:
+            self.get_logger().error(f'task error: {e}')
+            return
+        if self.task.state != State.WAIT and self.sim0 is None:
+            self.sim0 = t
+        if cmd.request is not None:
+            self._ask_planner(cmd.request)
+        stamp = self.get_clock().now().to_msg()
+        if cmd.palm_target is not None:
+            out = PoseStamped()
+            out.header.stamp, out.header.frame_id = stamp, WORLD
+            pose_to_msg(cmd.palm_target * self.T_base_grasp.inverse(), out.pose)
+            self.wrist_pub.publish(out)
+        if cmd.synergy is not None:
+            self.synergy_pub.publish(Float64(data=float(cmd.synergy)))
+        if self.task.state != self._last_state:
+            self._publish_state()
+            self._publish_diagnostics()
+        if self.task.state in FINAL_STATES and self._finished_at is None:
+            self._on_finished()
+
+    def _ask_planner(self, req):
+        if not self.planner.service_is_ready():
+            self.task.on_plan(req.request_id, None, error=f'service {self.planner.srv_name} not available')
+            return
+        msg = GetPlan.Request()
+        msg.goal.header.frame_id = req.object_id
+        msg.goal.header.stamp = self.get_clock().now().to_msg()
+        pose_to_msg(req.object_pose, msg.goal.pose)
+        msg.start.header.frame_id = WORLD
+        if req.palm is not None:
+            pose_to_msg(req.palm, msg.start.pose)
+        else:
+            msg.start.pose.orientation.w = 1.0
+        future = self.planner.call_async(msg)
+        rid = req.request_id
+
+        def done(f):
+            try:
+                res = f.result()
+            except Exception as e:  # a failed call is an answer too: the machine retries or fails
+                self.task.on_plan(rid, None, error=f'planner call failed: {e}')
+                return
+            grasps, labels = [], []
+            for ps in res.plan.poses:
+                try:
+                    grasps.append(pose_from_msg(ps.pose))
+                except PoseError:
+                    continue
+                fid = ps.header.frame_id
+                labels.append(fid if fid and fid != WORLD else '')
+            self.task.on_plan(rid, grasps, labels=labels)
+
+        future.add_done_callback(done)
+
+    # ---- outputs ----------------------------------------------------------------------------------
+    def _publish_state(self):
+        s = self.task.state
+        self._last_state = s
+        text = s.value if not self.task.reason else f'{s.value}: {self.task.reason}'
+        self.state_pub.publish(String(data=text))
+        if s in FINAL_STATES:
+            self.get_logger().info(f'task {text}')
+
+    def _publish_diagnostics(self):
+        task = self.task
+        st = DiagnosticStatus(name='task_node: shelf task', hardware_id='softhand')
+        st.level = (DiagnosticStatus.ERROR if task.state == State.FAILED else DiagnosticStatus.OK)
+        st.message = task.state.value + (f': {task.reason}' if task.reason else '')
+        attempts = sum(r.attempts for r in task.records.values())
+        values = {'state': task.state.value, 'score': task.score, 'placed': len(task.placed()),
+                  'objects': len(task.records), 'current_object': task.current_object,
+                  'attempts': attempts, 'sim_time': round(self._elapsed_sim(), 2),
+                  'wall_time': round(time.monotonic() - self.wall0, 2)}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+    def _elapsed_sim(self) -> float:
+        return 0.0 if self.sim0 is None else max(0.0, self._sim_time() - self.sim0)
+
+    def summary(self) -> dict:
+        task = self.task
+        return {'state': task.state.value, 'reason': task.reason, 'score': task.score,
+                'placed': len(task.placed()), 'placed_objects': task.placed(), 'objects': task.summary(),
+                'seed': self.seed, 'sim_time': round(self._elapsed_sim(), 3),
+                'task_wall_s': round(time.monotonic() - self.wall0, 3),
+                'transitions': [list(x) for x in task.transitions]}
+
+    def _on_finished(self):
+        self._finished_at = time.monotonic()
+        s = self.summary()
+        self.get_logger().info(f'score {s["score"]}: {s["placed"]} of {len(s["objects"])} objects in the box')
+        if self.summary_path:
+            path = pathlib.Path(self.summary_path)
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_suffix(path.suffix + '.tmp')
+                tmp.write_text(json.dumps(s, indent=1))
+                tmp.replace(path)
+            except OSError as e:
+                self.get_logger().error(f'could not write the summary to {path}: {e}')
+        if self.exit_on_finish:
+            self.exit_status = 0 if self.task.state == State.DONE else 1
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    status = 0
+    try:
+        node = TaskNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and node.exit_status is None:
+            executor.spin_once(timeout_sec=0.1)
+        if node.exit_status is not None:
+            # let the latched state and the last diagnostics reach their subscribers
+            end = time.monotonic() + 0.5
+            while rclpy.ok() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            status = node.exit_status
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
