@@ -1,0 +1,281 @@
+"""The simulated world behind sim_node, without ROS: a scene, the hand emulator, checked commands.
+
+``SimWorld`` owns one pybullet client with a scene (softhand_sim.scenes) and a HandEmulator; it steps
+one control step at a time, turns teleop twists into a moving wrist target, and rebuilds itself on
+reset or after a blown-up step. The ``check_*`` functions are the documented clamps and rejections of
+bad commands (issue 4, item 5): each returns the value to use and the warnings to log, or raises
+CommandError naming the problem. No rclpy here; sim_node is the thin ROS adapter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from softhand_sim import physics
+from softhand_sim.emulator import HandEmulator, SimulationExploded
+from softhand_sim.hand_model import load_hand_model
+from softhand_sim.hands import hand_urdf_path
+from softhand_sim.poses import Pose, PoseError
+from softhand_sim.scenes import build_scene
+
+WORLD_FRAME = 'world'
+QUAT_UNIT_TOL = 1e-3     # |q| further than this from 1 is normalised with a warning
+
+__all__ = ['CommandError', 'SimWorld', 'SimulationExploded', 'Workspace', 'check_pose', 'check_synergy',
+           'check_twist', 'WORLD_FRAME']
+
+
+class CommandError(ValueError):
+    """A command that cannot be used at all (non-finite, zero quaternion, unknown frame)."""
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """The box (world frame) the wrist may be commanded into; targets outside are clamped to it."""
+
+    lo: tuple = (-1.0, -1.5, 0.02)
+    hi: tuple = (2.0, 1.5, 1.5)
+
+    def __post_init__(self):
+        lo, hi = np.asarray(self.lo, float), np.asarray(self.hi, float)
+        if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo)) or np.any(hi <= lo):
+            raise ValueError(f'workspace needs lo < hi (3 finite numbers each), got {self.lo} {self.hi}')
+
+    @classmethod
+    def from_list(cls, values) -> Workspace:
+        v = [float(x) for x in values]
+        if len(v) != 6:
+            raise ValueError(f'workspace is [xmin, ymin, zmin, xmax, ymax, zmax], got {len(v)} numbers')
+        return cls(tuple(v[:3]), tuple(v[3:]))
+
+    def clamp(self, p) -> np.ndarray:
+        return np.minimum(np.maximum(np.asarray(p, float), self.lo), self.hi)
+
+
+def check_synergy(value) -> tuple:
+    """(sigma, warnings). NaN/inf: CommandError (the previous command stays); outside [0, 1]: clamped."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise CommandError(f'synergy command {value!r} is not a number') from None
+    if not math.isfinite(v):
+        raise CommandError(f'synergy command is {v}: rejected, the previous command stays')
+    if v < 0.0 or v > 1.0:
+        c = min(1.0, max(0.0, v))
+        return c, [f'synergy command {v:g} is outside [0, 1] (0 open .. 1 closed): clamped to {c:g}']
+    return v, []
+
+
+def _check_frame(frame: str, allowed, what: str) -> str:
+    frame = frame.lstrip('/') if isinstance(frame, str) else frame
+    if frame == '':
+        return WORLD_FRAME   # documented: an empty frame_id means the world frame
+    if frame not in allowed:
+        raise CommandError(f'{what} in frame {frame!r}: rejected, accepted frames are '
+                           f'{", ".join(repr(a) for a in allowed)}')
+    return frame
+
+
+def check_pose(position, quaternion, frame: str, workspace: Workspace) -> tuple:
+    """(Pose in the world frame, warnings) for a wrist pose command.
+
+    Rejected: a frame other than 'world' ('' = world), non-finite numbers, a zero quaternion. Fixed with
+    a warning: a non-unit quaternion (normalised), a position outside the workspace (clamped into it).
+    """
+    _check_frame(frame, (WORLD_FRAME,), 'wrist pose command')
+    p = np.asarray(position, dtype=float)
+    q = np.asarray(quaternion, dtype=float)
+    if not np.all(np.isfinite(p)):
+        raise CommandError(f'wrist pose command position {p.tolist()} is not finite: rejected')
+    if not np.all(np.isfinite(q)):
+        raise CommandError(f'wrist pose command quaternion {q.tolist()} is not finite: rejected')
+    n = float(np.linalg.norm(q))
+    if n < 1e-6:
+        raise CommandError('wrist pose command has a zero quaternion: rejected')
+    warnings = []
+    if abs(n - 1.0) > QUAT_UNIT_TOL:
+        warnings.append(f'wrist pose command quaternion has norm {n:.4g}: normalised')
+    c = workspace.clamp(p)
+    if np.any(c != p):
+        warnings.append(f'wrist pose command position {np.round(p, 4).tolist()} is outside the workspace '
+                        f'{list(workspace.lo)}..{list(workspace.hi)}: clamped to {np.round(c, 4).tolist()}')
+    try:
+        return Pose(c, q / n), warnings
+    except PoseError as e:  # cannot happen after the checks above; kept as a clear message
+        raise CommandError(f'wrist pose command: {e}') from None
+
+
+def check_twist(linear, angular, frame: str, hand_frame: str, base: Pose, max_linear: float,
+                max_angular: float) -> tuple:
+    """(linear, angular in the world frame, warnings) for a wrist twist command.
+
+    Frames: 'world' ('' = world) or the hand's base link (rotated into the world by the current base
+    pose); anything else is rejected, as are non-finite numbers. Speeds above the limits are scaled
+    down to them, keeping the direction.
+    """
+    frame = _check_frame(frame, (WORLD_FRAME, hand_frame), 'wrist twist command')
+    v = np.asarray(linear, dtype=float)
+    w = np.asarray(angular, dtype=float)
+    if not (np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
+        raise CommandError(f'wrist twist command {v.tolist()} {w.tolist()} is not finite: rejected')
+    if frame != WORLD_FRAME:
+        r = base.rotation()
+        v, w = r @ v, r @ w
+    warnings = []
+    for name, vec, limit, unit in (('linear', v, max_linear, 'm/s'), ('angular', w, max_angular, 'rad/s')):
+        s = float(np.linalg.norm(vec))
+        if s > limit:
+            vec *= limit / s
+            warnings.append(f'wrist twist command {name} speed {s:.3g} {unit} is above {limit:g}: '
+                            'scaled down')
+    return v, w, warnings
+
+
+def _rotvec_quat(w, dt: float) -> np.ndarray:
+    """Quaternion (x, y, z, w) of the rotation w * dt (w in rad/s)."""
+    a = float(np.linalg.norm(w)) * dt
+    if a < 1e-12:
+        return np.array([0.0, 0.0, 0.0, 1.0])
+    axis = np.asarray(w, float) / np.linalg.norm(w)
+    return np.array([*(math.sin(0.5 * a) * axis), math.cos(0.5 * a)])
+
+
+class SimWorld:
+    """One pybullet world: a scene and the hand. Build, step, command, read, reset.
+
+    hand: a name of softhand_sim.hands; scene: 'table' | 'shelf' | 'basket'; objects: ids (None = the
+    scene's default set); seed: object placement; gui: open pybullet's GUI; workspace: a Workspace;
+    max_linear_speed / max_angular_speed: limits of twist commands (m/s, rad/s) and the speeds of
+    wrist pose paths.
+    """
+
+    def __init__(self, hand: str = 'softhand', scene: str = 'basket', objects=None, seed: int = 0,
+                 gui: bool = False, workspace: Workspace | None = None, max_linear_speed: float = 0.5,
+                 max_angular_speed: float = 2.0):
+        if not (max_linear_speed > 0 and max_angular_speed > 0):
+            raise ValueError('max_linear_speed and max_angular_speed must be > 0')
+        self.hand_name = hand
+        self.scene_name = scene
+        self.object_ids = list(objects) if objects else None
+        self.gui = bool(gui)
+        self.workspace = workspace or Workspace()
+        self.max_linear_speed = float(max_linear_speed)
+        self.max_angular_speed = float(max_angular_speed)
+        self.model = load_hand_model(hand_urdf_path(hand))
+        self.cid = None
+        self.emulator = None
+        self.scene = None
+        self.bodies = None
+        self.seed = int(seed)
+        self.steps = 0          # control steps since construction (never reset: the clock is monotonic)
+        self.build(self.seed)
+
+    # ---- life cycle -----------------------------------------------------------------------------
+    def build(self, seed: int) -> None:
+        """(Re)create the whole world from scratch: the same seed gives the same world, bit for bit."""
+        scene = build_scene(self.scene_name, self.object_ids, seed)
+        self.close()
+        self.seed = int(seed)
+        self.scene = scene
+        self.cid = physics.make_client(self.gui)
+        self.bodies = scene.spawn(self.cid)
+        start = Pose.from_matrix(scene.hand_start.matrix() @ np.linalg.inv(self.model.T_base_grasp))
+        self.start_pose = start
+        self.emulator = HandEmulator(self.cid, self.model, start, wrist_speed=self.max_linear_speed,
+                                     wrist_angular_speed=self.max_angular_speed)
+        self._twist = None      # (v, w) in the world frame while a twist is active
+        self._target = start    # the wrist target that twists integrate
+        self.body_names = {b: f'fixture:{f.name}' for b, f in zip(self.bodies.fixture_bodies, scene.fixtures)}
+        self.body_names.update({b: o.id for b, o in zip(self.bodies.object_bodies, scene.objects)})
+
+    def reset(self, seed: int | None = None) -> None:
+        self.build(self.seed if seed is None else int(seed))
+
+    def close(self) -> None:
+        if self.emulator is not None:
+            self.emulator.close()
+            self.emulator = None
+        if self.cid is not None:
+            physics.disconnect(self.cid)
+            self.cid = None
+
+    @property
+    def control_dt(self) -> float:
+        return HandEmulator.control_dt
+
+    @property
+    def hand_frame(self) -> str:
+        return self.model.base_link
+
+    # ---- commands (already checked) --------------------------------------------------------------
+    def command_synergy(self, sigma: float) -> None:
+        self.emulator.command_synergy(sigma)
+
+    def command_wrist_pose(self, pose: Pose) -> None:
+        """Straight-line servo to pose (minimum-jerk, at the speed limits); cancels a twist."""
+        self._twist = None
+        self._target = pose
+        self.emulator.command_wrist(pose)
+
+    def command_twist(self, linear, angular) -> None:
+        """World-frame wrist velocity, integrated into the wrist target every control step until
+        stop_twist(); a zero twist holds the current target."""
+        v, w = np.asarray(linear, float), np.asarray(angular, float)
+        if not (np.any(v) or np.any(w)):
+            self.stop_twist()
+            return
+        if self._twist is None:
+            self._target = Pose(*self.emulator._current_wrist_target())
+        self._twist = (v, w)
+
+    def stop_twist(self) -> None:
+        if self._twist is not None:
+            self._twist = None
+            self.emulator.command_wrist(self._target, duration=self.control_dt)
+
+    # ---- stepping -------------------------------------------------------------------------------
+    def step(self) -> None:
+        """One control step (10 x 1 ms). Raises SimulationExploded on a blown-up step."""
+        if self._twist is not None:
+            v, w = self._twist
+            dt = self.control_dt
+            p = self.workspace.clamp(self._target.position + v * dt)
+            q = Pose((0, 0, 0), _rotvec_quat(w, dt)) * Pose((0, 0, 0), self._target.quaternion)
+            self._target = Pose(p, q.quaternion)
+            self.emulator.command_wrist(self._target, duration=dt)
+        self.emulator.control_step()
+        self.steps += 1
+        if self.steps % 10 == 0:
+            self.emulator.check_finite()
+            for body in self.bodies.object_bodies:
+                try:
+                    pose = physics.body_pose(self.cid, body)
+                except PoseError as e:
+                    raise SimulationExploded(f'object {self.body_names[body]!r}: {e}') from None
+                if np.any(np.abs(pose.position) > 100.0):
+                    raise SimulationExploded(f'object {self.body_names[body]!r} flew to '
+                                             f'{np.round(pose.position, 1).tolist()}')
+
+    # ---- reading --------------------------------------------------------------------------------
+    @property
+    def sim_time_ns(self) -> int:
+        """Sim time as integer nanoseconds: exactly steps x control_dt, monotonic across resets."""
+        return self.steps * round(self.control_dt * 1e9)
+
+    def object_poses(self) -> list:
+        return [physics.body_pose(self.cid, b) for b in self.bodies.object_bodies]
+
+    def render(self, width: int, height: int) -> np.ndarray:
+        """An RGB image (height, width, 3) uint8 of the scene from a fixed camera behind the start."""
+        import pybullet as pb
+        c = self.scene.hand_start.position
+        look = self.scene.regions[next(iter(self.scene.regions))].centre()
+        eye = np.array([c[0] - 0.6, c[1] - 0.6, c[2] + 0.5])
+        view = pb.computeViewMatrix(eye.tolist(), look.tolist(), [0, 0, 1])
+        proj = pb.computeProjectionMatrixFOV(60.0, width / height, 0.05, 5.0)
+        img = pb.getCameraImage(width, height, view, proj, renderer=pb.ER_TINY_RENDERER,
+                                physicsClientId=self.cid)
+        return np.asarray(img[2], dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
