@@ -1,0 +1,148 @@
+node: task_node
+package: softhand_task
+executable: task_node
+description: >-
+  The pick-from-shelf task (IROS 2016 simulation task 2, paper Sect. 7.2 online phase). A thin adapter
+  around the plain-Python state machine softhand_task.shelf_task: it observes the simulator (sim time,
+  the wrist pose, the objects of its scene), asks the planner for ranked grasps of the front-most object
+  that has one, steers the wrist along straight min-jerk paths (park and turn in front of the shelf,
+  align, approach, close, lift 7 cm, withdraw, move over the box, open and shake) and checks with the
+  simulator's scene that each object landed in the box (+5 each). Failed grasps are retried with the
+  next grasp; when no remaining object has a feasible grasp it stops and says why. A silent or
+  restarting planner is retried with bounded waits; a simulator reset (its clock going back) or a
+  stopped clock ends the task as failed. With exit_on_finish the process exits when the task ends
+  (status 0 done, 1 failed), which ends the `shelf` launch profile. Run with use_sim_time:=true.
+publishers:
+  - name: /state
+    type: std_msgs/msg/String
+    qos: {reliability: reliable, durability: transient_local, depth: 1}
+    rate: on every state change
+    frame: ""
+    units: ""
+    description: >-
+      The state machine's state (wait, select, parking, aligning, approaching, grasping, lifting,
+      withdrawing, moving, releasing, verifying, recovering, done, failed); in done and failed followed
+      by ": " and the reason (e.g. "done: no feasible grasp for any remaining object: book (...)").
+  - name: /diagnostics
+    type: diagnostic_msgs/msg/DiagnosticArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: 1 Hz of wall time and on every state change
+    frame: ""
+    units: score in points (+5 per object in the box), times in s
+    description: >-
+      One status "task_node: shelf task" (level ERROR when failed, else OK; message = state and reason)
+      with values state, score, placed, objects, current_object, attempts, sim_time, wall_time.
+  - name: /wrist_pose_command
+    type: geometry_msgs/msg/PoseStamped
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: every tick (tick_rate, 50 Hz of wall time) while the task runs
+    frame: world
+    units: m, quaternion (x, y, z, w)
+    description: >-
+      Target pose of the hand base: the state machine's target of the grasp frame H times
+      inverse(T_base_grasp) of the hand model. Consecutive targets lie on straight min-jerk paths.
+  - name: /synergy_command
+    type: std_msgs/msg/Float64
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: every tick while the task runs
+    frame: ""
+    units: synergy, 0 open .. 1 closed
+    description: The hand's synergy reference (ramped over 1 s when closing, 0.6 s when opening).
+subscriptions:
+  - name: /wrist_pose
+    type: geometry_msgs/msg/PoseStamped
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: expected every simulator control step
+    frame: world
+    units: m, quaternion (x, y, z, w)
+    description: The hand base pose from the simulator; the palm's grasp frame H = base * T_base_grasp.
+  - name: /scene
+    type: visualization_msgs/msg/MarkerArray
+    qos: {reliability: reliable, durability: transient_local, depth: 1}
+    rate: expected a few times per second of sim time
+    frame: world
+    units: m, quaternion (x, y, z, w)
+    description: >-
+      The simulator's objects and fixtures; markers of namespace "objects" give each object's id (text)
+      and world pose. The task's results (placed, lost) are decided from these poses only.
+services:
+  - name: /start
+    type: std_srvs/srv/Trigger
+    description: >-
+      Start the task (leave wait). success false with a message when it already runs or has ended.
+      The task then waits (sim_timeout) for a scene and a wrist pose, failing if none comes.
+parameters:
+  - name: seed
+    type: integer
+    default: 0
+    range: [0, 2147483647, 1]
+    read_only: true
+    units: ""
+    description: The scene seed, recorded in the summary (the simulator places the objects from it).
+  - name: autostart
+    type: bool
+    default: false
+    read_only: true
+    units: ""
+    description: Start as soon as the node runs (then wait for a scene and a wrist pose), without /start.
+  - name: max_attempts
+    type: integer
+    default: 3
+    range: [1, 20, 1]
+    read_only: true
+    units: ""
+    description: Grasps tried per object before it is given up.
+  - name: hand
+    type: string
+    default: softhand
+    read_only: true
+    units: ""
+    description: The hand model (softhand_sim.hands) whose grasp frame H the planner's grasps are of.
+  - name: tick_rate
+    type: double
+    default: 50.0
+    range: [5.0, 200.0, 0.0]
+    read_only: true
+    units: Hz (wall time)
+    description: State machine updates per second; motion progress is capped per tick so a starved task moves slower, never in jumps.
+  - name: planner_service
+    type: string
+    default: plan_grasps
+    read_only: true
+    units: ""
+    description: >-
+      Name of the planner's nav_msgs/srv/GetPlan service (goal.header.frame_id = object id, goal.pose =
+      object pose, start = palm pose H; the reply's plan.poses = grasps of H in the world, best first).
+  - name: planner_timeout
+    type: double
+    default: 20.0
+    range: [0.5, 600.0, 0.0]
+    read_only: true
+    units: s (wall time)
+    description: Time allowed for one planner reply before the request is sent again.
+  - name: planner_retries
+    type: integer
+    default: 3
+    range: [0, 100, 1]
+    read_only: true
+    units: ""
+    description: Further planner tries after a timeout or an error (service missing) before the task fails.
+  - name: sim_timeout
+    type: double
+    default: 15.0
+    range: [1.0, 600.0, 0.0]
+    read_only: true
+    units: s (wall time)
+    description: Time without sim time advancing, or after start without a scene and wrist pose, before the task fails.
+  - name: summary_path
+    type: string
+    default: ""
+    read_only: true
+    units: ""
+    description: When the task ends, write its JSON summary (score, placed, per-object results, transitions) here; "" = do not.
+  - name: exit_on_finish
+    type: bool
+    default: true
+    read_only: true
+    units: ""
+    description: Exit when the task ends (status 0 done, 1 failed), which ends the `shelf` launch profile.

@@ -1,0 +1,203 @@
+"""task_node as a real process over DDS; the test plays the simulator's and the planner's endpoints."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from geometry_msgs.msg import PoseStamped  # noqa: E402
+from nav_msgs.srv import GetPlan  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from std_msgs.msg import Float64, String  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
+
+from softhand_sim.poses import Pose  # noqa: E402
+from softhand_sim.scenes import H_FORWARD  # noqa: E402
+from softhand_task.task_node import LATCHED, pose_from_msg, pose_to_msg  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+
+class FakeSimAndPlanner:
+    """Publishes /clock, wrist_pose and a one-object scene; serves plan_grasps with a fixed answer."""
+
+    def __init__(self, grasps=(), serve=True):
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx)
+        self.node = Node('fake_world', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        n = self.node
+        self.clock_pub = n.create_publisher(Clock, '/clock', 10)
+        self.wrist_pub = n.create_publisher(PoseStamped, 'wrist_pose', 10)
+        self.scene_pub = n.create_publisher(MarkerArray, 'scene', LATCHED)
+        self.states = []
+        self.commands = []
+        self.synergy = []
+        self.requests = []
+        n.create_subscription(String, 'state', lambda m: self.states.append(m.data), LATCHED)
+        n.create_subscription(PoseStamped, 'wrist_pose_command', lambda m: self.commands.append(m), 10)
+        n.create_subscription(Float64, 'synergy_command', lambda m: self.synergy.append(m.data), 10)
+        self.grasps = list(grasps)
+        if serve:
+            n.create_service(GetPlan, 'plan_grasps', self._plan)
+        self.start = n.create_client(Trigger, 'start')
+        self.t = 0.0
+        self.wrist = Pose((0.0, 0.0, 0.65), H_FORWARD)
+
+    def _plan(self, req, res):
+        self.requests.append((req.goal.header.frame_id, pose_from_msg(req.goal.pose)))
+        for g in self.grasps:
+            ps = PoseStamped()
+            ps.header.frame_id = 'world'
+            pose_to_msg(g, ps.pose)
+            res.plan.poses.append(ps)
+        return res
+
+    def publish_scene(self):
+        m = Marker(ns='objects', text='soap', type=Marker.CUBE, action=Marker.ADD)
+        m.header.frame_id = 'world'
+        pose_to_msg(Pose((0.95, 0.0, 0.53)), m.pose)
+        self.scene_pub.publish(MarkerArray(markers=[m]))
+
+    def spin(self, seconds, advance=True):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            if advance:
+                self.t += 0.01
+                msg = Clock()
+                msg.clock.sec, msg.clock.nanosec = int(self.t), int((self.t % 1.0) * 1e9)
+                self.clock_pub.publish(msg)
+                w = PoseStamped()
+                w.header.frame_id = 'world'
+                pose_to_msg(self.wrist, w.pose)
+                self.wrist_pub.publish(w)
+            self.ex.spin_once(timeout_sec=0.01)
+
+    def call_start(self, timeout=10.0):
+        assert self.start.wait_for_service(timeout_sec=timeout), 'task_node start service missing'
+        fut = self.start.call_async(Trigger.Request())
+        end = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.05)
+        assert fut.done(), 'no reply from start'
+        return fut.result()
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+def _task_node(tmp_path, **params):
+    args = [sys.executable, '-m', 'softhand_task.task_node', '--ros-args', '-p', 'use_sim_time:=true',
+            '-p', f'summary_path:={tmp_path / "summary.json"}']
+    for k, v in params.items():
+        args += ['-p', f'{k}:={v}']
+    log = open(tmp_path / 'task.log', 'w+b')
+    # the package may be used from the source tree (root conftest) or from the colcon install
+    env = {**os.environ, 'PYTHONPATH': os.pathsep.join(p for p in sys.path if p)}
+    return subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            env=env), log
+
+
+def _stop(proc, log):
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    log.seek(0)
+    return log.read().decode(errors='replace')
+
+
+def _wait_exit(world, proc, timeout):
+    end = time.monotonic() + timeout
+    while proc.poll() is None and time.monotonic() < end:
+        world.spin(0.1)
+    return proc.poll()
+
+
+@pytest.fixture
+def world():
+    w = FakeSimAndPlanner()
+    yield w
+    w.close()
+
+
+def test_waits_latched_state_then_no_feasible_grasp_ends_cleanly(world, tmp_path):
+    proc, log = _task_node(tmp_path, sim_timeout=5.0)
+    try:
+        world.publish_scene()
+        end = time.monotonic() + 20.0
+        while not world.states and time.monotonic() < end:
+            world.spin(0.1)
+        assert world.states and world.states[-1] == 'wait', _stop(proc, log)
+        res = world.call_start()
+        assert res.success, res.message
+        rc = _wait_exit(world, proc, 30.0)
+        assert rc == 0, _stop(proc, log)
+        assert world.requests and world.requests[0][0] == 'soap'
+        assert world.requests[0][1].position == pytest.approx([0.95, 0.0, 0.53])
+        s = json.loads((tmp_path / 'summary.json').read_text())
+        assert s['state'] == 'done' and s['score'] == 0
+        assert 'no feasible grasp' in s['reason']
+        assert any(x.startswith('done: no feasible grasp') for x in world.states)
+    finally:
+        out = _stop(proc, log)
+    assert 'Traceback' not in out
+
+
+def test_without_a_simulator_it_fails_within_its_timeout(world, tmp_path):
+    proc, log = _task_node(tmp_path, sim_timeout=2.0, autostart='true')
+    try:
+        t0 = time.monotonic()
+        end = time.monotonic() + 30.0
+        while proc.poll() is None and time.monotonic() < end:
+            world.spin(0.1, advance=False)
+        rc = proc.poll()
+        assert rc == 1, _stop(proc, log)
+        assert time.monotonic() - t0 < 20.0
+        assert any('failed: no objects in the scene' in x for x in world.states)
+    finally:
+        _stop(proc, log)
+
+
+def test_moves_toward_the_grasp(world, tmp_path):
+    grasp = Pose((0.92, 0.0, 0.53), H_FORWARD)
+    world.grasps = [grasp]
+    proc, log = _task_node(tmp_path, autostart='true', planner_timeout=1.0, planner_retries=1)
+    try:
+        world.publish_scene()
+        world.spin(4.0)
+        # the hand is commanded toward the safe pose in front of the shelf, palm facing +x
+        assert world.commands, _stop(proc, log)
+        assert world.synergy and world.synergy[-1] == pytest.approx(0.0)
+        assert any(x == 'parking' for x in world.states)
+    finally:
+        _stop(proc, log)
+
+
+def test_without_a_planner_it_retries_then_fails_cleanly(tmp_path):
+    world = FakeSimAndPlanner(serve=False)
+    proc, log = _task_node(tmp_path, autostart='true', planner_retries=2)
+    try:
+        world.publish_scene()
+        t0 = time.monotonic()
+        rc = _wait_exit(world, proc, 40.0)
+        assert rc == 1, _stop(proc, log)
+        assert time.monotonic() - t0 < 30.0
+        assert any('failed: planner failed 3 times for soap' in x for x in world.states)
+    finally:
+        _stop(proc, log)
+        world.close()
