@@ -1,0 +1,231 @@
+"""planner_node: MVBB grasp candidates for an object, over a standard service (thin rclpy adapter).
+
+The algorithms live in softhand_planner.mvbb / grasp_poses (no rclpy); this node converts messages,
+caches one decomposition + candidate set per (object, settings), and publishes markers. One method per
+service, so a second service (database grasps filtered for a scene, issue 6) is one more method.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Point, PoseStamped
+from geometry_msgs.msg import Pose as PoseMsg
+from nav_msgs.srv import GetPlan
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker, MarkerArray
+
+from softhand_planner import grasp_poses, mvbb
+from softhand_sim.poses import Pose, rotation_angle
+
+
+def pose_to_msg(p: Pose) -> PoseMsg:
+    m = PoseMsg()
+    m.position.x, m.position.y, m.position.z = map(float, p.position)
+    m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w = map(float, p.quaternion)
+    return m
+
+
+def msg_to_pose(m: PoseMsg) -> Pose:
+    q = m.orientation
+    return Pose((m.position.x, m.position.y, m.position.z), (q.x, q.y, q.z, q.w))
+
+
+class PlannerNode(Node):
+    """Ranked MVBB grasp candidates for library objects.
+
+    Services: ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
+    a mesh/URDF path), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
+    (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
+    frame, best first; an empty plan on any error, whose reason goes to /diagnostics and the log.
+    Publishers: ``planner_markers`` (visualization_msgs/MarkerArray, transient local): boxes and
+    candidate palm frames of the last request; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
+    Parameters: hand (read-only), t, area_gain (0 = off), min_volume (0 = off), min_points, lookahead,
+    box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
+    world_frame (read-only).
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('planner_node', **kwargs)
+
+        def fdesc(text, lo, hi, step=0.0, read_only=False):
+            return ParameterDescriptor(description=text, read_only=read_only, floating_point_range=[
+                FloatingPointRange(from_value=lo, to_value=hi, step=step)])
+
+        def idesc(text, lo, hi, read_only=False):
+            return ParameterDescriptor(description=text, read_only=read_only, integer_range=[
+                IntegerRange(from_value=lo, to_value=hi, step=1)])
+
+        self.declare_parameter('hand', 'softhand', ParameterDescriptor(
+            description='hand name (softhand_sim.hands) for the collision checks', read_only=True))
+        self.declare_parameter('world_frame', 'world', ParameterDescriptor(
+            description='frame of goal.pose and of the returned poses', read_only=True))
+        self.declare_parameter('t', 0.8, fdesc('MVBB: split while (V1+V2)/V < t', 0.05, 1.0))
+        self.declare_parameter('area_gain', 0.0, fdesc('MVBB guard: cut cost < gain (0 = off)', 0.0, 1.0))
+        self.declare_parameter('min_volume', 5e-6, fdesc('MVBB guard: child m^3 (0 = off)', 0.0, 1e-2))
+        self.declare_parameter('min_points', 3, idesc('MVBB guard: points per split side', 1, 1000))
+        self.declare_parameter('lookahead', 1, idesc('MVBB: levels to look past a split', 0, 3))
+        self.declare_parameter('box_order', 'outermost', ParameterDescriptor(
+            description='box order: outermost | largest | tree'))
+        self.declare_parameter('n_boxes', 5, idesc('boxes used for candidates (paper: 5)', 1, 32))
+        self.declare_parameter('samples_per_box', 40, idesc('free samples per box (paper: 40)', 1, 500))
+        self.declare_parameter('seed', 0, idesc('random seed of cloud and samples', 0, 2147483647))
+        self.declare_parameter('cloud_points', 3000, idesc('surface points sampled per object', 100, 200000))
+        self.declare_parameter('offset', 0.005, fdesc('H distance outside the box face (m)', 0.0, 0.05))
+        self.declare_parameter('rotation_weight', 0.1, fdesc(
+            'ranking: score - weight * rotation distance to start (rad/pi)', 0.0, 10.0))
+        self.declare_parameter('max_markers', 200, idesc('candidate frames drawn', 0, 1000))
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        from softhand_sim.hand_model import load_hand_model
+        self._hand = load_hand_model(self.get_parameter('hand').value)
+        self._lock = threading.Lock()
+        self._cache: dict = {}
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._markers = self.create_publisher(MarkerArray, 'planner_markers', latched)
+        self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(GetPlan, 'plan_grasps', self._on_plan_grasps)
+        self.get_logger().info(f'planner_node ready (hand {self._hand.name})')
+
+    # ---- parameters ----
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for p in params:
+            if p.name == 'box_order' and p.value not in mvbb.BOX_ORDERS:
+                return SetParametersResult(successful=False,
+                                           reason=f'box_order must be one of {mvbb.BOX_ORDERS}')
+        with self._lock:
+            self._cache.clear()          # any planning parameter change invalidates cached candidates
+        return SetParametersResult(successful=True)
+
+    def _settings(self) -> dict:
+        g = {n: self.get_parameter(n).value for n in (
+            't', 'area_gain', 'min_volume', 'min_points', 'lookahead', 'box_order', 'n_boxes',
+            'samples_per_box', 'seed', 'cloud_points', 'offset', 'rotation_weight', 'max_markers')}
+        return g
+
+    # ---- the core, rclpy-free apart from logging ----
+    def plan(self, object_id: str, settings: dict):
+        """(boxes, candidates) for an object in its frame, cached per object and settings."""
+        from softhand_sim.objects import get_object
+
+        key = (object_id, tuple(sorted(settings.items())))
+        with self._lock:
+            if key in self._cache:
+                return self._cache[key]
+        obj = get_object(object_id)
+        points = obj.surface_points(settings['cloud_points'], seed=settings['seed'])
+        boxes = mvbb.decompose(points, t=settings['t'], area_gain=settings['area_gain'] or None,
+                               min_volume=settings['min_volume'] or None, min_points=settings['min_points'],
+                               lookahead=settings['lookahead'], order=settings['box_order'])
+        cands = grasp_poses.candidates(obj, self._hand, n_boxes=settings['n_boxes'],
+                                       samples_per_box=settings['samples_per_box'], seed=settings['seed'],
+                                       offset=settings['offset'], boxes=boxes, points=points)
+        with self._lock:
+            self._cache[key] = (boxes, cands)
+        return boxes, cands
+
+    # ---- services ----
+    def _on_plan_grasps(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
+        world = self.get_parameter('world_frame').value
+        response.plan.header.frame_id = world
+        response.plan.header.stamp = self.get_clock().now().to_msg()
+        object_id = request.goal.header.frame_id.strip()
+        t0 = time.perf_counter()
+        try:
+            if not object_id:
+                raise ValueError('goal.header.frame_id must name the object (a library id or a mesh path)')
+            T_wo = msg_to_pose(request.goal.pose)
+            try:
+                start = msg_to_pose(request.start.pose)
+            except ValueError:
+                start = None            # an unset start (zero quaternion): rank by score alone
+            s = self._settings()
+            boxes, cands = self.plan(object_id, s)
+            world_poses = [T_wo * c.pose for c in cands]
+            keys = [c.score - (s['rotation_weight'] * rotation_angle(p.quaternion, start.quaternion) / math.pi
+                               if start is not None else 0.0) for c, p in zip(cands, world_poses)]
+            order = np.argsort(-np.asarray(keys), kind='stable')
+            for i in order:
+                ps = PoseStamped()
+                ps.header = response.plan.header
+                ps.pose = pose_to_msg(world_poses[i])
+                response.plan.poses.append(ps)
+            drawn = [world_poses[i] for i in order][:s['max_markers']]
+            self._publish_markers(T_wo, boxes[:s['n_boxes']], drawn)
+            self._report(DiagnosticStatus.OK, object_id, f'{len(cands)} candidates on {len(boxes)} boxes',
+                         time.perf_counter() - t0, len(cands))
+        except Exception as exc:  # noqa: BLE001 -- every bad request is an error reply, never a crash
+            self.get_logger().error(f'plan_grasps({object_id!r}) failed: {exc}')
+            response.plan.poses = []
+            self._report(DiagnosticStatus.ERROR, object_id, f'{type(exc).__name__}: {exc}',
+                         time.perf_counter() - t0, 0)
+        return response
+
+    # ---- outputs ----
+    def _report(self, level, object_id, message, seconds, count) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(level=level, name='planner_node: plan_grasps', message=message,
+                              hardware_id=self._hand.name)
+        st.values = [KeyValue(key='object', value=object_id), KeyValue(key='candidates', value=str(count)),
+                     KeyValue(key='seconds', value=f'{seconds:.3f}')]
+        arr.status = [st]
+        self._diag.publish(arr)
+
+    def _publish_markers(self, T_wo: Pose, boxes, poses) -> None:
+        world = self.get_parameter('world_frame').value
+        arr = MarkerArray()
+        clear = Marker(action=Marker.DELETEALL)
+        clear.header.frame_id = world
+        arr.markers.append(clear)
+        for k, b in enumerate(boxes):
+            m = Marker(ns='mvbb', id=k, type=Marker.CUBE, action=Marker.ADD)
+            m.header.frame_id = world
+            m.pose = pose_to_msg(T_wo * b.pose())
+            m.scale.x, m.scale.y, m.scale.z = (max(float(e), 1e-4) for e in b.extents)
+            m.color.r, m.color.g, m.color.b, m.color.a = 0.2, 0.6, 1.0, 0.35
+            arr.markers.append(m)
+        axes = Marker(ns='candidates', id=0, type=Marker.LINE_LIST, action=Marker.ADD)
+        axes.header.frame_id = world
+        axes.pose.orientation.w = 1.0
+        axes.scale.x = 0.002
+        for p in poses:          # x red, y green, z (approach) blue, 3 cm each
+            r = p.rotation()
+            for j, rgb in enumerate(((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))):
+                end = p.position + 0.03 * r[:, j]
+                a, b = p.position, end
+                axes.points += [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                                Point(x=float(b[0]), y=float(b[1]), z=float(b[2]))]
+                c = ColorRGBA(r=rgb[0], g=rgb[1], b=rgb[2], a=1.0)
+                axes.colors += [c, c]
+        if poses:
+            arr.markers.append(axes)
+        self._markers.publish(arr)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlannerNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
