@@ -1,0 +1,147 @@
+node: planner_node
+package: softhand_planner
+executable: planner_node
+description: >-
+  MVBB grasp planning (paper Sect. 6) as a service. For a library object (or a mesh/URDF path) it
+  samples a surface cloud, decomposes it into minimum volume bounding boxes (softhand_planner.mvbb),
+  generates hand poses per box (x along the longest side, z by the paper's rule, 5 mm outside the face,
+  mirrored pose, collision-free x_t/alpha_t variations checked with python-fcl against the object mesh
+  using the hand model's open collision geometry) and returns them ranked, in the world frame. Results
+  are cached per object and settings; changing a planning parameter clears the cache. Bad requests
+  (unknown id, broken mesh, degenerate cloud) return an empty plan and an ERROR diagnostic, never a crash.
+publishers:
+  - name: /planner_markers
+    type: visualization_msgs/msg/MarkerArray
+    qos: {reliability: reliable, durability: transient_local, depth: 1}
+    rate: once per successful plan_grasps request
+    frame: world
+    units: m
+    description: >-
+      A DELETEALL marker, then namespace "mvbb" CUBE markers (the first n_boxes boxes, pose and full
+      extents) and namespace "candidates" one LINE_LIST of the candidate grasp frames H (x red, y green,
+      z approach blue, 3 cm), at most max_markers frames, best first.
+  - name: /diagnostics
+    type: diagnostic_msgs/msg/DiagnosticArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: once per plan_grasps request
+    frame: ""
+    units: seconds for planning time
+    description: >-
+      One status "planner_node: plan_grasps" (OK, or ERROR with the reason as message) with values
+      object, candidates, seconds.
+subscriptions: []
+services:
+  - name: /plan_grasps
+    type: nav_msgs/srv/GetPlan
+    description: >-
+      Request: goal.header.frame_id = object id (a softhand_sim.objects id such as "cracker_box",
+      "pb_mug", "random_042", or a path to an OBJ/STL/PLY/DAE/URDF file), goal.pose = the object frame's
+      pose in world_frame (origin at the object's centre of mass), start.pose = the current palm (grasp
+      frame H) pose in world_frame, optional (a zero quaternion means unset). Response: plan.header.frame_id
+      = world_frame, plan.poses = candidate poses of the grasp frame H in world_frame, best first (score:
+      outermost box first, then near the box's middle and nominal orientation, minus rotation_weight x
+      rotation distance to start / pi). At most n_boxes x samples_per_box poses. Empty on any error
+      (reason in /diagnostics and the log). The hand base pose is pose * inverse(T_base_grasp).
+parameters:
+  - name: hand
+    type: string
+    default: softhand
+    read_only: true
+    units: ""
+    description: Hand name (softhand_sim.hands) whose open collision geometry and T_base_grasp are used.
+  - name: world_frame
+    type: string
+    default: world
+    read_only: true
+    units: ""
+    description: Frame of goal.pose, start.pose and the returned poses and markers.
+  - name: t
+    type: double
+    default: 0.8
+    range: [0.05, 1.0, 0.0]
+    read_only: false
+    units: ""
+    description: MVBB stopping rule, split a box while (V1 + V2) / V < t (larger t = finer decomposition).
+  - name: area_gain
+    type: double
+    default: 0.0
+    range: [0.0, 1.0, 0.0]
+    read_only: false
+    units: ""
+    description: 2016 guard, accept a cut only if its area cost < area_gain x face area (0 = off; 0.7 competition).
+  - name: min_volume
+    type: double
+    default: 5.0e-06
+    range: [0.0, 0.01, 0.0]
+    read_only: false
+    units: m^3
+    description: 2016 guard, both child boxes must be larger than this (0 = off).
+  - name: min_points
+    type: integer
+    default: 3
+    range: [1, 1000, 1]
+    read_only: false
+    units: ""
+    description: 2016 guard, each side of a cut keeps at least this many points.
+  - name: lookahead
+    type: integer
+    default: 1
+    range: [0, 3, 1]
+    read_only: false
+    units: ""
+    description: Levels to look past a split that does not pay by itself (an H shape); 0 = the paper's greedy rule.
+  - name: box_order
+    type: string
+    default: outermost
+    read_only: false
+    units: ""
+    description: Box order for candidate generation, outermost (paper), largest or tree.
+  - name: n_boxes
+    type: integer
+    default: 5
+    range: [1, 32, 1]
+    read_only: false
+    units: ""
+    description: Number of boxes (in box_order) used for candidates (paper 5).
+  - name: samples_per_box
+    type: integer
+    default: 40
+    range: [1, 500, 1]
+    read_only: false
+    units: ""
+    description: Collision-free random variations per box (paper 40).
+  - name: seed
+    type: integer
+    default: 0
+    range: [0, 2147483647, 1]
+    read_only: false
+    units: ""
+    description: Seed of the surface cloud and of the random variations (same seed, same candidates).
+  - name: cloud_points
+    type: integer
+    default: 3000
+    range: [100, 200000, 1]
+    read_only: false
+    units: ""
+    description: Surface points sampled per object for the decomposition.
+  - name: offset
+    type: double
+    default: 0.005
+    range: [0.0, 0.05, 0.0]
+    read_only: false
+    units: m
+    description: Distance of H outside the box face, measured from the box centre (paper 5 mm).
+  - name: rotation_weight
+    type: double
+    default: 0.1
+    range: [0.0, 10.0, 0.0]
+    read_only: false
+    units: ""
+    description: Ranking weight of the rotation distance between a candidate and start.pose (rad / pi).
+  - name: max_markers
+    type: integer
+    default: 200
+    range: [0, 1000, 1]
+    read_only: false
+    units: ""
+    description: Candidate frames drawn on /planner_markers.
