@@ -23,8 +23,9 @@ One attempt, after the 2016 team's machine (reference competition.md):
 - recovering (after a failed grasp): open, back out of the shelf along the approach line; the object is
   tried again with its next grasp (grasps are remembered in the object frame, so a moved object does not
   get the same grasp twice) until ``max_attempts``.
-- failed: the simulator reset (its clock went back), it stopped advancing, or the planner did not answer
-  after bounded retries. Nothing waits without a bound.
+- failed: the simulator reset (its clock went back, or the hand jumped: a reset puts it back at the
+  start, farther than the servoed wrist can move between two observations), it stopped advancing,
+  or the planner did not answer after bounded retries. Nothing waits without a bound.
 
 Motion targets are min-jerk interpolations (position lerp, quaternion slerp) evaluated on a motion clock
 that advances with sim time but at most ``max_motion_step`` per update, so a starved task moves slower,
@@ -155,6 +156,8 @@ class TaskConfig:
     max_motion_step: float = 0.05  # s of motion time per update at most
     same_grasp_distance: float = 0.01  # object-frame grasps this close (m and 0.2 rad) are the same
     same_grasp_angle: float = 0.2
+    reset_jump: float = 0.15       # the palm moved farther than this plus 1 m/s x dt between two
+                                   # observations: the servoed wrist cannot, so the simulator was reset
 
     def __post_init__(self):
         for name, value in self.__dict__.items():
@@ -331,6 +334,7 @@ class ShelfTask:
         self._rest_since: float | None = None
         self._last_obj_pos: tuple | None = None   # verifying: (sim time, object position)
         self._wait_wall: float | None = None
+        self._last_palm: Pose | None = None
 
     # ---- inputs -----------------------------------------------------------------------------------
     def start(self) -> tuple[bool, str]:
@@ -357,6 +361,15 @@ class ShelfTask:
                             f'{prev_t if prev_t is not None else 0.0:.2f} s): stopping')
             return Command()
         dt = 0.0 if prev_t is None else obs.t - prev_t
+        if (self.state != State.WAIT and obs.palm is not None and self._last_palm is not None
+                and dt < 0.5):
+            jump = float(np.linalg.norm(obs.palm.position - self._last_palm.position))
+            if jump > self.cfg.reset_jump + 1.0 * dt:
+                self._fail(obs, f'simulator reset at sim time {obs.t:.2f} s (the hand jumped '
+                                f'{jump:.2f} m): stopping')
+                return Command()
+        if obs.palm is not None:
+            self._last_palm = obs.palm
         if self._t_progress_wall is None or dt > 0.0:
             self._t_progress_wall = obs.wall
         self._last_t = obs.t

@@ -329,6 +329,15 @@ def test_simulator_reset_is_noticed():
     assert task.update(world.obs()).palm_target is None    # it stays stopped
 
 
+def test_simulator_reset_with_a_monotonic_clock_is_noticed_by_the_hand_jump():
+    task, world = ShelfTask(GEOM), World()
+    run(task, world, until=lambda t: t.state == State.WITHDRAWING)
+    world.palm = Pose((0.0, 0.0, 0.65), H_FORWARD)     # back at the start; the clock keeps going
+    world.t += DT
+    task.update(world.obs())
+    assert task.state == State.FAILED and 'hand jumped' in task.reason
+
+
 def test_simulator_reset_flag_from_the_node():
     task, world = ShelfTask(GEOM), World()
     run(task, world, until=lambda t: t.state == State.APPROACHING)
