@@ -1,0 +1,305 @@
+"""The online scene filter (paper Sect. 7.2, Fig. 12): database grasps that the hand can reach in a scene.
+
+Pure numpy, no rclpy, no pybullet. Given the environment (fixture boxes in the world frame, e.g.
+``Scene.fixture_boxes()``), an object's world pose and its stored grasps (pose of the grasp frame H in
+the object frame), keep the grasps whose hand does not collide with the environment
+
+- at the grasp, open (q_rest) and closed (the free closure at ``closed_sigma``), and
+- along the straight approach path: the open hand translated back along H's z (the approach direction)
+  by 1 cm steps up to ``approach_distance``;
+
+only hand vs environment, never hand vs object (the grasp touches the object by design). The survivors
+are returned in the world frame, ranked by ``rank_score = quality - rotation_weight * angle / pi``, with
+angle the rotation distance between the grasp and the current palm pose (H in the world).
+
+Both sides are boxes (the hand models' collision shapes and the scenes' fixtures), so the test is the
+exact separating-axis test for oriented boxes, batched over every grasp, step, hand box and fixture, with
+an axis-aligned-bounds cull in front. ``backend='fcl'`` runs the same checks through the planner's
+python-fcl module (softhand_planner.collision), one pose at a time: the reference the numpy path is
+tested against, and the fallback for hands with non-box shapes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from softhand_sim.poses import Pose
+
+APPROACH_DISTANCE = 0.10   # m, length of the checked straight approach
+APPROACH_STEP = 0.01       # m, the 2016 controller's 1 cm steps
+ROTATION_WEIGHT = 0.5      # rank_score penalty for a half-turn (pi) away from the palm
+_EPS = 1e-9
+
+
+class SceneFilterError(ValueError):
+    """Bad filter input: no fixtures of a usable kind, non-box hand shapes with the numpy backend, bad
+    numbers."""
+
+
+@dataclass(frozen=True)
+class FilteredGrasp:
+    """A grasp that passed the filter, in the world frame."""
+
+    object_id: str
+    candidate_index: int
+    pose: Pose              # grasp frame H in the world
+    base_pose: Pose         # hand base link in the world (pose * inverse(T_base_grasp))
+    quality: float          # stored quality (interfaces_doc/grasp_quality.md)
+    rotation_distance: float  # rad, from the current palm pose (0 when none was given)
+    rank_score: float
+
+
+def _quat_matrices(q: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotations of (N, 4) quaternions x, y, z, w (normalised here)."""
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    x, y, z, w = q.T
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+    ], 1)
+
+
+def obb_overlap(ca, ra, ha, cb, rb, hb) -> np.ndarray:
+    """Separating-axis test of pairs of oriented boxes (Gottschalk et al. 1996, 15 axes).
+
+    ca, cb (P, 3) centres; ra, rb (P, 3, 3) rotations (columns = box axes); ha, hb (P, 3) half
+    extents. Returns a (P,) bool array, True where the boxes overlap (touching counts)."""
+    r = np.einsum('pki,pkj->pij', ra, rb)            # B's axes in A's frame
+    t = np.einsum('pki,pk->pi', ra, cb - ca)         # B's centre in A's frame
+    ar = np.abs(r) + _EPS                            # epsilon: parallel edges give null cross axes
+    sep = np.any(np.abs(t) > ha + np.einsum('pij,pj->pi', ar, hb), axis=1)
+    sep |= np.any(np.abs(np.einsum('pi,pij->pj', t, r)) > np.einsum('pi,pij->pj', ha, ar) + hb, axis=1)
+    for i in range(3):
+        i1, i2 = (i + 1) % 3, (i + 2) % 3
+        for j in range(3):
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            ra_ = ha[:, i1] * ar[:, i2, j] + ha[:, i2] * ar[:, i1, j]
+            rb_ = hb[:, j1] * ar[:, i, j2] + hb[:, j2] * ar[:, i, j1]
+            sep |= np.abs(t[:, i2] * r[:, i1, j] - t[:, i1] * r[:, i2, j]) > ra_ + rb_
+    return ~sep
+
+
+def _fixture_arrays(fixtures):
+    """Centres, rotations and half extents of fixture boxes (FixtureBox, or (size, 4x4) pairs)."""
+    cs, rs, hs = [], [], []
+    for f in fixtures:
+        if hasattr(f, 'size') and hasattr(f, 'pose'):
+            size, t = f.size, f.pose.matrix()
+        else:
+            size, t = f
+            t = t.matrix() if isinstance(t, Pose) else np.asarray(t, dtype=float)
+        size = np.asarray(size, dtype=float).reshape(-1)
+        if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
+            raise SceneFilterError(f'a fixture box needs 3 positive finite sizes, got {size.tolist()}')
+        cs.append(t[:3, 3])
+        rs.append(t[:3, :3])
+        hs.append(0.5 * size)
+    if not cs:
+        return np.zeros((0, 3)), np.zeros((0, 3, 3)), np.zeros((0, 3))
+    return np.array(cs), np.array(rs), np.array(hs)
+
+
+def _hand_boxes(shapes, T_grasp_base):
+    """(J, 4, 4) box poses in the grasp frame H, (J, 3) half extents, and the whole hand's axis-aligned
+    bounds in H (centre, half extents)."""
+    ts, hs = [], []
+    for s in shapes:
+        if s.kind != 'box':
+            raise SceneFilterError(f'hand link {s.link} has a {s.kind} shape: the numpy backend needs '
+                                   "boxes; use backend='fcl'")
+        ts.append(T_grasp_base @ np.asarray(s.T_base_shape, dtype=float))
+        hs.append(0.5 * np.asarray(s.size, dtype=float))
+    ts, hs = np.array(ts), np.array(hs)
+    ext = np.abs(ts[:, :3, :3]) @ hs[:, :, None]
+    lo = (ts[:, :3, 3] - ext[..., 0]).min(axis=0)
+    hi = (ts[:, :3, 3] + ext[..., 0]).max(axis=0)
+    return ts, hs, (0.5 * (lo + hi), 0.5 * (hi - lo))
+
+
+class SceneFilter:
+    """The environment filter for one hand and one scene (fixtures fixed at construction).
+
+    clearance (m) grows every fixture box by that much on each side (a negative value tolerates that
+    much penetration). approach_distance / approach_step define the straight approach checked before
+    the grasp (approach_distance 0 checks the grasp only)."""
+
+    def __init__(self, hand_model, fixtures, *, approach_distance: float = APPROACH_DISTANCE,
+                 approach_step: float = APPROACH_STEP, clearance: float = 0.0, closed_sigma: float = 1.0,
+                 rotation_weight: float = ROTATION_WEIGHT, backend: str = 'numpy'):
+        for name, v in (('approach_distance', approach_distance), ('approach_step', approach_step),
+                        ('clearance', clearance), ('rotation_weight', rotation_weight)):
+            if not math.isfinite(float(v)):
+                raise SceneFilterError(f'{name} must be finite, got {v!r}')
+        if approach_distance < 0 or approach_step <= 0:
+            raise SceneFilterError('approach_distance must be >= 0 and approach_step > 0 (m)')
+        if backend not in ('numpy', 'fcl'):
+            raise SceneFilterError(f"backend must be 'numpy' or 'fcl', got {backend!r}")
+        self.model = hand_model
+        self.backend = backend
+        self.rotation_weight = float(rotation_weight)
+        n = int(math.floor(approach_distance / approach_step + 1e-9))
+        # offsets of H along its own -z: the grasp (0), then every step back to approach_distance
+        steps = [k * approach_step for k in range(1, n + 1)]
+        if approach_distance - n * approach_step > 1e-9:
+            steps.append(approach_distance)
+        self.offsets = np.array(steps)
+        self.T_base_grasp = np.asarray(hand_model.T_base_grasp, dtype=float)
+        self.T_grasp_base = np.linalg.inv(self.T_base_grasp)
+        self.open_shapes = hand_model.collision_geometry(None)
+        self.closed_shapes = hand_model.collision_geometry(hand_model.free_closure(closed_sigma))
+        self.fixtures = list(fixtures)
+        fc, fr, fh = _fixture_arrays(self.fixtures)
+        self._fc, self._fr, self._fh = fc, fr, fh + float(clearance)
+        if np.any(self._fh <= 0):
+            raise SceneFilterError(f'clearance {clearance} m shrinks a fixture to nothing')
+        # world axis-aligned half extents of the fixtures, for the cull
+        self._f_aabb = np.einsum('fij,fj->fi', np.abs(fr), self._fh) if len(fc) else np.zeros((0, 3))
+        if backend == 'numpy':
+            self._open = _hand_boxes(self.open_shapes, self.T_grasp_base)
+            self._closed = _hand_boxes(self.closed_shapes, self.T_grasp_base)
+        else:
+            from softhand_planner import collision
+
+            self._target = collision.Target.from_boxes(
+                [(2.0 * h, _compose(r, c)) for c, r, h in zip(fc, fr, self._fh)])
+            self._open_fcl = collision.HandCollider(self.open_shapes)
+            self._closed_fcl = collision.HandCollider(self.closed_shapes)
+
+    # -- collision -----------------------------------------------------------------------------------
+    def _near(self, T_world_h: np.ndarray, aabb, sweep: float = 0.0) -> np.ndarray:
+        """(N, F) bool cull: the hand's axis-aligned bounds (aabb = centre, half extents in H), swept
+        back along H's z by sweep, overlap fixture F's bounds (necessary for any collision)."""
+        ch, hh = aabb
+        r = T_world_h[:, :3, :3]
+        z = r[:, :, 2]
+        c = r @ ch + T_world_h[:, :3, 3] - 0.5 * sweep * z
+        h = np.abs(r) @ hh + 0.5 * sweep * np.abs(z)
+        return np.all(np.abs(c[:, None, :] - self._fc[None]) <= h[:, None, :] + self._f_aabb[None], axis=-1)
+
+    def _collides(self, T_world_h: np.ndarray, boxes, near: np.ndarray) -> np.ndarray:
+        """(N,) bool: does the hand (boxes in H) posed by T_world_h (N, 4, 4) touch a fixture; only the
+        fixtures flagged in near (N, F) are tested."""
+        hit = np.zeros(len(T_world_h), dtype=bool)
+        rows = np.nonzero(near.any(axis=1))[0]
+        if not len(rows):
+            return hit
+        tb, hb, _ = boxes
+        tw = T_world_h[rows]
+        r = tw[:, None, :3, :3] @ tb[None, :, :3, :3]                     # (n, J, 3, 3) hand boxes
+        c = (tw[:, None, :3, :3] @ tb[None, :, :3, 3:4])[..., 0] + tw[:, None, :3, 3]
+        aabb = np.abs(r) @ hb[None, :, :, None]                            # (n, J, 3, 1)
+        gap = np.abs(c[:, :, None, :] - self._fc[None, None])
+        d = np.all(gap <= aabb[:, :, None, :, 0] + self._f_aabb[None, None], axis=-1) & near[rows][:, None, :]
+        g, j, f = np.nonzero(d)                                            # (grasp, hand box, fixture)
+        if not len(g):
+            return hit
+        over = obb_overlap(c[g, j], r[g, j], hb[j], self._fc[f], self._fr[f], self._fh[f])
+        hit[rows[g[over]]] = True
+        return hit
+
+    def _collides_fcl(self, T_world_h: np.ndarray, collider) -> np.ndarray:
+        return np.array([collider.collides(t @ self.T_grasp_base, self._target) for t in T_world_h],
+                        dtype=bool)
+
+    def free_mask(self, T_world_h: np.ndarray) -> np.ndarray:
+        """(N,) bool for grasp poses T_world_h (N, 4, 4) of H in the world: True where the open and the
+        closed hand at the grasp and the open hand along the approach are collision-free."""
+        T_world_h = np.asarray(T_world_h, dtype=float).reshape(-1, 4, 4)
+        n = len(T_world_h)
+        if not n or not len(self._fc):
+            return np.ones(n, dtype=bool)
+        if self.backend == 'fcl':
+            free = ~self._collides_fcl(T_world_h, self._open_fcl)
+            idx = np.nonzero(free)[0]
+            free[idx[self._collides_fcl(T_world_h[idx], self._closed_fcl)]] = False
+            for d in self.offsets:
+                idx = np.nonzero(free)[0]
+                back = T_world_h[idx].copy()
+                back[:, :3, 3] -= d * back[:, :3, 2]
+                free[idx[self._collides_fcl(back, self._open_fcl)]] = False
+            return free
+        # one cull for the whole approach (the open hand swept back along z), one for the closed hand
+        sweep = float(self.offsets[-1]) if len(self.offsets) else 0.0
+        near_open = self._near(T_world_h, self._open[2], sweep)
+        near_closed = self._near(T_world_h, self._closed[2])
+        free = ~self._collides(T_world_h, self._open, near_open)
+        idx = np.nonzero(free)[0]
+        free[idx[self._collides(T_world_h[idx], self._closed, near_closed[idx])]] = False
+        for d in self.offsets:   # walk back along the approach; only the still-free grasps near a fixture
+            idx = np.nonzero(free & near_open.any(axis=1))[0]
+            if not len(idx):
+                break
+            back = T_world_h[idx].copy()
+            back[:, :3, 3] -= d * back[:, :3, 2]                 # H's z is the approach direction
+            free[idx[self._collides(back, self._open, near_open[idx])]] = False
+        return free
+
+    # -- the filter ----------------------------------------------------------------------------------
+    def filter(self, grasps, object_pose: Pose, palm_pose: Pose | None = None, *,
+               max_results: int | None = None, object_id: str | None = None) -> list:
+        """Free grasps in the world frame, best rank_score first (ties: higher quality, then candidate
+        index). grasps: StoredGrasp records (pose of H in the object frame, quality, candidate_index)
+        or plain Poses (quality 0). object_pose: the object in the world. palm_pose: H in the world
+        now (None: no rotation term)."""
+        if not isinstance(object_pose, Pose):
+            raise SceneFilterError(f'object_pose must be a Pose, got {type(object_pose).__name__}')
+        grasps = list(grasps)
+        if not grasps:
+            return []
+        poses = [g if isinstance(g, Pose) else g.pose for g in grasps]
+        pos = np.array([p.position for p in poses])
+        quat = np.array([p.quaternion for p in poses])
+        t_oh = np.zeros((len(poses), 4, 4))
+        t_oh[:, :3, :3] = _quat_matrices(quat)
+        t_oh[:, :3, 3] = pos
+        t_oh[:, 3, 3] = 1.0
+        t_wh = np.einsum('ij,njk->nik', object_pose.matrix(), t_oh)
+        free = np.nonzero(self.free_mask(t_wh))[0]
+        if not len(free):
+            return []
+        quality = np.array([0.0 if isinstance(g, Pose) else float(g.quality) for g in grasps])[free]
+        index = np.array([k if isinstance(g, Pose) else int(g.candidate_index)
+                          for k, g in enumerate(grasps)])[free]
+        if palm_pose is not None:
+            # rotation angle of R_palm^T R_grasp: trace = 1 + 2 cos(angle)
+            rp = palm_pose.rotation()
+            tr = np.einsum('ij,nij->n', rp, t_wh[free, :3, :3])
+            angle = np.arccos(np.clip(0.5 * (tr - 1.0), -1.0, 1.0))
+        else:
+            angle = np.zeros(len(free))
+        score = quality - self.rotation_weight * angle / math.pi
+        order = np.lexsort((index, -quality, -score))
+        if max_results is not None:
+            order = order[:max(0, int(max_results))]
+        out = []
+        for k in order:
+            g = grasps[free[k]]
+            t = t_wh[free[k]]
+            oid = object_id if object_id is not None else getattr(g, 'object_id', '')
+            out.append(FilteredGrasp(oid, int(index[k]), Pose.from_matrix(t),
+                                     Pose.from_matrix(t @ self.T_grasp_base), float(quality[k]),
+                                     float(angle[k]), float(score[k])))
+        return out
+
+
+def _compose(r, c) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = r
+    t[:3, 3] = c
+    return t
+
+
+def filter_grasps(db, scene_or_fixtures, object_id: str, object_pose: Pose, hand_model,
+                  palm_pose: Pose | None = None, *, mesh_hash: str | None = None, max_results=None,
+                  **options) -> list:
+    """One call: the object's successful grasps from a GraspDB (current provenance; with mesh_hash, a
+    stale database raises), filtered against a Scene (its fixture boxes) or a list of fixture boxes."""
+    fixtures = (scene_or_fixtures.fixture_boxes() if hasattr(scene_or_fixtures, 'fixture_boxes')
+                else list(scene_or_fixtures))
+    stored = db.grasps(object_id, hand_model.name, mesh_hash=mesh_hash, hand_hash=hand_model.params_hash)
+    return SceneFilter(hand_model, fixtures, **options).filter(stored, object_pose, palm_pose,
+                                                               max_results=max_results, object_id=object_id)

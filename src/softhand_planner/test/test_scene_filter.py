@@ -1,0 +1,114 @@
+"""The scene filter against the competition shelf: a wall-blocked grasp and a grasp whose approach
+crosses the lip are dropped, a free one is kept, results are in the world frame and ranked."""
+
+import math
+
+import numpy as np
+import pytest
+
+from softhand_planner.grasp_db import StoredGrasp
+from softhand_planner.scene_filter import SceneFilter, SceneFilterError, obb_overlap
+from softhand_sim.hand_model import load_hand_model
+from softhand_sim.poses import Pose
+from softhand_sim.scenes import H_FORWARD, shelf_scene
+
+
+@pytest.fixture(scope='module')
+def hand():
+    return load_hand_model('softhand')
+
+
+@pytest.fixture(scope='module')
+def shelf():
+    return shelf_scene(objects=[])
+
+
+OBJECT = Pose((0.95, 0.0, 0.55), (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4)))  # yawed 90 deg
+
+
+def stored(k, world_pose, quality):
+    """A database grasp (object frame) that lands at world_pose when the object is at OBJECT."""
+    return StoredGrasp('box', k, OBJECT.inverse() * world_pose, True, quality)
+
+
+# H_FORWARD: palm normal (approach) along world +x, fingers up (world z), thumb side toward world +y.
+FREE = Pose((0.90, 0.0, 0.62), H_FORWARD)
+WALL = Pose((0.90, 0.20, 0.62), H_FORWARD)      # the hand reaches through the left side wall (y 0.25)
+LIP = Pose((0.90, 0.0, 0.558), H_FORWARD)      # free at the grasp, but 2 cm low: the approach hits the lip
+
+
+def test_drops_wall_and_lip_keeps_free(hand, shelf):
+    flt = SceneFilter(hand, shelf.fixture_boxes())
+    out = flt.filter([stored(0, WALL, 0.9), stored(1, LIP, 0.8), stored(2, FREE, 0.5)], OBJECT)
+    assert [g.candidate_index for g in out] == [2]
+    g = out[0]
+    np.testing.assert_allclose(g.pose.position, FREE.position, atol=1e-9)          # world frame
+    assert g.pose.quaternion @ FREE.quaternion == pytest.approx(1.0, abs=1e-9) or \
+        g.pose.quaternion @ FREE.quaternion == pytest.approx(-1.0, abs=1e-9)
+    np.testing.assert_allclose((g.base_pose * Pose.from_matrix(hand.T_base_grasp)).matrix(), FREE.matrix(),
+                               atol=1e-9)
+    # without the approach check the lip grasp is fine: it is the approach that drops it
+    near = SceneFilter(hand, shelf.fixture_boxes(), approach_distance=0.0)
+    kept = near.filter([stored(1, LIP, 0.8), stored(0, WALL, 0.9)], OBJECT)
+    assert {g.candidate_index for g in kept} == {1}
+
+
+def test_closed_hand_is_checked(hand, shelf):
+    # palm 4 cm in front of the back wall: the open hand (15 mm in front of H) is clear, the closed
+    # fingers (44 mm) reach into the wall
+    pose = Pose((1.1 - 0.03, 0.0, 0.62), H_FORWARD)
+    flt = SceneFilter(hand, shelf.fixture_boxes(), approach_distance=0.0)
+    assert not flt.filter([stored(0, pose, 1.0)], OBJECT)
+    flt_open_only = SceneFilter(hand, shelf.fixture_boxes(), approach_distance=0.0, closed_sigma=0.0)
+    assert flt_open_only.filter([stored(0, pose, 1.0)], OBJECT)
+
+
+def test_ranked_by_quality_and_rotation(hand, shelf):
+    turned = Pose(FREE.position, (Pose((0, 0, 0), H_FORWARD) * Pose((0, 0, 0), (0, 0, 1, 0))).quaternion)
+    turned = Pose((0.90, 0.05, 0.70), turned.quaternion)   # half a turn about the approach axis, still free
+    grasps = [stored(0, turned, 0.8), stored(1, FREE, 0.6)]
+    flt = SceneFilter(hand, shelf.fixture_boxes())
+    assert [g.candidate_index for g in flt.filter(grasps, OBJECT)] == [0, 1]        # quality only
+    ranked = flt.filter(grasps, OBJECT, palm_pose=Pose((0, 0, 0.65), H_FORWARD))
+    assert [g.candidate_index for g in ranked] == [1, 0]                              # 0.6 vs 0.8 - 0.5
+    assert ranked[0].rotation_distance == pytest.approx(0.0, abs=1e-6)
+    assert ranked[1].rotation_distance == pytest.approx(math.pi, abs=1e-6)
+    assert len(flt.filter(grasps, OBJECT, max_results=1)) == 1
+    assert flt.filter([], OBJECT) == []
+
+
+def test_numpy_agrees_with_fcl(hand, shelf):
+    rng = np.random.default_rng(3)
+    poses = []
+    for _ in range(150):
+        p = (rng.uniform(0.7, 1.05), rng.uniform(-0.3, 0.3), rng.uniform(0.45, 0.75))
+        q = rng.normal(size=4)
+        poses.append(Pose(p, q))
+    t = np.array([p.matrix() for p in poses])
+    fast = SceneFilter(hand, shelf.fixture_boxes()).free_mask(t)
+    ref = SceneFilter(hand, shelf.fixture_boxes(), backend='fcl').free_mask(t)
+    assert 10 < fast.sum() < 140
+    assert np.array_equal(fast, ref)
+
+
+def test_obb_overlap_basic():
+    eye = np.eye(3)[None]
+    h = np.array([[0.5, 0.5, 0.5]])
+    c = np.array([[0.0, 0.0, 0.0]])
+    assert obb_overlap(c, eye, h, c + [[0.99, 0, 0]], eye, h)[0]
+    assert not obb_overlap(c, eye, h, c + [[1.01, 0, 0]], eye, h)[0]
+    r45 = Pose((0, 0, 0), (0, 0, math.sin(math.pi / 8), math.cos(math.pi / 8))).rotation()[None]
+    # a 45 deg box reaches sqrt(2)/2 along x: overlaps at 1.2, not at 1.22
+    assert obb_overlap(c, eye, h, c + [[1.2, 0, 0]], r45, h)[0]
+    assert not obb_overlap(c, eye, h, c + [[1.22, 0, 0]], r45, h)[0]
+
+
+def test_bad_input(hand, shelf):
+    with pytest.raises(SceneFilterError, match='approach'):
+        SceneFilter(hand, shelf.fixture_boxes(), approach_step=0.0)
+    with pytest.raises(SceneFilterError, match='backend'):
+        SceneFilter(hand, shelf.fixture_boxes(), backend='gpu')
+    with pytest.raises(SceneFilterError, match='positive'):
+        SceneFilter(hand, [((0.1, -0.1, 0.1), np.eye(4))])
+    with pytest.raises(SceneFilterError, match='Pose'):
+        SceneFilter(hand, shelf.fixture_boxes()).filter([FREE], [0, 0, 0])
