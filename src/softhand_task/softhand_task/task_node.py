@@ -147,6 +147,9 @@ class TaskNode(Node):
         self.exit_status: int | None = None
         self._last_state = None
         self._finished_at = None
+        self._sigma = 0.0
+        self.snapshots = []   # at every state change: sim time, state, wrist pose, synergy, object poses
+        self._summary_written = False
         self._publish_state()
         self.create_timer(1.0 / float(gp('tick_rate').value), self._tick, clock=self._wall_clock())
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall_clock())
@@ -207,8 +210,10 @@ class TaskNode(Node):
             pose_to_msg(cmd.palm_target * self.T_base_grasp.inverse(), out.pose)
             self.wrist_pub.publish(out)
         if cmd.synergy is not None:
+            self._sigma = float(cmd.synergy)
             self.synergy_pub.publish(Float64(data=float(cmd.synergy)))
         if self.task.state != self._last_state:
+            self._snapshot(t)
             self._publish_state()
             self._publish_diagnostics()
         if self.task.state in FINAL_STATES and self._finished_at is None:
@@ -249,6 +254,14 @@ class TaskNode(Node):
         future.add_done_callback(done)
 
     # ---- outputs ----------------------------------------------------------------------------------
+    def _snapshot(self, t: float):
+        wrist = self.palm * self.T_base_grasp.inverse() if self.palm is not None else None
+        self.snapshots.append({'t': round(t, 3), 'state': self.task.state.value,
+                               'object': self.task.current_object,
+                               'wrist': wrist.as_list() if wrist is not None else None,
+                               'synergy': round(self._sigma, 3),
+                               'objects': {k: p.as_list() for k, p in sorted(self.objects.items())}})
+
     def _publish_state(self):
         s = self.task.state
         self._last_state = s
@@ -281,12 +294,22 @@ class TaskNode(Node):
                 'placed': len(task.placed()), 'placed_objects': task.placed(), 'objects': task.summary(),
                 'seed': self.seed, 'sim_time': round(self._elapsed_sim(), 3),
                 'task_wall_s': round(time.monotonic() - self.wall0, 3),
-                'transitions': [list(x) for x in task.transitions]}
+                'transitions': [list(x) for x in task.transitions], 'snapshots': self.snapshots}
 
     def _on_finished(self):
         self._finished_at = time.monotonic()
         s = self.summary()
         self.get_logger().info(f'score {s["score"]}: {s["placed"]} of {len(s["objects"])} objects in the box')
+        self.write_summary(s)
+        if self.exit_on_finish:
+            self.exit_status = 0 if self.task.state == State.DONE else 1
+
+    def write_summary(self, s: dict | None = None):
+        """Write the summary file once (at the end of the task, or on shutdown while it ran)."""
+        if self._summary_written:
+            return
+        self._summary_written = True
+        s = s or self.summary()
         if self.summary_path:
             path = pathlib.Path(self.summary_path)
             try:
@@ -296,8 +319,6 @@ class TaskNode(Node):
                 tmp.replace(path)
             except OSError as e:
                 self.get_logger().error(f'could not write the summary to {path}: {e}')
-        if self.exit_on_finish:
-            self.exit_status = 0 if self.task.state == State.DONE else 1
 
 
 def main(args=None):
@@ -320,6 +341,8 @@ def main(args=None):
         pass
     finally:
         if node is not None:
+            if node.task.state != State.WAIT:
+                node.write_summary()   # interrupted (Ctrl-C, the profile stopping): what happened so far
             node.destroy_node()
         rclpy.try_shutdown()
     return status
