@@ -58,8 +58,8 @@ subscriptions:
     description: The hand base pose from the simulator; the palm's grasp frame H = base * T_base_grasp.
   - name: /scene
     type: visualization_msgs/msg/MarkerArray
-    qos: {reliability: reliable, durability: transient_local, depth: 1}
-    rate: expected a few times per second of sim time
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: expected 10 Hz of sim time (sim_node scene_rate)
     frame: world
     units: m, quaternion (x, y, z, w)
     description: >-

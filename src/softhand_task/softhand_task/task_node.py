@@ -34,7 +34,7 @@ from softhand_task.shelf_task import (
 WORLD = 'world'
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-SCENE_QOS = LATCHED   # the simulator's scene is latched (transient local) so a late joiner gets it
+SCENE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)   # as sim_node publishes it
 
 
 def pose_from_msg(p) -> Pose:

@@ -38,7 +38,7 @@ class FakeSimAndPlanner:
         n = self.node
         self.clock_pub = n.create_publisher(Clock, '/clock', 10)
         self.wrist_pub = n.create_publisher(PoseStamped, 'wrist_pose', 10)
-        self.scene_pub = n.create_publisher(MarkerArray, 'scene', LATCHED)
+        self.scene_pub = n.create_publisher(MarkerArray, 'scene', 10)
         self.states = []
         self.commands = []
         self.synergy = []
@@ -71,6 +71,8 @@ class FakeSimAndPlanner:
     def spin(self, seconds, advance=True):
         end = time.monotonic() + seconds
         while time.monotonic() < end:
+            if advance and int(self.t * 100) % 10 == 0:
+                self.publish_scene()
             if advance:
                 self.t += 0.01
                 msg = Clock()
