@@ -344,14 +344,46 @@ def _inertia_of_parts(parts: list, mass: float) -> np.ndarray:
 
 
 def _stable_rotation(mesh: trimesh.Trimesh) -> np.ndarray:
-    """Rotation of the most probable quasi-static rest pose on a plane (CoM at the origin)."""
-    try:
-        transforms, probs = trimesh.poses.compute_stable_poses(mesh.convex_hull, center_mass=np.zeros(3))
-        if len(transforms):
-            return np.asarray(transforms[int(np.argmax(probs))])[:3, :3]
-    except Exception:  # noqa: BLE001 -- a degenerate hull: fall back to the identity, documented
-        pass
-    return np.eye(3)
+    """Rotation of the lowest statically stable rest on a plane (CoM at the origin).
+
+    A hull face plane is a stable support when the CoM projects inside the support polygon; the
+    lowest such (least potential energy) wins. The face normal is turned onto -z by the shortest
+    rotation. Falls back to the identity for a degenerate hull.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    hull = mesh.convex_hull
+    v = np.asarray(hull.vertices)
+    normals = np.unique(np.round(np.asarray(hull.face_normals), 6), axis=0)
+    best = None
+    for n in normals:
+        n = n / np.linalg.norm(n)
+        d = v @ n
+        h = d.max()
+        on = v[d > h - 1e-6]
+        if len(on) < 3:
+            continue
+        u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+        u /= np.linalg.norm(u)
+        w = np.cross(n, u)
+        uv = np.c_[on @ u, on @ w]
+        try:
+            eq = ConvexHull(uv).equations
+        except (QhullError, ValueError):
+            continue
+        if np.all(eq[:, 2] < -1e-6):          # the CoM's projection (0, 0) is strictly inside
+            if best is None or h < best[0] - 1e-9:
+                best = (h, n)
+    if best is None:
+        return np.eye(3)
+    n, target = best[1], np.array([0.0, 0.0, -1.0])
+    axis = np.cross(n, target)
+    s, c = np.linalg.norm(axis), float(n @ target)
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    k = axis / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
 
 
 # --------------------------------------------------------------------------------------------------

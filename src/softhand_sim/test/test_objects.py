@@ -1,0 +1,78 @@
+"""The object library: ids, sizes, masses, clouds, rest poses, spawning, user meshes and bad files."""
+
+import numpy as np
+import pybullet as p
+import pytest
+import trimesh
+
+from softhand_sim import objects as o
+
+
+def test_library_has_the_required_objects():
+    ids = o.list_objects()
+    procedural = [i for i in ids if o.get_object(i).source == 'procedural']
+    assert len(procedural) >= 15
+    for need in ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book', 'mug', 'hammer',
+                 'pb_mug', 'pb_duck', 'pb_teddy', 'pb_bunny', 'random_000'):
+        assert need in ids
+    np.testing.assert_allclose(sorted(o.get_object('cracker_box').extents), [0.06, 0.158, 0.21], atol=1e-6)
+    assert o.get_object('random_999').mass > 0      # unlisted random_urdfs resolve too
+
+
+def test_clouds_are_seeded_and_on_the_surface():
+    obj = o.get_object('mug')
+    a, b = obj.surface_points(500, seed=1), obj.surface_points(500, seed=1)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, obj.surface_points(500, seed=2))
+    # on the outer surface: inside no part (not on hidden interfaces), within the bounds
+    for part in obj.parts:
+        assert not part.contains(a, margin=1e-3).any()
+    assert np.all(a >= obj.mesh.bounds[0] - 1e-9) and np.all(a <= obj.mesh.bounds[1] + 1e-9)
+
+
+def test_spawn_rests_and_reuses_cached_files():
+    cid = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid)
+        for name in ('power_drill', 'pb_duck'):
+            obj = o.get_object(name)
+            rest = obj.rest_pose()
+            body = obj.spawn(cid, rest)
+            assert p.getDynamicsInfo(body, -1, physicsClientId=cid)[0] == pytest.approx(obj.mass)
+            for _ in range(500):
+                p.stepSimulation(physicsClientId=cid)
+            pos, _ = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+            assert np.linalg.norm(np.array(pos) - rest.position) < 0.01
+            p.removeBody(body, physicsClientId=cid)
+        path = o.get_object('pb_duck').collision_file()
+        mtime = path.stat().st_mtime_ns
+        o.get_object('pb_duck').spawn(cid, rest)
+        assert path.stat().st_mtime_ns == mtime
+    finally:
+        p.disconnect(cid)
+
+
+def test_user_mesh_and_bad_files(tmp_path):
+    box = trimesh.creation.box((0.1, 0.05, 0.02))
+    for ext in ('obj', 'stl', 'ply'):
+        f = tmp_path / f'b.{ext}'
+        box.export(f)
+        spec = o.load_object(f)
+        np.testing.assert_allclose(sorted(spec.extents), [0.02, 0.05, 0.1], atol=1e-6)
+        assert spec.mass == pytest.approx(500 * 1e-4)
+    broken = tmp_path / 'broken.obj'
+    broken.write_text('v 0 0 nan\nthis is not an obj\n')
+    with pytest.raises(o.ObjectError):
+        o.load_object(broken)
+    with pytest.raises(o.ObjectError):
+        o.load_object(tmp_path / 'missing.stl')
+    with pytest.raises(o.ObjectError, match='unknown object id'):
+        o.get_object('no_such_thing')
+
+
+def test_large_meshes_are_simplified():
+    big = trimesh.creation.icosphere(subdivisions=6, radius=0.05)      # 81920 faces
+    small = o.simplify_mesh(big, 5000)
+    assert len(small.faces) <= 5000
+    assert abs(small.bounds - big.bounds).max() < 0.005
