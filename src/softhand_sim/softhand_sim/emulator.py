@@ -8,6 +8,9 @@ its torque law (synergy_emulation.md, "One emulator update"):
     f     = clamp(A tau_c + B s)   (eq. 4, tendon tension, 0 <= f <= tendon_force_max)
     tau   = R^T f - E (q - q_rest) + G(q) - soft limit springs          (eqs. 6, 8)
 
+(the spring target q_rest + E^-1 R^T f is clamped just inside the joint limits, so no torque is held
+against pybullet's hard stops: that chattered and exploded)
+
 Underactuated joints are torque driven; the matched half of each rolling pair gets its partner's torque
 and is coupled to it by a JOINT_GEAR constraint, so for a pair tau_c is the mean of the contact torques
 about its two axes (the pair's generalised force per half). The synergy joint (the virtual wire) is a
@@ -61,8 +64,9 @@ class HandEmulator:
 
     Parameters: client_id, model (HandModel or URDF path / hand name), base_pose (palm link frame);
     keywords: contact_feedback (True), gravity_compensation (True), friction ({link: mu}, default the
-    model's), synergy_speed (sigma units/s of the tendon servo, 2.0), limit_margin (rad, 0.1) and
-    limit_stiffness (N m/rad, 1.0) of the soft joint-limit springs, tendon_force_max (default the model's
+    model's), synergy_speed (sigma units/s of the tendon servo, 2.0), limit_margin (rad, 0.01: the
+    spring target q_rest + E^-1 R^T f is clamped this far inside the joint limits) and limit_stiffness
+    (N m/rad, 1.0: the soft joint-limit spring beyond that), tendon_force_max (default the model's
     cap; None in the model = no cap), wrist_speed (m/s, 0.25) and wrist_angular_speed (rad/s, 1.5) for
     paths without an explicit duration.
     """
@@ -73,7 +77,7 @@ class HandEmulator:
 
     def __init__(self, client_id: int, model, base_pose: Pose | None = None, *, contact_feedback: bool = True,
                  gravity_compensation: bool = True, friction: dict | None = None, synergy_speed: float = 2.0,
-                 limit_margin: float = 0.1, limit_stiffness: float = 1.0, tendon_force_max=None,
+                 limit_margin: float = 0.01, limit_stiffness: float = 1.0, tendon_force_max=None,
                  wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5):
         if not isinstance(model, HandModel):
             model = load_hand_model(model)
@@ -114,7 +118,9 @@ class HandEmulator:
         if not (limit_margin >= 0 and limit_stiffness >= 0):
             raise ValueError('limit_margin and limit_stiffness must be >= 0')
         self._k_lim = float(limit_stiffness)
-        # soft-limit zones never include the rest pose (no spring pushing the hand off its rest)
+        # the tendon cannot drive a joint into its stop: the spring's target q_rest + E^-1 R^T f is
+        # clamped limit_margin inside the limits (never excluding the rest pose), and a soft spring
+        # limit_stiffness acts beyond; no torque is ever held against pybullet's hard limits
         self._zone_lo = [min(lo + limit_margin, r) for lo, r in zip(model.lower_u, self._q_rest)]
         self._zone_hi = [max(hi - limit_margin, r) for hi, r in zip(model.upper_u, self._q_rest)]
         self._build_contact_tables()
@@ -250,16 +256,20 @@ class HandEmulator:
                 v += sum(c * x for c, x in zip(self._A[a], tau_c))
             f.append(min(self._f_max[a], max(0.0, v)))
         self._f = f
-        # eqs. 8 and 6: tau = R^T f - E (q - q_rest) (+ G) - soft limit springs
+        # eqs. 8 and 6: tau = R^T f - E (q - q_rest) = E (q_target - q), q_target = q_rest + E^-1 R^T f
+        # clamped inside the limits, plus the soft limit springs (+ G below)
         tau_u = []
         k_lim = self._k_lim
         for k in range(self._n_u):
-            qk = q_u[k]
-            t = sum(r * x for r, x in zip(self._Rt[k], f)) - self._E[k] * (qk - self._q_rest[k])
-            if qk > self._zone_hi[k]:
-                t -= k_lim * (qk - self._zone_hi[k])
-            elif qk < self._zone_lo[k]:
-                t += k_lim * (self._zone_lo[k] - qk)
+            qk, ek = q_u[k], self._E[k]
+            lo, hi = self._zone_lo[k], self._zone_hi[k]
+            target = self._q_rest[k] + sum(r * x for r, x in zip(self._Rt[k], f)) / ek
+            target = hi if target > hi else (lo if target < lo else target)
+            t = ek * (target - qk)
+            if qk > hi:
+                t -= k_lim * (qk - hi)
+            elif qk < lo:
+                t += k_lim * (lo - qk)
             tau_u.append(t)
         tau = [tau_u[k] for k in self._drive_from_u]
         if self.gravity_compensation:

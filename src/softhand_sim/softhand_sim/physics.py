@@ -270,3 +270,40 @@ def quat_rotate(q, v) -> tuple:
 
 def finite(*values) -> bool:
     return all(math.isfinite(v) for v in values)
+
+
+def spawn_primitive(cid: int, kind: str, size, mass: float, pose: Pose, friction: float = 0.8) -> int:
+    """A dynamic primitive body ('box' full extents; 'cylinder' (radius, length); 'sphere' (radius,)),
+    its origin at the centre of mass."""
+    if kind == 'box':
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[s / 2 for s in size], physicsClientId=cid)
+    elif kind == 'cylinder':
+        col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=size[0], height=size[1], physicsClientId=cid)
+    elif kind == 'sphere':
+        col = pb.createCollisionShape(pb.GEOM_SPHERE, radius=size[0], physicsClientId=cid)
+    else:
+        raise ValueError(f'unknown primitive kind {kind!r} (box, cylinder, sphere)')
+    body = pb.createMultiBody(baseMass=mass, baseCollisionShapeIndex=col, basePosition=pose.position.tolist(),
+                              baseOrientation=pose.quaternion.tolist(), physicsClientId=cid)
+    pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=cid)
+    return body
+
+
+def load_urdf_object(cid: int, path: str, pose: Pose, mass: float | None = None, inertia=None,
+                     friction: float | None = None) -> int:
+    """A dynamic body from a URDF file (e.g. pybullet_data's mug), optionally overriding mass/inertia."""
+    body = pb.loadURDF(str(path), pose.position.tolist(), pose.quaternion.tolist(), physicsClientId=cid)
+    kw = {}
+    if mass is not None:
+        kw['mass'] = float(mass)
+    if inertia is not None:
+        kw['localInertiaDiagonal'] = list(inertia)
+    if friction is not None:
+        kw['lateralFriction'] = float(friction)
+    if kw:
+        pb.changeDynamics(body, -1, physicsClientId=cid, **kw)
+    return body
+
+
+def aabb(cid: int, body: int) -> tuple:
+    return pb.getAABB(body, physicsClientId=cid)

@@ -48,7 +48,7 @@ class SoftHandParams:
     m_phalanx: float = 0.005
     m_tip: float = 0.010
     m_fake: float = 0.002          # the massless 'fake' link of a rolling pair, made light but not zero
-    inertia_inflation: float = 3.0  # link inertias x3, like motor armature (synergy_emulation.md, setting 2)
+    inertia_inflation: float = 10.0  # link inertias x10, like motor armature: x3 and x5 still exploded
     inertia_min: float = 1e-6       # kg m^2, floor for the tiny rolling-joint links
     damping: float = 0.0015         # N m s/rad, explicit joint damping (small: larger is unstable at 1 ms)
     # geometry (m)
@@ -58,8 +58,8 @@ class SoftHandParams:
     tip_len: float = 0.025
     finger_width: float = 0.014
     finger_thick: float = 0.016
-    palm_size: tuple = (0.030, 0.088, 0.088)
-    palm_center: tuple = (-0.005, -0.006, 0.044)
+    palm_size: tuple = (0.028, 0.088, 0.095)      # x thickness, y width, z length (up to the knuckles)
+    palm_center: tuple = (-0.010, -0.006, 0.0575)  # inner surface x = 0.004, level with the fingers
     friction_finger: float = 1.3
     friction_palm: float = 1.6
 

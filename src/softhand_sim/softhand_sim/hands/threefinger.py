@@ -32,7 +32,7 @@ class ThreeFingerParams:
     m_palm: float = 0.25
     m_proximal: float = 0.03
     m_distal: float = 0.02
-    inertia_inflation: float = 3.0
+    inertia_inflation: float = 10.0
     inertia_min: float = 1e-6
     damping: float = 0.0015
     palm_size: tuple = (0.10, 0.11, 0.03)

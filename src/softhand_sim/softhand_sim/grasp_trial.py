@@ -1,0 +1,247 @@
+"""The paper's grasp trial (Sect. 7.2) as a function, and a reusable world for database builds.
+
+Object on a plane under gravity, hand at the given grasp, close, lift 0.2 m over 1 s, hold. Success when
+the object's CoM rose with the hand: object_rise >= hand_rise - 0.1 m (the 2016 scripts failed a grasp
+when the hand rose more than 0.1 m more than the object). The trial stops early once the outcome is
+certain: a failure as soon as the object lags the hand by more than the threshold (it cannot catch up),
+a success once the lift is done and the object has been still in the hand for ``still_time``.
+A grasp holds by contact and friction alone; nothing attaches the object to the hand.
+
+``GraspTrialWorld`` keeps one pybullet world (plane, hand, current object) and resets it between
+trials with saveState/restoreState (reloading a world costs ~50 ms a trial).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from softhand_sim import physics
+from softhand_sim.emulator import HandEmulator, SimulationExploded
+from softhand_sim.hand_model import HandModel, load_hand_model
+from softhand_sim.poses import Pose
+
+PARK_POSE = Pose((0.0, 0.0, 2.0))     # where the hand waits between trials, far from the plane
+
+
+@dataclass
+class TrialSettings:
+    settle_time: float = 0.05          # s, before closing
+    close_time: float = 1.0            # s, at most; closing ends early once the fingers are still
+    close_min_time: float = 0.55       # s, the tendon servo needs 0.5 s from 0 to 1
+    still_joint_speed: float = 0.05    # rad/s, "fingers still"
+    lift_height: float = 0.2           # m
+    lift_time: float = 1.0             # s
+    hold_time: float = 0.5             # s, at most
+    still_time: float = 0.1            # s, object still relative to the palm: success is certain
+    still_speed: float = 0.01          # m/s
+    threshold: float = 0.1             # m, allowed lag of the object behind the hand
+    sigma: float = 1.0                 # synergy command for the grasp
+    shake_amplitude: float = 0.05      # m
+    shake_period: float = 0.3          # s per back-and-forth
+    shake_cycles: int = 2
+
+
+@dataclass
+class TrialResult:
+    success: bool
+    object_rise: float          # m, CoM height gain at the end
+    hand_rise: float            # m
+    lift_margin: float          # m, object_rise - (hand_rise - threshold): > 0 is a success
+    slip: float                 # m, object CoM displacement in the palm frame from grasp to end
+    contact_count: int          # hand-object contact points once the hand has closed
+    peak_penetration: float     # m, deepest hand-object penetration seen
+    sim_time: float             # s simulated
+    wall_time: float            # s
+    shake_survived: bool | None
+    reason: str
+    tendon_force: float = 0.0   # final tendon tension
+    exploded: bool = False
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _hand_lowest_z(model: HandModel, base: Pose) -> float:
+    """Lowest world z of the open hand's collision shapes at base (boxes exactly, others by radius)."""
+    low = math.inf
+    t_w = base.matrix()
+    for s in model.collision_geometry():
+        t = t_w @ s.T_base_shape
+        if s.kind == 'box':
+            half = np.asarray(s.size) / 2.0
+            corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * half
+            low = min(low, float((corners @ t[:3, :3].T + t[:3, 3])[:, 2].min()))
+        else:
+            r = s.size[0]
+            half_len = s.size[1] / 2 if len(s.size) > 1 else 0.0
+            ends = t[:3, 3] + np.outer([-1, 1], t[:3, 2] * half_len)
+            low = min(low, float(ends[:, 2].min()) - r)
+    return low
+
+
+class GraspTrialWorld:
+    """One pybullet world (plane, hand, object) reused across trials.
+
+    hand: hand name, URDF path or HandModel. client: an existing client id (default: a new DIRECT
+    client owned and closed by this world). emulator_kwargs go to HandEmulator.
+    """
+
+    def __init__(self, hand, *, client: int | None = None, gui: bool = False, plane_friction: float = 0.5,
+                 settings: TrialSettings | None = None, **emulator_kwargs):
+        self.model = hand if isinstance(hand, HandModel) else load_hand_model(hand)
+        self.settings = settings or TrialSettings()
+        self._own_client = client is None
+        self.cid = physics.make_client(gui=gui) if client is None else int(client)
+        self.plane = physics.load_plane(self.cid, plane_friction)
+        self.emulator = HandEmulator(self.cid, self.model, PARK_POSE, **emulator_kwargs)
+        self._obj_key = None
+        self._obj_body = None
+        self._state = None
+        self._rest_z = 0.0
+
+    def _prepare(self, obj) -> None:
+        key = (getattr(obj, 'id', None), id(obj) if getattr(obj, 'id', None) is None else None)
+        if key == self._obj_key and self._state is not None:
+            physics.restore_state(self.cid, self._state)
+            return
+        if self._state is not None:
+            physics.remove_state(self.cid, self._state)
+        if self._obj_body is not None:
+            physics.remove_body(self.cid, self._obj_body)
+        em = self.emulator
+        em.set_base_pose(PARK_POSE)
+        em.reset_state()
+        self._obj_body = obj.spawn(self.cid, obj.rest_pose())
+        for _ in range(300):                 # let the object settle on the plane (0.3 s)
+            physics.step(self.cid)
+        self._rest_z = float(physics.body_pose(self.cid, self._obj_body).position[2])
+        self._obj_key = key
+        self._state = physics.save_state(self.cid)
+
+    def run(self, obj, grasp: Pose, *, seed: int = 0, shake: bool = False) -> TrialResult:
+        """One trial of `grasp` (pose of H in the object frame) on `obj` (ObjectSpec-like)."""
+        wall0 = time.perf_counter()
+        st = self.settings
+        self._prepare(obj)
+        em, cid, body = self.emulator, self.cid, self._obj_body
+        obj_pose = obj.rest_pose()
+        base = obj_pose * grasp * Pose.from_matrix(self.model.T_base_grasp).inverse()
+        t_start = em.time
+        acc = {'pen': 0.0}
+
+        def result(success, reason, shake_ok=None, exploded=False, contact_count=0, slip=0.0):
+            hand_rise = float(em.base_pose().position[2] - base.position[2])
+            rise = float(physics.body_pose(cid, body).position[2] - self._rest_z)
+            return TrialResult(bool(success), rise, hand_rise, rise - (hand_rise - st.threshold), float(slip),
+                               int(contact_count), acc['pen'], em.time - t_start, time.perf_counter() - wall0,
+                               shake_ok, reason, float(em.tendon_force[0]) if em.tendon_force else 0.0,
+                               exploded)
+
+        if _hand_lowest_z(self.model, base) < -0.002:
+            return result(False, 'hand_in_ground: the open hand intersects the plane at this grasp')
+        em.set_base_pose(base)
+        em.reset_state()
+
+        def steps(duration, stop=None):
+            n = max(1, int(round(duration / em.control_dt)))
+            for _ in range(n):
+                em.control_step()
+                cs = physics.contact_points(cid, em.body_id, body)
+                for c in cs:
+                    acc['pen'] = max(acc['pen'], -c[8])
+                op = physics.body_pose(cid, body).position
+                if not np.all(np.isfinite(op)) or np.abs(op).max() > 100.0:
+                    raise SimulationExploded('the object left the world (non-finite or > 100 m)')
+                if stop is not None and stop(cs):
+                    return True
+            return False
+
+        def palm_coords():
+            return em.base_pose().inverse().transform_points(physics.body_pose(cid, body).position)
+
+        try:
+            steps(st.settle_time)
+            em.command_synergy(st.sigma)
+            t_close = em.time
+
+            def closed(_cs):
+                if em.time - t_close < st.close_min_time:
+                    return False
+                _, dq = em.underactuated_state()
+                return float(np.abs(dq).max()) < st.still_joint_speed
+            steps(st.close_time, closed)
+            n_contacts = len(physics.contact_points(cid, em.body_id, body))
+            p_grasp = palm_coords()
+            lift = Pose(base.position + [0.0, 0.0, st.lift_height], base.quaternion)
+            em.command_wrist(lift, st.lift_time)
+
+            def lagging(_cs):
+                hand_rise = em.base_pose().position[2] - base.position[2]
+                rise = physics.body_pose(cid, body).position[2] - self._rest_z
+                return hand_rise - rise > st.threshold
+            if steps(st.lift_time, lagging):
+                return result(False, 'dropped: the object lagged the hand by more than the threshold',
+                              contact_count=n_contacts, slip=float(np.linalg.norm(palm_coords() - p_grasp)))
+            still = {'since': None, 'prev': palm_coords()}
+
+            def held(_cs):
+                if lagging(_cs):
+                    return True
+                p = palm_coords()
+                v = float(np.linalg.norm(p - still['prev'])) / em.control_dt
+                still['prev'] = p
+                if v > st.still_speed:
+                    still['since'] = None
+                elif still['since'] is None:
+                    still['since'] = em.time
+                return still['since'] is not None and em.time - still['since'] >= st.still_time
+            steps(st.hold_time, held)
+            slip = float(np.linalg.norm(palm_coords() - p_grasp))
+            r = result(False, '', contact_count=n_contacts, slip=slip)
+            if r.lift_margin <= 0:
+                r.reason = 'dropped during the hold'
+                return r
+            shake_ok = None
+            if shake:
+                ang = float(np.random.default_rng(seed).uniform(0, math.pi))
+                d = np.array([math.cos(ang), math.sin(ang), 0.0]) * st.shake_amplitude
+                for _ in range(st.shake_cycles):
+                    for sgn in (1.0, -1.0):
+                        em.command_wrist(Pose(lift.position + sgn * d, lift.quaternion), st.shake_period / 2)
+                        steps(st.shake_period / 2)
+                em.command_wrist(lift, st.shake_period / 2)
+                steps(st.shake_period / 2 + 0.1)
+                r2 = result(True, '', contact_count=n_contacts, slip=slip)
+                shake_ok = r2.lift_margin > 0
+            r = result(True, 'held', shake_ok, contact_count=n_contacts,
+                       slip=float(np.linalg.norm(palm_coords() - p_grasp)))
+            return r
+        except SimulationExploded as e:
+            self._obj_key = None           # rebuild the world for the next trial
+            return result(False, f'exploded: {e}', exploded=True)
+
+    def close(self) -> None:
+        self.emulator.close()
+        if self._own_client:
+            physics.disconnect(self.cid)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def grasp_trial(hand, obj, grasp: Pose, *, seed: int = 0, shake: bool = False, client: int | None = None,
+                settings: TrialSettings | None = None, world: GraspTrialWorld | None = None,
+                **emulator_kwargs) -> TrialResult:
+    """Run one grasp trial. hand: name, URDF path or HandModel; obj: ObjectSpec-like (spawn, rest_pose,
+    mass, id); grasp: pose of the grasp frame H in the object frame. Pass `world` to reuse one."""
+    if world is not None:
+        return world.run(obj, grasp, seed=seed, shake=shake)
+    with GraspTrialWorld(hand, client=client, settings=settings, **emulator_kwargs) as w:
+        return w.run(obj, grasp, seed=seed, shake=shake)
