@@ -27,6 +27,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from softhand_planner.grasp_db import GraspDB, Provenance, config_hash, pose_key
 from softhand_sim.poses import Pose
 
@@ -77,6 +79,7 @@ class BuildReport:
     trials_run: int = 0
     successes: int = 0
     errors: list = field(default_factory=list)    # (object id, candidate index, message): not stored
+    no_candidates: list = field(default_factory=list)   # object ids the planner gave no candidate for
     elapsed: float = 0.0
     startup: float = 0.0
 
@@ -120,25 +123,31 @@ class SimTrialFactory:
 
 
 class _SimRunner:
+    """A GraspTrialWorld per object: a fresh world whenever the object changes, so a trial never
+    depends on which trials this worker ran before (determinism across engines and workers)."""
+
     def __init__(self, config: TrialConfig):
-        from softhand_sim.grasp_trial import GraspTrialWorld
         from softhand_sim.hand_model import load_hand_model
 
         self.config = config
-        self.world = GraspTrialWorld(load_hand_model(config.hand))
-        self._objects = {}
+        self.model = load_hand_model(config.hand)
+        self.world = None
+        self.object_id = None
+        self.obj = None
 
     def __call__(self, spec: TrialSpec) -> dict:
-        from dataclasses import asdict
-
+        from softhand_sim.grasp_trial import GraspTrialWorld, TrialSettings
         from softhand_sim.objects import get_object
 
-        obj = self._objects.get(spec.object_id)
-        if obj is None:
-            obj = self._objects[spec.object_id] = get_object(spec.object_id)
-        res = self.world.run(obj, Pose.from_list(spec.pose), seed=spec.seed, shake=self.config.shake,
-                             **dict(self.config.options))
-        return asdict(res)
+        if spec.object_id != self.object_id:
+            if self.world is not None:
+                self.world.close()
+            self.world = None
+            self.obj = get_object(spec.object_id)
+            self.object_id = spec.object_id
+            self.world = GraspTrialWorld(self.model, settings=TrialSettings(**dict(self.config.options)))
+        res = self.world.run(self.obj, Pose.from_list(spec.pose), seed=spec.seed, shake=self.config.shake)
+        return res.as_dict()
 
 
 def _is_simulation_failure(exc: BaseException) -> bool:
@@ -186,13 +195,31 @@ def _dask_run(factory, config, spec: TrialSpec):
 
 # -- candidates ------------------------------------------------------------------------------------------
 def planner_candidates(obj, hand_model, max_candidates: int, seed: int) -> list:
-    """The planner's candidates (softhand_planner.grasp_poses) as (pose, box index, score) triples."""
-    from softhand_planner import grasp_poses
+    """The planner's candidates (softhand_planner.grasp_poses) as (pose, box index, score) triples.
 
-    cands = grasp_poses.candidates(obj, hand_model, seed=seed)
+    The paper's first 5 boxes x up to 40 variations (Sect. 6.3), taken round-robin over the boxes so
+    that a small max_candidates still spreads over every box (each box's list stays best first).
+    Candidates whose open hand cuts the support plane at the object's rest pose are left out: the
+    trial would reject them at t = 0 (``hand_in_ground``), and they would only use up the budget."""
+    from softhand_planner import grasp_poses
+    from softhand_planner.scene_filter import SceneFilter
+
+    cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=40, seed=seed)
+    if cands:
+        plane = SceneFilter(hand_model, [((4.0, 4.0, 1.0), Pose((0.0, 0.0, -0.5)))], approach_distance=0.0,
+                            closed_sigma=0.0)
+        rest = obj.rest_pose().matrix()
+        free = plane.free_mask(np.array([rest @ c.pose.matrix() for c in cands]))
+        cands = [c for c, ok in zip(cands, free) if ok]
+    by_box = {}
+    for c in cands:
+        by_box.setdefault(c.box_index, []).append(c)
     out = []
-    for c in cands[:max_candidates]:
-        out.append((c.pose, getattr(c, 'box_index', None), getattr(c, 'score', None)))
+    while len(out) < max_candidates and any(by_box.values()):
+        for box in sorted(by_box):
+            if by_box[box] and len(out) < max_candidates:
+                c = by_box[box].pop(0)
+                out.append((c.pose, c.box_index, c.score))
     return out
 
 
@@ -263,6 +290,8 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
         specs, provs = [], {}
         for obj in objs:
             cands = candidates_fn(obj, hand_model, max_candidates, seed)
+            if not cands:
+                report.no_candidates.append(obj.id)
             prov = Provenance(obj.id, obj.mesh_hash, config.hand, hand_model.params_hash, code, chash)
             provs[obj.id] = prov
             store.set_current(prov, cfg, len(cands))
