@@ -4,9 +4,9 @@ Notation: n_a synergies (tendons), n_u underactuated joints; R (n_a x n_u) the t
 the joint stiffness, q_rest the rest pose. With M = (R E^-1 R^T)^-1 (Sect. 5 of synergy_emulation.md):
 
     A = effort_scaling * M R E^-1                     f = A tau_c + B s            (eq. 4)
-    B = sigma_scaling * M                             q = q_rest + C tau_c + D s   (eq. 5)
+    B = M sigma_scaling                               q = q_rest + C tau_c + D s   (eq. 5)
     C = effort_scaling * (-E^-1 + E^-1 R^T M R E^-1)
-    D = sigma_scaling * E^-1 R^T M
+    D = E^-1 R^T M sigma_scaling
     tau = R^T f - E (q - q_rest)                                                    (eqs. 3, 8)
     tau + G(q) is what the joints get                                               (eq. 6)
 
@@ -81,7 +81,7 @@ class AdaptiveSynergy:
         M = np.linalg.inv(rer)
         es, ss = self.effort_scaling, np.diag(self.sigma_scaling)
         A = es * M @ R @ self.E_inv
-        B = ss @ M
+        B = M @ ss
         C = es * (-self.E_inv + self.E_inv @ R.T @ M @ R @ self.E_inv)
         D = self.E_inv @ R.T @ M @ ss
         return SynergyMatrices(M, A, B, C, D)
