@@ -335,6 +335,7 @@ class ShelfTask:
         self._last_obj_pos: tuple | None = None   # verifying: (sim time, object position)
         self._wait_wall: float | None = None
         self._last_palm: Pose | None = None
+        self._path_end_t: float | None = None   # sim time the current path's motion clock ended
 
     # ---- inputs -----------------------------------------------------------------------------------
     def start(self) -> tuple[bool, str]:
@@ -437,6 +438,7 @@ class ShelfTask:
         self._state_t0 = obs.t
         self._clock = 0.0
         self._rest_since = None
+        self._path_end_t = None
         if state == State.SELECT:
             self._queue = None
         start = self._target if self._target is not None else obs.palm
@@ -472,7 +474,10 @@ class ShelfTask:
             close = True
         if close:
             return True, True
-        return obs.t - self._state_t0 >= self._path.duration + self.cfg.settle_timeout, False
+        # the settle time counts from the path's end (sim time may run ahead of the motion clock)
+        if self._path_end_t is None:
+            self._path_end_t = obs.t
+        return obs.t - self._path_end_t >= self.cfg.settle_timeout, False
 
     def _object_pos(self, obs, object_id):
         p = obs.objects.get(object_id)

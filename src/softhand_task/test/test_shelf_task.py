@@ -273,6 +273,19 @@ def test_blocked_hand_times_out_in_parking():
     assert parking * DT >= cfg.settle_timeout and path_time < 1.0
 
 
+def test_settle_time_counts_from_the_path_end_when_sim_time_runs_ahead():
+    task, world = ShelfTask(GEOM), World()
+    run(task, world, until=lambda t: t.state == State.PARKING)
+    for _ in range(400):                      # the simulator runs 4x faster than the task ticks
+        world.t += 3 * DT
+        cmd = task.update(world.obs())
+        world.apply(task, cmd)
+        if task.state != State.PARKING:
+            break
+    assert task.state == State.ALIGNING
+    assert not task.records['a'].failures
+
+
 def test_planner_slow_then_back_recovers():
     cfg = TaskConfig(planner_timeout=2.0)
     task, world = ShelfTask(GEOM, cfg), World()
