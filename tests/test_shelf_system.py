@@ -1,0 +1,88 @@
+"""The shelf task end to end with real node processes (sim_node, planner_node, task_node) over DDS.
+
+The verdict comes from the simulator's own scene topic, never from the task's belief.
+"""
+
+import json
+import time
+
+import pytest
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from harness import Probe, running
+from softhand_sim.scenes import build_scene
+from softhand_task.shelf_task import TaskGeometry
+from softhand_task.task_node import LATCHED, SCENE_QOS, objects_from_scene
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+GEOM = TaskGeometry.from_scene(build_scene('shelf', objects=[]))
+SMALL_SCENE = 'soap_bar,cracker_box'
+
+
+@pytest.fixture
+def probe():
+    p = Probe('shelf_probe')
+    yield p
+    p.close()
+
+
+def _watch(probe):
+    seen = {'state': [], 'objects': {}}
+    probe.node.create_subscription(String, 'state', lambda m: seen['state'].append(m.data), LATCHED)
+    probe.node.create_subscription(
+        MarkerArray, 'scene', lambda m: seen['objects'].update(objects_from_scene(m)), SCENE_QOS)
+    return seen
+
+
+def _wait_exit(probe, proc, timeout, what):
+    probe.wait_for(lambda: not proc.alive(), timeout, what)
+    return proc.proc.returncode
+
+
+@pytest.mark.timeout(600)
+def test_objects_end_in_the_box_by_the_simulators_state(probe, tmp_path):
+    summary = tmp_path / 'summary.json'
+    seen = _watch(probe)
+    with running('softhand_sim', 'sim_node', params={'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1,
+                                                      'real_time_factor': 0.0, 'camera_rate': 0.0}), \
+            running('softhand_planner', 'planner_node', params={'use_sim_time': True}), \
+            running('softhand_task', 'task_node', params={'use_sim_time': True, 'autostart': True,
+                                                          'summary_path': str(summary)}) as task:
+        rc = _wait_exit(probe, task, 480.0, 'the task to finish')
+        assert rc == 0, task.output()[-4000:]
+        probe.spin_for(1.0)
+        objs = dict(seen['objects'])
+    assert set(objs) == {'soap_bar', 'cracker_box'}
+    in_box = sorted(k for k, p in objs.items() if GEOM.in_box(p.position))
+    s = json.loads(summary.read_text())
+    assert s['state'] == 'done', s['reason']
+    assert in_box, f'no object in the box by the simulator; task says {s["objects"]}'
+    assert s['score'] == 5 * len(in_box)
+    assert sorted(r['object'] for r in s['objects'] if r['result'] == 'placed') == in_box
+    assert seen['state'] and seen['state'][-1].startswith('done')
+
+
+@pytest.mark.timeout(400)
+def test_killing_the_planner_mid_task_ends_cleanly_never_hangs(probe, tmp_path):
+    summary = tmp_path / 'summary.json'
+    seen = _watch(probe)
+    with running('softhand_sim', 'sim_node', params={'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1,
+                                                      'real_time_factor': 0.0, 'camera_rate': 0.0}), \
+            running('softhand_planner', 'planner_node', params={'use_sim_time': True}) as planner, \
+            running('softhand_task', 'task_node', params={
+                'use_sim_time': True, 'autostart': True, 'summary_path': str(summary),
+                'planner_timeout': 5.0, 'planner_retries': 2}) as task:
+        probe.wait_for(lambda: any(s in ('parking', 'aligning') for s in seen['state']), 240.0,
+                       'the task to start an attempt')
+        planner.kill()
+        t0 = time.monotonic()
+        rc = _wait_exit(probe, task, 300.0, 'the task to end without its planner')
+        assert time.monotonic() - t0 < 300.0
+    s = json.loads(summary.read_text())
+    # either the planner was not needed any more (done) or the task failed cleanly naming it
+    assert (rc, s['state']) in ((0, 'done'), (1, 'failed')), s
+    if s['state'] == 'failed':
+        assert 'planner' in s['reason']
+    assert seen['state'][-1].startswith(s['state'])
