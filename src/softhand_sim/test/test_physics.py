@@ -1,0 +1,53 @@
+import math
+
+import numpy as np
+import pybullet as pb
+import pytest
+
+from softhand_sim import physics
+from softhand_sim.poses import Pose
+
+
+@pytest.fixture
+def client():
+    cid = physics.make_client()
+    yield cid
+    physics.disconnect(cid)
+
+
+def test_client_settings(client):
+    params = pb.getPhysicsEngineParameters(physicsClientId=client)
+    assert params['fixedTimeStep'] == pytest.approx(0.001)
+    assert params['numSolverIterations'] == physics.SOLVER_ITERATIONS
+    assert params['gravityAccelerationZ'] == pytest.approx(-9.81)
+
+
+@pytest.mark.parametrize('slope_deg, yaw_deg', [(20.0, 0.0), (25.0, 70.0)])
+def test_contact_forces_with_friction_sign_rule_balance_gravity(client, slope_deg, yaw_deg):
+    """A box held on a slope by friction alone: the summed contact forces on it (normal + signed
+    friction, as the emulator computes them) must cancel its weight, whichever body is A."""
+    a, yaw = math.radians(slope_deg), math.radians(yaw_deg)
+    tilt = Pose((0, 0, 0), pb.getQuaternionFromEuler([a, 0.0, yaw]))
+    ramp = physics.spawn_primitive(client, 'box', (0.6, 0.6, 0.02), 0.0, tilt, friction=1.0)
+    n = tilt.rotation()[:, 2]
+    mass = 0.3
+    box = physics.spawn_primitive(client, 'box', (0.05, 0.05, 0.05), mass,
+                                  Pose(0.036 * n, tilt.quaternion), friction=1.0)
+    for _ in range(400):
+        physics.step(client)
+    def total(a, b):
+        return np.sum([physics.contact_force_on_a(c) for c in physics.contact_points(client, a, b)], axis=0)
+    on_box, on_ramp = total(box, ramp), total(ramp, box)
+    weight = np.array([0.0, 0.0, -9.81 * mass])
+    assert np.linalg.norm(on_box + weight) < 0.03 * 9.81 * mass
+    assert np.linalg.norm(on_ramp - weight) < 0.03 * 9.81 * mass
+    # friction carries a real share of the load on a slope: leaving it out would be wrong
+    normal_only = np.sum([np.multiply(c[7], c[9]) for c in physics.contact_points(client, box, ramp)], axis=0)
+    assert np.linalg.norm(normal_only + weight) > 0.2 * 9.81 * mass
+
+
+def test_quat_rotate_matches_matrix():
+    q = np.array([0.3, -0.2, 0.5, 0.78])
+    q /= np.linalg.norm(q)
+    v = (0.1, -0.7, 0.4)
+    assert physics.quat_rotate(q, v) == pytest.approx(Pose((0, 0, 0), q).rotation() @ v)
