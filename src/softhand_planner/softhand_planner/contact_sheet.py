@@ -36,6 +36,8 @@ def render_tiles(object_id: str, hand: str, grasps, *, size: int = TILE, options
             proj = p.computeProjectionMatrixFOV(50.0, 1.0, 0.02, 5.0)
             _, _, rgba, _, _ = p.getCameraImage(size, size, view, proj, renderer=p.ER_TINY_RENDERER,
                                                 physicsClientId=world.cid)
+            if rgba is None or len(rgba) == 0:
+                raise RuntimeError('pybullet getCameraImage returned no image')
             img = np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3]
             verdict = 'held' if res.success else 'dropped'
             tiles.append((img, f'#{g.candidate_index} q={g.quality:.2f} {verdict}'))
@@ -43,16 +45,16 @@ def render_tiles(object_id: str, hand: str, grasps, *, size: int = TILE, options
 
 
 def contact_sheet(db: GraspDB, object_id: str, hand: str, out, *, n: int = 6, size: int = TILE,
-                  columns: int = 3) -> pathlib.Path:
-    """Write a PNG of the n best successful grasps of object_id; returns its path. Raises
-    UnknownObjectError for an object the database does not hold, and LookupError when it holds no
-    successful grasp of it."""
+                  columns: int = 3, successful_only: bool = True) -> pathlib.Path:
+    """Write a PNG of the n best successful grasps of object_id (successful_only=False: the n best
+    trials, failures included); returns its path. Raises UnknownObjectError for an object the database
+    does not hold, and LookupError when it holds no successful grasp of it."""
     from PIL import Image, ImageDraw
 
     if n < 1:
         raise ValueError(f'n must be >= 1, got {n}')
     prov = db.current(object_id, hand)
-    best = db.grasps(object_id, hand, limit=n)
+    best = db.grasps(object_id, hand, limit=n, successful_only=successful_only)
     if not best:
         raise LookupError(f'the grasp database {db.path} holds no successful grasp of {object_id!r} '
                           f'for hand {hand!r}')

@@ -109,27 +109,34 @@ def trial_seed(build_seed: int, object_id: str, candidate_index: int) -> int:
 
 # -- the real trial --------------------------------------------------------------------------------------
 class SimTrialFactory:
-    """Runner factory for the real grasp trial: one GraspTrialWorld (one pybullet DIRECT client) per
-    runner, objects loaded by id on first use."""
+    """Runner factory for the real grasp trial (softhand_sim.grasp_trial.GraspTrialWorld).
+
+    reuse_world=False (default): a fresh world (pybullet DIRECT client, plane, hand, settled object)
+    for every trial, about 0.1-0.2 s on top of a 1-3 s trial. A reused world carries the emulator's
+    clock from trial to trial, which moves results in the 15th digit, so a trial's row would depend on
+    which trials its worker ran before; fresh worlds make every engine and every resume store the very
+    same rows. reuse_world=True keeps one world per object (faster, not bit-identical across histories).
+    """
+
+    def __init__(self, reuse_world: bool = False):
+        self.reuse_world = bool(reuse_world)
 
     def __call__(self, config: TrialConfig):
-        return _SimRunner(config)
+        return _SimRunner(config, self.reuse_world)
 
     def __eq__(self, other):
-        return isinstance(other, SimTrialFactory)
+        return isinstance(other, SimTrialFactory) and other.reuse_world == self.reuse_world
 
     def __hash__(self):
-        return hash(SimTrialFactory)
+        return hash((SimTrialFactory, self.reuse_world))
 
 
 class _SimRunner:
-    """A GraspTrialWorld per object: a fresh world whenever the object changes, so a trial never
-    depends on which trials this worker ran before (determinism across engines and workers)."""
-
-    def __init__(self, config: TrialConfig):
+    def __init__(self, config: TrialConfig, reuse_world: bool):
         from softhand_sim.hand_model import load_hand_model
 
         self.config = config
+        self.reuse_world = reuse_world
         self.model = load_hand_model(config.hand)
         self.world = None
         self.object_id = None
@@ -140,14 +147,22 @@ class _SimRunner:
         from softhand_sim.objects import get_object
 
         if spec.object_id != self.object_id:
-            if self.world is not None:
-                self.world.close()
-            self.world = None
             self.obj = get_object(spec.object_id)
             self.object_id = spec.object_id
+            self._drop_world()
+        if self.world is None:
             self.world = GraspTrialWorld(self.model, settings=TrialSettings(**dict(self.config.options)))
-        res = self.world.run(self.obj, Pose.from_list(spec.pose), seed=spec.seed, shake=self.config.shake)
+        try:
+            res = self.world.run(self.obj, Pose.from_list(spec.pose), seed=spec.seed, shake=self.config.shake)
+        finally:
+            if not self.reuse_world:
+                self._drop_world()
         return res.as_dict()
+
+    def _drop_world(self) -> None:
+        if self.world is not None:
+            self.world.close()
+            self.world = None
 
 
 def _is_simulation_failure(exc: BaseException) -> bool:

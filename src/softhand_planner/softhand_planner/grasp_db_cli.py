@@ -133,7 +133,8 @@ def cmd_sheet(args) -> int:
     from softhand_planner.contact_sheet import contact_sheet
 
     with GraspDB(args.db, readonly=True) as db:
-        out = contact_sheet(db, args.object, args.hand, args.out, n=args.n, size=args.size)
+        out = contact_sheet(db, args.object, args.hand, args.out, n=args.n, size=args.size,
+                            successful_only=not args.all)
     print(f'contact sheet written to {out}')
     return 0
 
@@ -194,6 +195,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument('--out', required=True)
     s.add_argument('--n', type=int, default=6)
     s.add_argument('--size', type=int, default=320, help='tile size in pixels')
+    s.add_argument('--all', action='store_true', help='the best trials, failures included')
     s.set_defaults(func=cmd_sheet)
     s = sub.add_parser('check', help='is the database fresh for these objects and this code?')
     common(s, objects=True)

@@ -1,0 +1,128 @@
+"""The grasp_db CLI: stats, export, check (provenance), prune, sheet, clear errors; and, slow, a real
+physics build killed with SIGKILL and resumed by the CLI."""
+
+import csv
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+from test_grasp_db_builder import DigestTrialFactory, grid_candidates  # noqa: I001 (test helper)
+
+from softhand_planner.grasp_db import GraspDB
+from softhand_planner.grasp_db_builder import TrialConfig, build, code_version
+from softhand_planner.grasp_db_cli import main
+
+
+def _fake_build(path, objects=('soap_bar', 'book'), code=None, n=4):
+    return build(path, list(objects), config=TrialConfig('softhand', shake=True), workers=0, max_candidates=n,
+                 factory=DigestTrialFactory(), candidates_fn=grid_candidates, code=code or code_version(),
+                 progress=False)
+
+
+def run(capsys, *argv):
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_stats_export_check_prune(tmp_path, capsys):
+    db = tmp_path / 'g.sqlite'
+    _fake_build(db)
+    rc, out, _ = run(capsys, 'stats', '--db', str(db))
+    assert rc == 0 and 'soap_bar' in out and 'book' in out and '8 trials' in out
+    rc, out, _ = run(capsys, 'stats', '--db', str(db), '--json')
+    stats = json.loads(out)
+    assert {o['object_id'] for o in stats['objects']} == {'soap_bar', 'book'} and stats['stale_rows'] == 0
+    rc, out, _ = run(capsys, 'export', '--db', str(db), '--format', 'csv')
+    rows = list(csv.DictReader(io.StringIO(out)))
+    assert rc == 0 and len(rows) == 8
+    assert {'x', 'qw', 'success', 'quality', 'mesh_hash', 'code_version'} <= set(rows[0])
+    out_json = tmp_path / 'soap.json'
+    rc, _, _ = run(capsys, 'export', '--db', str(db), '--format', 'json', '--object', 'soap_bar', '--out',
+                   str(out_json))
+    assert rc == 0 and len(json.loads(out_json.read_text())) == 4
+    # fresh for the same objects and code; stale once the code version differs; missing for others
+    rc, out, _ = run(capsys, 'check', '--db', str(db), '--objects', 'soap_bar', 'book')
+    assert rc == 0 and 'fresh' in out
+    rc, out, _ = run(capsys, 'check', '--db', str(db), '--objects', 'soap_bar', 'mug')
+    assert rc == 3 and 'missing: mug' in out
+    _fake_build(db, objects=('soap_bar',), code='older-code')
+    rc, out, _ = run(capsys, 'check', '--db', str(db), '--objects', 'soap_bar')
+    assert rc == 3 and 'stale: soap_bar (code version)' in out
+    rc, out, _ = run(capsys, 'prune', '--db', str(db))
+    assert rc == 0 and out.startswith('4 stale rows deleted')
+
+
+def test_clear_errors(tmp_path, capsys):
+    bad = tmp_path / 'bad.sqlite'
+    bad.write_bytes(b'\x00garbage' * 100)
+    rc, _, err = run(capsys, 'stats', '--db', str(bad))
+    assert rc == 2 and 'not a SQLite database' in err
+    rc, _, err = run(capsys, 'stats', '--db', str(tmp_path / 'none.sqlite'))
+    assert rc == 2 and 'no grasp database' in err
+    db = tmp_path / 'g.sqlite'
+    _fake_build(db)
+    rc, _, err = run(capsys, 'export', '--db', str(db), '--object', 'drill')
+    assert rc == 2 and "no grasps of object 'drill'" in err
+    rc, _, err = run(capsys, 'build', '--db', str(db), '--objects', 'no_such_thing', '--no-progress')
+    assert rc == 2 and "unknown object 'no_such_thing'" in err
+    with GraspDB(db) as g:   # no success at all for one object -> a clear answer from sheet
+        for r in g.rows('book'):
+            assert r['object_id'] == 'book'
+    empty = tmp_path / 'empty.sqlite'
+    build(empty, ['book'], config=TrialConfig('softhand'), workers=0, max_candidates=2,
+          factory=_NeverFactory(), candidates_fn=grid_candidates, progress=False)
+    png = str(tmp_path / 'x.png')
+    rc, _, err = run(capsys, 'sheet', '--db', str(empty), '--object', 'book', '--out', png)
+    assert rc == 2 and 'no successful grasp' in err
+
+
+class _NeverFactory:
+    def __call__(self, config):
+        return lambda spec: {'success': False, 'reason': 'dropped'}
+
+
+@pytest.mark.slow
+def test_real_build_killed_and_resumed_by_the_cli(tmp_path, capsys):
+    """Real physics: a CLI build of one object SIGKILLed after its first stored trial, resumed; the table
+    equals an uninterrupted build's; the contact sheet renders from the simulation."""
+    killed, whole = tmp_path / 'killed.sqlite', tmp_path / 'whole.sqlite'
+    args = ['--objects', 'mug', '--max-candidates', '3', '--workers', '1', '--no-progress', '--no-shake']
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    cmd = [sys.executable, '-m', 'softhand_planner.grasp_db_cli', 'build', '--db', str(killed), *args]
+    proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        n = 0
+        while time.monotonic() < deadline and proc.poll() is None and n < 1:
+            time.sleep(0.2)
+            try:
+                with GraspDB(killed, readonly=True, check=False) as db:
+                    n = len(db.rows(include_stale=True))
+            except Exception:  # noqa: BLE001 - not created yet
+                n = 0
+        assert proc.poll() is None, 'the build finished before it could be killed'
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    with GraspDB(killed) as db:
+        assert 1 <= len(db.rows()) < 3
+    assert main(['build', '--db', str(killed), *args]) == 0
+    assert main(['build', '--db', str(whole), *args]) == 0
+    with GraspDB(killed) as a, GraspDB(whole) as b:
+        ra, rb = a.rows(deterministic=True), b.rows(deterministic=True)
+    assert len(ra) == 3 and ra == rb
+    png = tmp_path / 'sheet.png'
+    assert main(['sheet', '--db', str(whole), '--object', 'mug', '--all', '--n', '2', '--size', '96',
+                 '--out', str(png)]) == 0
+    from PIL import Image
+    img = Image.open(png)
+    assert img.size[0] == 2 * 96
+    lo, hi = img.convert('L').getextrema()
+    assert hi - lo > 50   # a rendered picture, not a blank tile
