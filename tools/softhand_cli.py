@@ -120,10 +120,10 @@ def cmd_env(args) -> int:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog='softhand', description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest='cmd', required=True)
-    s = sub.add_parser('demo', help='the shelf-picking demo (see --help of softhand_task.demo)')
+    s = sub.add_parser('demo', help='the shelf-picking demo (./softhand demo --help)', add_help=False)
     s.add_argument('args', nargs=argparse.REMAINDER)
     s.set_defaults(func=cmd_demo)
-    s = sub.add_parser('test', help='the whole test suite; extra args go to pytest')
+    s = sub.add_parser('test', help='the whole test suite; extra args go to pytest', add_help=False)
     s.add_argument('args', nargs=argparse.REMAINDER)
     s.set_defaults(func=cmd_test)
     s = sub.add_parser('run', help='run an installed executable as `ros2 run PKG EXE` does')
@@ -142,7 +142,12 @@ def main(argv=None) -> int:
     s.set_defaults(func=cmd_bench)
     s = sub.add_parser('env', help='print export lines for the project environment')
     s.set_defaults(func=cmd_env)
-    args = p.parse_args(argv)
+    # Options meant for the program behind a subcommand (demo --json, test -k x) pass through untouched.
+    args, unknown = p.parse_known_args(argv)
+    if unknown:
+        if not hasattr(args, 'args'):
+            p.error(f'unrecognized arguments: {" ".join(unknown)}')
+        args.args = [*unknown, *args.args]
     try:
         return args.func(args)
     except KeyboardInterrupt:
