@@ -242,9 +242,9 @@ class SceneFilter:
     def filter(self, grasps, object_pose: Pose, palm_pose: Pose | None = None, *,
                max_results: int | None = None, object_id: str | None = None) -> list:
         """Free grasps in the world frame, best rank_score first (ties: higher quality, then candidate
-        index). grasps: StoredGrasp records (pose of H in the object frame, quality, candidate_index)
-        or plain Poses (quality 0). object_pose: the object in the world. palm_pose: H in the world
-        now (None: no rotation term)."""
+        index). grasps: StoredGrasp records (pose of H in the object frame, quality, candidate_index),
+        anything else with a ``pose`` (quality 0 unless it has one, index = position), or plain Poses.
+        object_pose: the object in the world. palm_pose: H in the world now (None: no rotation term)."""
         if not isinstance(object_pose, Pose):
             raise SceneFilterError(f'object_pose must be a Pose, got {type(object_pose).__name__}')
         grasps = list(grasps)
@@ -261,9 +261,8 @@ class SceneFilter:
         free = np.nonzero(self.free_mask(t_wh))[0]
         if not len(free):
             return []
-        quality = np.array([0.0 if isinstance(g, Pose) else float(g.quality) for g in grasps])[free]
-        index = np.array([k if isinstance(g, Pose) else int(g.candidate_index)
-                          for k, g in enumerate(grasps)])[free]
+        quality = np.array([float(getattr(g, 'quality', 0.0)) for g in grasps])[free]
+        index = np.array([int(getattr(g, 'candidate_index', k)) for k, g in enumerate(grasps)])[free]
         if palm_pose is not None:
             # rotation angle of R_palm^T R_grasp: trace = 1 + 2 cos(angle)
             rp = palm_pose.rotation()
