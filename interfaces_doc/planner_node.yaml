@@ -42,6 +42,19 @@ services:
       outermost box first, then near the box's middle and nominal orientation, minus rotation_weight x
       rotation distance to start / pi). At most n_boxes x samples_per_box poses. Empty on any error
       (reason in /diagnostics and the log). The hand base pose is pose * inverse(T_base_grasp).
+  - name: /filter_grasps
+    type: nav_msgs/srv/GetPlan
+    description: >-
+      The online scene filter (issue 6, softhand_planner.scene_filter). Request as for plan_grasps, but
+      goal.header.frame_id must be a library object id stored in the grasp database (grasp_db). Response:
+      plan.poses = the object's successful database grasps (current provenance; a database built for
+      another mesh or hand is refused as stale) moved to world_frame by goal.pose, keeping only those
+      whose hand does not touch the fixture boxes of `scene`, open and closed (free closure at
+      closed_sigma) at the grasp and open along the straight approach (1 cm steps back along H's z up to
+      approach_distance). Best first by quality - rotation_weight x rotation distance to start.pose / pi
+      (interfaces_doc/grasp_quality.md). Empty when nothing is free, the object is not in the database or
+      the database is missing, foreign or damaged (reason in /diagnostics as "planner_node:
+      filter_grasps" and in the log).
 parameters:
   - name: hand
     type: string
@@ -145,3 +158,34 @@ parameters:
     read_only: false
     units: ""
     description: Candidate frames drawn on /planner_markers.
+  - name: grasp_db
+    type: string
+    default: ""
+    read_only: false
+    units: ""
+    description: >-
+      Grasp database file for filter_grasps; "" = $SOFTHAND_GRASP_DB, else
+      $XDG_DATA_HOME/softhand/grasps.sqlite, else ~/.local/share/softhand/grasps.sqlite. Opened read-only
+      per request.
+  - name: scene
+    type: string
+    default: shelf
+    read_only: false
+    units: ""
+    description: Scene (softhand_sim.scenes table, shelf or basket) whose fixture boxes filter_grasps checks against.
+  - name: approach_distance
+    type: double
+    default: 0.1
+    range: [0.0, 0.5, 0.0]
+    read_only: false
+    units: m
+    description: Length of the straight approach filter_grasps checks in 1 cm steps (0 = the grasp only).
+  - name: closed_sigma
+    type: double
+    default: 1.0
+    range: [0.0, 1.0, 0.0]
+    read_only: false
+    units: ""
+    description: >-
+      Synergy of the closed hand filter_grasps checks (free closure, no object; 1 = fully closed as the
+      paper, lower values spare the support surface under flat objects).

@@ -43,7 +43,10 @@ def msg_to_pose(m: PoseMsg) -> Pose:
 class PlannerNode(Node):
     """Ranked MVBB grasp candidates for library objects.
 
-    Services: ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
+    Services: ``filter_grasps`` (nav_msgs/srv/GetPlan, issue 6): the same request; returns the object's
+    successful database grasps (``grasp_db``) whose hand is collision-free in ``scene`` (open and closed at
+    ``closed_sigma``, along ``approach_distance``), world frame, best first (quality, rotation distance).
+    ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
     a mesh/URDF path), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
     (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
     frame, best first; an empty plan on any error, whose reason goes to /diagnostics and the log.
@@ -51,7 +54,7 @@ class PlannerNode(Node):
     candidate palm frames of the last request; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
     Parameters: hand (read-only), t, area_gain (0 = off), min_volume (0 = off), min_points, lookahead,
     box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
-    world_frame (read-only).
+    world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma.
     """
 
     def __init__(self, **kwargs):
@@ -84,6 +87,13 @@ class PlannerNode(Node):
         self.declare_parameter('rotation_weight', 0.1, fdesc(
             'ranking: score - weight * rotation distance to start (rad/pi)', 0.0, 10.0))
         self.declare_parameter('max_markers', 200, idesc('candidate frames drawn', 0, 1000))
+        # filter_grasps (issue 6): the grasp database and the scene whose fixtures are the environment
+        self.declare_parameter('grasp_db', '', ParameterDescriptor(
+            description='grasp database file ("" = the default location, grasp_db.default_db_path)'))
+        self.declare_parameter('scene', 'shelf', ParameterDescriptor(
+            description='scene whose fixture boxes filter_grasps checks against: table, shelf or basket'))
+        self.declare_parameter('approach_distance', 0.10, fdesc('straight approach checked (m)', 0.0, 0.5))
+        self.declare_parameter('closed_sigma', 1.0, fdesc('synergy of the closed hand checked', 0.0, 1.0))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         from softhand_sim.hand_model import load_hand_model
@@ -95,6 +105,7 @@ class PlannerNode(Node):
         self._markers = self.create_publisher(MarkerArray, 'planner_markers', latched)
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(GetPlan, 'plan_grasps', self._on_plan_grasps)
+        self.create_service(GetPlan, 'filter_grasps', self._on_filter_grasps)
         self.get_logger().info(f'planner_node ready (hand {self._hand.name})')
 
     # ---- parameters ----
@@ -169,6 +180,51 @@ class PlannerNode(Node):
             response.plan.poses = []
             self._report(DiagnosticStatus.ERROR, object_id, f'{type(exc).__name__}: {exc}',
                          time.perf_counter() - t0, 0)
+        return response
+
+    def _on_filter_grasps(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
+        """Database grasps of goal's object that are collision-free in the scene (scene_filter)."""
+        from softhand_planner.grasp_db import GraspDB
+        from softhand_planner.scene_filter import SceneFilter
+        from softhand_sim.objects import get_object
+        from softhand_sim.scenes import build_scene
+
+        response.plan.header.frame_id = self.get_parameter('world_frame').value
+        response.plan.header.stamp = self.get_clock().now().to_msg()
+        object_id = request.goal.header.frame_id.strip()
+        t0 = time.perf_counter()
+        status = DiagnosticStatus(name='planner_node: filter_grasps', hardware_id=self._hand.name)
+        try:
+            if not object_id:
+                raise ValueError('goal.header.frame_id must name the object (a library id)')
+            T_wo = msg_to_pose(request.goal.pose)
+            try:
+                start = msg_to_pose(request.start.pose)
+            except ValueError:
+                start = None            # an unset start (zero quaternion): rank by quality alone
+            with GraspDB(self.get_parameter('grasp_db').value or None, readonly=True) as db:
+                stored = db.grasps(object_id, self._hand.name, mesh_hash=get_object(object_id).mesh_hash,
+                                   hand_hash=self._hand.params_hash)
+            scene = build_scene(self.get_parameter('scene').value, objects=[])
+            flt = SceneFilter(self._hand, scene.fixture_boxes(),
+                              approach_distance=self.get_parameter('approach_distance').value,
+                              closed_sigma=self.get_parameter('closed_sigma').value,
+                              rotation_weight=self.get_parameter('rotation_weight').value)
+            kept = flt.filter(stored, T_wo, start, object_id=object_id)
+            for g in kept:
+                ps = PoseStamped(header=response.plan.header)
+                ps.pose = pose_to_msg(g.pose)
+                response.plan.poses.append(ps)
+            status.level = DiagnosticStatus.OK
+            status.message = f'{len(kept)} of {len(stored)} successful grasps are free in the scene'
+        except Exception as exc:  # noqa: BLE001 -- every bad request is an error reply, never a crash
+            self.get_logger().error(f'filter_grasps({object_id!r}) failed: {exc}')
+            response.plan.poses = []
+            status.level, status.message = DiagnosticStatus.ERROR, f'{type(exc).__name__}: {exc}'
+        status.values = [KeyValue(key='object', value=object_id),
+                         KeyValue(key='grasps', value=str(len(response.plan.poses))),
+                         KeyValue(key='seconds', value=f'{time.perf_counter() - t0:.3f}')]
+        self._diag.publish(DiagnosticArray(header=response.plan.header, status=[status]))
         return response
 
     # ---- outputs ----
