@@ -53,7 +53,7 @@ NONDETERMINISTIC = ('id', 'wall_time')
 
 # Quality score (interfaces_doc/grasp_quality.md): weights and reference scales.
 Q_W_MARGIN, Q_W_SLIP, Q_W_SHAKE = 0.5, 0.3, 0.2
-Q_MARGIN_REF = 0.15    # m: a lift margin this large (object kept up with the hand) scores full marks
+Q_MARGIN_REF = 0.10    # m: the margin of an object that followed the hand exactly (the 0.1 m threshold)
 Q_SLIP_REF = 0.05      # m: this much slip of the object relative to the hand scores zero
 Q_SHAKE_UNKNOWN = 0.5  # shake term when the trial did not shake
 

@@ -164,7 +164,7 @@ def test_quality_score_and_keys(monkeypatch, tmp_path):
     full = quality_score(True, 0.2, 0.0, True)
     assert full == pytest.approx(1.0)
     assert quality_score(True, 0.2, 0.0, None) == pytest.approx(0.9)
-    assert quality_score(True, 0.075, 0.025, False) == pytest.approx(0.25 + 0.15)
+    assert quality_score(True, 0.075, 0.025, False) == pytest.approx(0.375 + 0.15)
     assert quality_score(True, float('nan'), None, None) == pytest.approx(0.1)
     assert pose_key([0, 0, 0, 0, 0, 0, 1]) == pose_key([1e-9, 0, 0, 0, 0, 0, 1])
     assert pose_key([0, 0, 0, 0, 0, 0, 1]) != pose_key([1e-5, 0, 0, 0, 0, 0, 1])
