@@ -176,3 +176,20 @@ def test_sigkill_mid_build_then_resume_equals_uninterrupted(tmp_path):
     with GraspDB(killed) as a, GraspDB(whole) as b:
         assert a.rows(deterministic=True) == b.rows(deterministic=True)
         assert len(a.rows(include_stale=True)) == 30
+
+
+@pytest.mark.slow
+def test_real_trials_pool_and_dask_agree(tmp_path):
+    """Real physics and the planner's candidates: a 2-worker pool and a Dask LocalCluster store the same
+    rows (bit for bit, wall time aside)."""
+    distributed = pytest.importorskip('distributed')
+    kw = dict(config=TrialConfig('softhand', shake=False), max_candidates=3, progress=False)
+    pool = build(tmp_path / 'p.sqlite', ['mug'], workers=2, **kw)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        dask = build(tmp_path / 'd.sqlite', ['mug'], scheduler=cluster.scheduler_address, **kw)
+    assert pool.trials_run == dask.trials_run == 3 and not pool.errors and not dask.errors
+    with GraspDB(tmp_path / 'p.sqlite') as a, GraspDB(tmp_path / 'd.sqlite') as b:
+        ra, rb = a.rows(deterministic=True), b.rows(deterministic=True)
+    assert len(ra) == 3 and ra == rb
+    assert all(r['sim_time'] > 0 for r in ra)   # simulated, not rejected before the trial
