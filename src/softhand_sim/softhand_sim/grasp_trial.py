@@ -122,8 +122,11 @@ class GraspTrialWorld:
         self._obj_key = key
         self._state = physics.save_state(self.cid)
 
-    def run(self, obj, grasp: Pose, *, seed: int = 0, shake: bool = False) -> TrialResult:
-        """One trial of `grasp` (pose of H in the object frame) on `obj` (ObjectSpec-like)."""
+    def run(self, obj, grasp: Pose, *, seed: int = 0, shake: bool = False, on_step=None) -> TrialResult:
+        """One trial of `grasp` (pose of H in the object frame) on `obj` (ObjectSpec-like).
+
+        on_step(phase, emulator), if given, is called after every control step; phase is one of
+        'settle', 'close', 'lift', 'hold', 'shake' (for measurements such as hold jitter)."""
         wall0 = time.perf_counter()
         st = self.settings
         self._prepare(obj)
@@ -146,10 +149,12 @@ class GraspTrialWorld:
         em.set_base_pose(base)
         em.reset_state()
 
-        def steps(duration, stop=None):
+        def steps(duration, stop=None, phase=''):
             n = max(1, int(round(duration / em.control_dt)))
             for _ in range(n):
                 em.control_step()
+                if on_step is not None:
+                    on_step(phase, em)
                 cs = physics.contact_points(cid, em.body_id, body)
                 for c in cs:
                     acc['pen'] = max(acc['pen'], -c[8])
@@ -164,7 +169,7 @@ class GraspTrialWorld:
             return em.base_pose().inverse().transform_points(physics.body_pose(cid, body).position)
 
         try:
-            steps(st.settle_time)
+            steps(st.settle_time, phase='settle')
             em.command_synergy(st.sigma)
             t_close = em.time
 
@@ -173,7 +178,7 @@ class GraspTrialWorld:
                     return False
                 _, dq = em.underactuated_state()
                 return float(np.abs(dq).max()) < st.still_joint_speed
-            steps(st.close_time, closed)
+            steps(st.close_time, closed, 'close')
             n_contacts = len(physics.contact_points(cid, em.body_id, body))
             p_grasp = palm_coords()
             lift = Pose(base.position + [0.0, 0.0, st.lift_height], base.quaternion)
@@ -183,7 +188,7 @@ class GraspTrialWorld:
                 hand_rise = em.base_pose().position[2] - base.position[2]
                 rise = physics.body_pose(cid, body).position[2] - self._rest_z
                 return hand_rise - rise > st.threshold
-            if steps(st.lift_time, lagging):
+            if steps(st.lift_time, lagging, 'lift'):
                 return result(False, 'dropped: the object lagged the hand by more than the threshold',
                               contact_count=n_contacts, slip=float(np.linalg.norm(palm_coords() - p_grasp)))
             still = {'since': None, 'prev': palm_coords()}
@@ -199,7 +204,7 @@ class GraspTrialWorld:
                 elif still['since'] is None:
                     still['since'] = em.time
                 return still['since'] is not None and em.time - still['since'] >= st.still_time
-            steps(st.hold_time, held)
+            steps(st.hold_time, held, 'hold')
             slip = float(np.linalg.norm(palm_coords() - p_grasp))
             r = result(False, '', contact_count=n_contacts, slip=slip)
             if r.lift_margin <= 0:
@@ -212,9 +217,9 @@ class GraspTrialWorld:
                 for _ in range(st.shake_cycles):
                     for sgn in (1.0, -1.0):
                         em.command_wrist(Pose(lift.position + sgn * d, lift.quaternion), st.shake_period / 2)
-                        steps(st.shake_period / 2)
+                        steps(st.shake_period / 2, phase='shake')
                 em.command_wrist(lift, st.shake_period / 2)
-                steps(st.shake_period / 2 + 0.1)
+                steps(st.shake_period / 2 + 0.1, phase='shake')
                 r2 = result(True, '', contact_count=n_contacts, slip=slip)
                 shake_ok = r2.lift_margin > 0
             r = result(True, 'held', shake_ok, contact_count=n_contacts,

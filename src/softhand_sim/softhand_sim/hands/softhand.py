@@ -48,9 +48,10 @@ class SoftHandParams:
     m_phalanx: float = 0.005
     m_tip: float = 0.010
     m_fake: float = 0.002          # the massless 'fake' link of a rolling pair, made light but not zero
-    inertia_inflation: float = 10.0  # link inertias x10, like motor armature: x3 and x5 still exploded
-    inertia_min: float = 1e-6       # kg m^2, floor for the tiny rolling-joint links
-    damping: float = 0.0015         # N m s/rad, explicit joint damping (small: larger is unstable at 1 ms)
+    inertia_inflation: float = 3.0  # link inertias x3, like motor armature (synergy_emulation.md, setting 2)
+    inertia_min: float = 1e-5       # kg m^2 floor (dominates for phalanges and rolling-joint links; with
+    #                                 1e-6 grasps exploded and the thumb trembled at 0.3-1.2 rad/s)
+    damping: float = 0.005          # N m s/rad, explicit joint damping: stable below about 2 I / dt
     # geometry (m)
     knuckle_len: float = 0.013      # abduction joint to the first rolling pair (finger length 0.091)
     half1: float = 0.009            # matched half: to the fake link

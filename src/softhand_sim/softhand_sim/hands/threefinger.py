@@ -32,9 +32,9 @@ class ThreeFingerParams:
     m_palm: float = 0.25
     m_proximal: float = 0.03
     m_distal: float = 0.02
-    inertia_inflation: float = 10.0
-    inertia_min: float = 1e-6
-    damping: float = 0.02            # N m s/rad: the inertias allow it (explicit limit 2 I / dt)
+    inertia_inflation: float = 3.0
+    inertia_min: float = 1e-5
+    damping: float = 0.005           # N m s/rad (explicit: stable below about 2 I / dt)
     palm_size: tuple = (0.10, 0.11, 0.03)
     proximal_len: float = 0.06
     distal_len: float = 0.045
