@@ -28,7 +28,7 @@ import numpy as np
 
 from softhand_sim import physics
 from softhand_sim.hand_model import HandModel, load_hand_model
-from softhand_sim.poses import Pose, rotation_angle
+from softhand_sim.poses import Pose
 
 
 class SimulationExploded(RuntimeError):
@@ -89,6 +89,8 @@ class HandEmulator:
             raise ValueError('synergy_speed, wrist_speed and wrist_angular_speed must be > 0')
         self.synergy_speed = float(synergy_speed)
         self.wrist_speed, self.wrist_angular_speed = float(wrist_speed), float(wrist_angular_speed)
+        # acceleration limits of the online wrist tracker: full speed within about 0.1 s
+        self.wrist_accel, self.wrist_angular_accel = 10.0 * self.wrist_speed, 10.0 * self.wrist_angular_speed
         base_pose = base_pose or Pose()
         self.hand = physics.HandBody(client_id, model, base_pose, friction)
         self.body_id = self.hand.body
@@ -127,6 +129,8 @@ class HandEmulator:
         self._sigma_cmd = [0.0] * self._n_a
         self._t = 0.0
         self._wrist_path = None
+        self._wrist_goal = None            # online-tracked goal (command_wrist without duration)
+        self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
         self._wrist_target = (base_pose.position.tolist(), base_pose.quaternion.tolist())
         self._last_contacts = ()
         self._tau_c = [0.0] * self._n_u
@@ -141,15 +145,29 @@ class HandEmulator:
         return next(n for n, i in self.hand.joint_index.items() if i == index)
 
     def _build_contact_tables(self) -> None:
-        """For every hand link, the rolling/underactuated axes between it and the base, with weights:
-        tau_c[k] = sum_axes w * axis . ((p - o) x F) with w = 1 (single joint) or 1/2 (each rolling half)."""
+        """For every hand link, the axes between it and the base that feed tau_c.
+
+        tau_c[k] = sum_axes w * axis . ((p - o) x F), w = 1 for a single joint. A rolling pair (matched
+        half m, then underactuated half u, parallel axes, no collision shape on the link between) acts as
+        one axis through the midpoint of the two joint points: (tau_m + tau_u) / 2 = a . (M - o_mid x F);
+        its frame is the link between the halves, so one frame serves both (fewer link-frame reads)."""
         m, h = self.model, self.hand
-        axes = []                                  # (u index k, pybullet link index of the axis, local axis)
+        axes = []     # (u index k, link index of the frame, axis in that frame, point in that frame, weight)
         for k, u in enumerate(m.underactuated):
+            ju = m.joints[u]
             partners = [mm for mm, uu in m.matched_to.items() if uu == u]
+            if len(partners) == 1:
+                jm = m.joints[partners[0]]
+                a_m = jm.axis
+                a_u_in_m = ju.T_origin[:3, :3] @ ju.axis
+                between = m.links[jm.child]
+                if jm.child == ju.parent and np.allclose(a_m, a_u_in_m, atol=1e-9) and not between.shapes:
+                    mid = (0.5 * ju.T_origin[:3, 3]).tolist()
+                    axes.append((k, h.joint_index[partners[0]], a_m.tolist(), mid, 1.0))
+                    continue
             w = 1.0 / (1 + len(partners))
             for j in [u] + partners:
-                axes.append((k, h.joint_index[j], m.joints[j].axis.tolist(), w))
+                axes.append((k, h.joint_index[j], m.joints[j].axis.tolist(), [0.0, 0.0, 0.0], w))
         self._axes = axes
         self._axis_links = [a[1] for a in axes]
         # ancestors: axis a acts on link L when the axis's child link is L or an ancestor of L
@@ -176,21 +194,32 @@ class HandEmulator:
                                      max_velocity=self.synergy_speed, gain=0.5)
 
     def command_wrist(self, pose: Pose, duration: float | None = None) -> None:
-        """Servo the palm link frame to `pose` along a minimum-jerk path from the current target.
-        duration None: from wrist_speed / wrist_angular_speed (at least one control step)."""
+        """Servo the palm link frame to `pose` in a straight line.
+
+        duration given: a minimum-jerk path of that duration from the current target (trials: the
+        paper's lift of 0.2 m over 1 s). duration None: the goal is tracked online at wrist_speed /
+        wrist_angular_speed with bounded acceleration, so a stream of targets (a controller or a person
+        at 50 Hz) moves smoothly instead of restarting from rest at every command."""
         if not isinstance(pose, Pose):
             raise TypeError(f'command_wrist needs a Pose, got {type(pose).__name__}')
         p0, q0 = self._current_wrist_target()
         p1, q1 = pose.position.tolist(), pose.quaternion.tolist()
         if sum(a * b for a, b in zip(q0, q1)) < 0:
             q1 = [-x for x in q1]
-        dist = math.dist(p0, p1)
-        angle = rotation_angle(q0, q1)
         if duration is None:
-            duration = max(dist / self.wrist_speed, angle / self.wrist_angular_speed, self.control_dt)
-        elif not (math.isfinite(duration) and duration >= 0):
+            if self._wrist_path is not None:   # hand over a running path's velocity to the tracker
+                t0, dur, pa, pb, *_ = self._wrist_path
+                x = min(1.0, (self._t - t0) / dur)
+                ds = 30.0 * x * x * (1.0 - x) * (1.0 - x) / dur   # d/dt of the min-jerk profile
+                self._wrist_vel = [ds * (b - a) for a, b in zip(pa, pb)]
+                self._wrist_path = None
+            self._wrist_goal = (p1, q1)
+            return
+        if not (math.isfinite(duration) and duration >= 0):
             raise ValueError(f'duration must be a finite number >= 0, got {duration}')
         half = math.acos(max(-1.0, min(1.0, sum(a * b for a, b in zip(q0, q1)))))
+        self._wrist_goal = None
+        self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
         self._wrist_path = (self._t, max(float(duration), self.physics_dt), p0, p1, q0, q1, half)
 
     def _current_wrist_target(self):
@@ -199,7 +228,8 @@ class HandEmulator:
     def set_base_pose(self, pose: Pose) -> None:
         """Teleport the hand (set-up only, e.g. before a trial): base, constraint target, path cleared."""
         self.hand.reset_base(pose)
-        self._wrist_path = None
+        self._wrist_path = self._wrist_goal = None
+        self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
         self._wrist_target = (pose.position.tolist(), pose.quaternion.tolist())
         self.hand.move_base(*self._wrist_target)
 
@@ -215,7 +245,8 @@ class HandEmulator:
         self.command_synergy(0.0)
         pos, orn = self.hand.base_pose_raw()
         self._wrist_target = (list(pos), list(orn))
-        self._wrist_path = None
+        self._wrist_path = self._wrist_goal = None
+        self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
         self.hand.move_base(*self._wrist_target)
         self._tau_c = [0.0] * self._n_u
         self._f = [0.0] * self._n_a
@@ -232,6 +263,8 @@ class HandEmulator:
         h = self.hand
         if self._wrist_path is not None:
             self._advance_wrist()
+        elif self._wrist_goal is not None:
+            self._track_wrist()
         states = h.joint_states(self._movable)
         q = [s[0] for s in states]
         dq = [s[1] for s in states]
@@ -298,6 +331,44 @@ class HandEmulator:
         if x >= 1.0:
             self._wrist_path = None
 
+    def _track_wrist(self) -> None:
+        """One substep toward the tracked goal: speed limited, acceleration limited (a trapezoidal
+        profile computed online), so the base never jumps and a moving goal is followed smoothly."""
+        dt = self.physics_dt
+        (p, q), (g, qg) = self._wrist_target, self._wrist_goal
+        d = [b - a for a, b in zip(p, g)]
+        dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        v = self._wrist_vel
+        if dist > 1e-7:
+            speed = min(self.wrist_speed, math.sqrt(2.0 * self.wrist_accel * dist))
+            dv = [speed * x / dist - y for x, y in zip(d, v)]
+            n = math.sqrt(sum(x * x for x in dv))
+            lim = self.wrist_accel * dt
+            if n > lim:
+                dv = [x * lim / n for x in dv]
+            v = [x + y for x, y in zip(v, dv)]
+            step = math.sqrt(sum(x * x for x in v)) * dt
+            p = list(g) if step >= dist else [a + x * dt for a, x in zip(p, v)]
+        else:
+            p, v = list(g), [0.0, 0.0, 0.0]
+        dot = max(-1.0, min(1.0, sum(a * b for a, b in zip(q, qg))))
+        if dot < 0:
+            qg, dot = [-x for x in qg], -dot
+        half = math.acos(dot)
+        angle = 2.0 * half
+        w = self._wrist_omega
+        if angle > 1e-7:
+            w_des = min(self.wrist_angular_speed, math.sqrt(2.0 * self.wrist_angular_accel * angle))
+            w += max(-self.wrist_angular_accel * dt, min(self.wrist_angular_accel * dt, w_des - w))
+            q = list(qg) if w * dt >= angle else _slerp(q, qg, half, w * dt / angle)
+        else:
+            q, w = list(qg), 0.0
+        self._wrist_vel, self._wrist_omega = v, w
+        self._wrist_target = (p, q)
+        self.hand.move_base(p, q)
+        if dist <= 1e-7 and angle <= 1e-7:
+            self._wrist_goal = None
+
     def _contact_torques(self) -> list:
         """tau_c on the underactuated joints from all contacts on the hand, batched: one contact query,
         one cached link-frame query, forces and moments summed per link, then per axis."""
@@ -334,9 +405,12 @@ class HandEmulator:
                     for i in range(6):
                         s[i] += acc[i]
         for ai, (fx, fy, fz, mx, my, mz) in sub.items():
-            k, _, axis, w = axes[ai]
+            k, _, axis, point, w = axes[ai]
             o, qo = frames[ai]
             a = physics.quat_rotate(qo, axis)
+            if point[0] or point[1] or point[2]:
+                d = physics.quat_rotate(qo, point)
+                o = (o[0] + d[0], o[1] + d[1], o[2] + d[2])
             # axis . (M - o x F): the moment about the joint point o
             tx = mx - (o[1] * fz - o[2] * fy)
             ty = my - (o[2] * fx - o[0] * fz)
