@@ -86,41 +86,53 @@ def _hand_lowest_z(model: HandModel, base: Pose) -> float:
 class GraspTrialWorld:
     """One pybullet world (plane, hand, object) reused across trials.
 
-    hand: hand name, URDF path or HandModel. client: an existing client id (default: a new DIRECT
-    client owned and closed by this world). emulator_kwargs go to HandEmulator.
+    hand: hand name, URDF path or HandModel. client: an existing client id, taken over (the world resets
+    it with resetSimulation whenever the object changes); default a new DIRECT client owned and closed by
+    this world, with `solver_iterations`. emulator_kwargs go to HandEmulator.
     """
 
     def __init__(self, hand, *, client: int | None = None, gui: bool = False, plane_friction: float = 0.5,
-                 settings: TrialSettings | None = None, **emulator_kwargs):
+                 settings: TrialSettings | None = None, solver_iterations: int = physics.SOLVER_ITERATIONS,
+                 **emulator_kwargs):
         self.model = hand if isinstance(hand, HandModel) else load_hand_model(hand)
         self.settings = settings or TrialSettings()
         self._own_client = client is None
-        self.cid = physics.make_client(gui=gui) if client is None else int(client)
-        self.plane = physics.load_plane(self.cid, plane_friction)
-        self.emulator = HandEmulator(self.cid, self.model, PARK_POSE, **emulator_kwargs)
+        self.cid = physics.make_client(gui=gui, solver_iterations=solver_iterations) if client is None \
+            else int(client)
+        self._plane_friction = plane_friction
+        self._solver_iterations = solver_iterations
+        self._emulator_kwargs = emulator_kwargs
+        self.emulator = None
         self._obj_key = None
         self._obj_body = None
         self._state = None
         self._rest_z = 0.0
+        self._build(None)
 
-    def _prepare(self, obj) -> None:
-        key = (getattr(obj, 'id', None), id(obj) if getattr(obj, 'id', None) is None else None)
-        if key == self._obj_key and self._state is not None:
-            physics.restore_state(self.cid, self._state)
+    def _build(self, obj) -> None:
+        """(Re)build the world in a fixed order (plane, hand, object) so that every trial of an object
+        starts from the same saved state whatever ran before (determinism)."""
+        if self.emulator is not None:
+            self.emulator.close()
+        physics.reset_world(self.cid, self._solver_iterations)
+        self.plane = physics.load_plane(self.cid, self._plane_friction)
+        self.emulator = HandEmulator(self.cid, self.model, PARK_POSE, **self._emulator_kwargs)
+        self._obj_body = None
+        self._state = None
+        if obj is None:
             return
-        if self._state is not None:
-            physics.remove_state(self.cid, self._state)
-        if self._obj_body is not None:
-            physics.remove_body(self.cid, self._obj_body)
-        em = self.emulator
-        em.set_base_pose(PARK_POSE)
-        em.reset_state()
         self._obj_body = obj.spawn(self.cid, obj.rest_pose())
         for _ in range(300):                 # let the object settle on the plane (0.3 s)
             physics.step(self.cid)
         self._rest_z = float(physics.body_pose(self.cid, self._obj_body).position[2])
-        self._obj_key = key
         self._state = physics.save_state(self.cid)
+
+    def _prepare(self, obj) -> None:
+        key = (getattr(obj, 'id', None), id(obj) if getattr(obj, 'id', None) is None else None)
+        if key != self._obj_key or self._state is None:
+            self._build(obj)
+            self._obj_key = key
+        physics.restore_state(self.cid, self._state)
 
     def run(self, obj, grasp: Pose, *, seed: int = 0, shake: bool = False, on_step=None) -> TrialResult:
         """One trial of `grasp` (pose of H in the object frame) on `obj` (ObjectSpec-like).
@@ -230,7 +242,8 @@ class GraspTrialWorld:
             return result(False, f'exploded: {e}', exploded=True)
 
     def close(self) -> None:
-        self.emulator.close()
+        if self.emulator is not None:
+            self.emulator.close()
         if self._own_client:
             physics.disconnect(self.cid)
 

@@ -44,6 +44,15 @@ def make_client(gui: bool = False, solver_iterations: int = SOLVER_ITERATIONS, d
     return cid
 
 
+def reset_world(cid: int, solver_iterations: int = SOLVER_ITERATIONS, dt: float = PHYSICS_DT) -> None:
+    """Empty the client (resetSimulation) and re-apply the project's settings."""
+    pb.resetSimulation(physicsClientId=cid)
+    pb.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
+    pb.setTimeStep(dt, physicsClientId=cid)
+    pb.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), numSubSteps=0,
+                                 deterministicOverlappingPairs=1, physicsClientId=cid)
+
+
 def disconnect(cid: int) -> None:
     try:
         pb.disconnect(physicsClientId=cid)
