@@ -87,10 +87,12 @@ def validate_cloud(points) -> np.ndarray:
         raise MVBBError(f'points must have shape (n, 3), got {pts.shape}')
     if len(pts) < MIN_CLOUD_POINTS:
         raise MVBBError(f'a cloud needs at least {MIN_CLOUD_POINTS} points, got {len(pts)}')
-    bad = ~np.all(np.isfinite(pts), axis=1)
-    if bad.any():
+    if not np.isfinite(pts).all():
+        bad = ~np.all(np.isfinite(pts), axis=1)
         raise MVBBError(f'{int(bad.sum())} of {len(pts)} points are NaN or infinite')
-    spread = np.linalg.svd(pts - pts.mean(0), compute_uv=False) / np.sqrt(len(pts))
+    cols = pts.T - pts.mean(0)[:, None]
+    # principal spreads from the 3x3 scatter matrix (same values as the SVD of the cloud, far cheaper)
+    spread = np.sqrt(np.clip(np.linalg.eigvalsh(cols @ cols.T)[::-1], 0.0, None) / len(pts))
     if spread[0] < 1e-6:
         raise MVBBError('the cloud is degenerate: all points coincide (spread < 1 um)')
     if spread[2] < 1e-4 * spread[0] or spread[2] < 1e-7:
@@ -100,34 +102,77 @@ def validate_cloud(points) -> np.ndarray:
     return pts
 
 
-def _sign_axes(axes: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Deterministic signs: positive third moment of the points along the axis (frame-invariant),
-    else (symmetric clouds) the largest component positive; the third axis makes it right-handed."""
-    axes = axes.copy()
-    proj = x @ axes
-    scale = max(float(np.abs(proj).max()), 1e-12)
+# Internally points are kept column-major, (3, n): numpy reduces a (n, 3) array along axis 0 about
+# 50x slower than a (3, n) one along axis 1, and the sweep and the fits are nothing but such passes.
+
+def _columns(points) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(points, dtype=float).T)
+
+
+def _sign_flips(axes: np.ndarray, local: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Deterministic axis signs (+1/-1 per column of ``axes``) from the points' coordinates ``local``
+    (3, n) along them (bounds lo, hi): the first two axes get a positive third moment
+    (frame-invariant), else (symmetric clouds) their largest component positive; the third makes
+    the frame right-handed."""
+    scale = max(float(max(np.abs(lo[:2]).max(), np.abs(hi[:2]).max())), 1e-12)
+    q = local[:2] / scale
+    skew = (q * q * q).mean(1)               # q * q * q: ** 3 goes through pow, 50x slower
+    flips = np.ones(3)
     for k in range(2):
-        skew = float(np.mean((proj[:, k] / scale) ** 3))
-        if abs(skew) > 1e-6:
-            flip = skew < 0
+        if abs(skew[k]) > 1e-6:
+            flips[k] = -1.0 if skew[k] < 0 else 1.0
         else:
             j = int(np.argmax(np.abs(axes[:, k])))
-            flip = axes[j, k] < 0
-        if flip:
-            axes[:, k] *= -1.0
-    axes[:, 2] = np.cross(axes[:, 0], axes[:, 1])
-    return axes
+            flips[k] = -1.0 if axes[j, k] < 0 else 1.0
+    flips[2] = 1.0 if _cross(axes[:, 0] * flips[0], axes[:, 1] * flips[1]) @ axes[:, 2] >= 0 else -1.0
+    return flips
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross has ~20 us of overhead per call)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+# the 8 directions of the Akl-Toussaint octagon, counter-clockwise, as rows
+_OCTAGON = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], dtype=float)
+_NEXT = np.r_[1:8, 0]
+
+
+def _hull_2d(uv: np.ndarray) -> np.ndarray:
+    """Vertices (h, 2) of the 2D convex hull of the points uv (2, n), counter-clockwise (Qhull).
+
+    Akl-Toussaint prefilter: a point inside or on the octagon spanned by the extreme points along 8
+    directions is a convex combination of them, so it cannot be a hull vertex. Dropping those (most
+    of a projected surface cloud) leaves Qhull a fraction of the points: the same hull, cheaper.
+    """
+    from scipy.spatial import ConvexHull
+
+    ext = uv[:, np.argmax(_OCTAGON @ uv, axis=1)].T           # (8, 2), counter-clockwise
+    edge = ext[_NEXT] - ext
+    length = np.hypot(edge[:, 0], edge[:, 1])
+    scale = max(float(np.abs(ext).max()), 1e-300)
+    real = length > 1e-9 * scale                                # two directions may share a point
+    if np.count_nonzero(real) >= 3:
+        e, p0 = edge[real], ext[real]
+        # left of (or on) edge k: e_k x (p - p0_k) >= 0, i.e. n_k . p + c_k >= 0, for all k
+        normal = np.stack([-e[:, 1], e[:, 0]], axis=1)
+        c = e[:, 1] * p0[:, 0] - e[:, 0] * p0[:, 1] + 1e-9 * scale * length[real]
+        covered = (normal @ uv + c[:, None]).min(axis=0) >= 0.0
+        pts = np.concatenate([ext, uv[:, ~covered].T])         # repeated extreme points are harmless
+    else:
+        pts = np.ascontiguousarray(uv.T)
+    return pts[ConvexHull(pts).vertices]
 
 
 def _min_area_rotation(uv: np.ndarray) -> float:
-    """Angle of the least-area 2D bounding rectangle of points uv (n, 2): one hull edge is flush."""
-    from scipy.spatial import ConvexHull, QhullError
+    """Angle of the least-area 2D bounding rectangle of the points uv (2, n): one hull edge is flush."""
+    from scipy.spatial import QhullError
 
     try:
-        hull = uv[ConvexHull(uv).vertices]
+        hull = _hull_2d(uv)
     except (QhullError, ValueError):
         return 0.0
-    edges = np.roll(hull, -1, axis=0) - hull
+    edges = hull[np.r_[1:len(hull), 0]] - hull
     # in [-pi/4, pi/4): the smallest turn, so that the box axes keep their identities
     ang = np.mod(np.arctan2(edges[:, 1], edges[:, 0]) + np.pi / 4, np.pi / 2) - np.pi / 4
     c, s = np.cos(ang), np.sin(ang)
@@ -137,87 +182,139 @@ def _min_area_rotation(uv: np.ndarray) -> float:
     return float(ang[int(np.argmin(area))])
 
 
+def _box_in_frame(x: np.ndarray, mean: np.ndarray, axes: np.ndarray, idx, depth: int,
+                  by_extent: bool) -> Box:
+    """The box of the centred points x (3, n) along ``axes`` (columns): optionally reordered longest
+    side first, then signed deterministically (_sign_flips) and made right-handed."""
+    local = axes.T @ x
+    lo, hi = local.min(1), local.max(1)
+    if by_extent:
+        perm = np.argsort(lo - hi, kind='stable')             # longest side first
+        axes, local, lo, hi = axes[:, perm], local[perm[:2]], lo[perm], hi[perm]
+    f = _sign_flips(axes, local, lo, hi)
+    axes = axes * f
+    axes[:, 2] = _cross(axes[:, 0], axes[:, 1])
+    # a flipped axis swaps and negates the bounds along it; no second pass over the points
+    lo, hi = np.where(f > 0, lo, -hi), np.where(f > 0, hi, -lo)
+    return Box(mean + axes @ ((lo + hi) / 2), axes, hi - lo, idx, depth)
+
+
+def _pca_axes(x: np.ndarray) -> np.ndarray:
+    """Principal axes (columns) of the centred points x (3, n), descending variance."""
+    return np.linalg.eigh(x @ x.T)[1][:, ::-1].copy()
+
+
+def _refined_axes(x: np.ndarray, axes: np.ndarray) -> np.ndarray:
+    """Turn ``axes`` about each of its axes to the least-area rectangle of the projected points x (3, n)."""
+    axes = axes.copy()
+    # the rotation needs only the outline: a fixed stride subsample (invariant, deterministic)
+    xs = x[:, ::max(1, x.shape[1] // REFINE_POINTS)]
+    for k in (2, 0, 1):
+        i, j = [a for a in range(3) if a != k]
+        th = _min_area_rotation(axes[:, [i, j]].T @ xs)
+        if th:
+            c, s = np.cos(th), np.sin(th)
+            ai, aj = axes[:, i].copy(), axes[:, j].copy()
+            axes[:, i], axes[:, j] = c * ai + s * aj, -s * ai + c * aj
+    return axes
+
+
 def fit_box(points: np.ndarray, indices: np.ndarray | None = None, depth: int = 0,
-            refine: bool = True) -> Box:
-    """Box of points: PCA axes (descending variance) with deterministic signs, right-handed.
+            refine: bool = True, start: np.ndarray | None = None) -> Box:
+    """Box of points (n, 3): PCA axes (descending variance) with deterministic signs, right-handed.
 
     refine: PCA of a sampled surface is noisy by a few degrees (the covariance of a box surface is
     diagonal only in expectation), which inflates the box and lets splits "gain" volume that is only
     misfit. Refinement rotates the box about each of its axes to the least-area rectangle of the
     projected points (rotating calipers on the 2D hull), then orders axes by extent. Both steps
     are geometric, so the box stays invariant under rigid transforms of the cloud.
+    start: refine from these axes (columns, orthonormal) instead of the PCA axes.
     """
-    pts = np.asarray(points, dtype=float)
-    idx = np.arange(len(pts)) if indices is None else indices
-    mean = pts.mean(0)
-    x = pts - mean
-    if len(pts) < 3:
-        axes = np.eye(3)
-    else:
-        w, v = np.linalg.eigh(x.T @ x)
-        axes = v[:, ::-1].copy()
-        if refine and len(pts) >= 4:
-            # the rotation needs only the outline: a fixed stride subsample (invariant, deterministic)
-            xs = x[::max(1, len(x) // REFINE_POINTS)]
-            for k in (2, 0, 1):
-                i, j = [a for a in range(3) if a != k]
-                uv = xs @ axes[:, [i, j]]
-                th = _min_area_rotation(uv)
-                if th:
-                    c, s = np.cos(th), np.sin(th)
-                    ai, aj = axes[:, i].copy(), axes[:, j].copy()
-                    axes[:, i], axes[:, j] = c * ai + s * aj, -s * ai + c * aj
-            local = x @ axes
-            ext = local.max(0) - local.min(0)
-            axes = axes[:, np.argsort(-ext, kind='stable')]
-        axes = _sign_axes(axes, x)
-    local = x @ axes
-    lo, hi = local.min(0), local.max(0)
-    center = mean + axes @ ((lo + hi) / 2)
-    return Box(center, axes, hi - lo, idx, depth)
+    cols = _columns(points)
+    return _fit_columns(cols, np.arange(cols.shape[1]) if indices is None else indices, depth, refine, start)
+
+
+def _fit_columns(cols: np.ndarray, idx, depth: int, refine: bool, start=None) -> Box:
+    """fit_box of the points cols (3, n)."""
+    mean = cols.mean(1)
+    x = cols - mean[:, None]
+    if cols.shape[1] < 3:
+        lo, hi = x.min(1), x.max(1)
+        return Box(mean + (lo + hi) / 2, np.eye(3), hi - lo, idx, depth)
+    axes = _pca_axes(x) if start is None else np.array(start, dtype=float)
+    polish = refine and cols.shape[1] >= 4
+    if polish:
+        axes = _refined_axes(x, axes)
+    return _box_in_frame(x, mean, axes, idx, depth, polish)
+
+
+def _search_box(cols: np.ndarray, idx: np.ndarray, depth: int, parent_axes: np.ndarray) -> Box:
+    """A child's box during the split search, from its points cols (3, n): the smaller of the box in
+    its parent's frame and the one in its own PCA frame (no hull work). A cut is axis-aligned in the
+    parent frame, so a child made of the parent's parts is bounded exactly by that frame; a part at
+    an angle gets its PCA box. Only the final leaves are refined (see decompose): most boxes the
+    search fits are lookahead children that are thrown away."""
+    if cols.shape[1] < 4:
+        return _fit_columns(cols, idx, depth, False)
+    mean = cols.mean(1)
+    x = cols - mean[:, None]
+    inherited = _box_in_frame(x, mean, parent_axes, idx, depth, True)
+    own = _box_in_frame(x, mean, _pca_axes(x), idx, depth, True)
+    return inherited if inherited.volume <= own.volume else own
 
 
 def best_split(local: np.ndarray, min_points: int = 3, min_thickness: float = 0.0) -> Split | None:
     """The least-cost cut over the three non-opposite faces and both directions (Algorithm 2).
 
-    ``local`` are the points in the box frame. For a cut along axis a, sorting by a once gives the
-    bounds of both sides of every cut from prefix and suffix minima and maxima: O(n log n) for the
-    two faces that contain a. The cost of a cut on face (a, b) is the sum of the two rectangles'
+    ``local`` (n, 3) are the points in the box frame. For a cut along axis a, sorting by a once gives
+    the bounds of both sides of every cut from prefix and suffix minima and maxima: O(n log n) for
+    the two faces that contain a. The cost of a cut on face (a, b) is the sum of the two rectangles'
     areas, normalised by the face area so that the three faces compare fairly. Cuts fall between
     consecutive distinct values, leave at least ``min_points`` on each side and (guard) no side
     thinner than ``min_thickness`` along any axis: a flat sheet of surface points has no volume, so
     it would pass the volume rule without describing any part of the object.
+    Ties (same cost) go to the first axis a, then the first face b, then the smallest cut index.
     """
     n = len(local)
     if n < 2 * min_points:
         return None
+    cols = np.ascontiguousarray(np.asarray(local, dtype=float).T)     # (3, n), no copy if already so
+    lo, hi = min_points, n - min_points                               # left side = first i points
+    span = cols.max(1) - cols.min(1)
     best = None
-    i = np.arange(min_points, n - min_points + 1)     # left = first i sorted points
     for a in range(3):
-        order = np.argsort(local[:, a], kind='stable')
-        s = local[order]
-        va = s[:, a]
-        ok = va[i] > va[i - 1]
-        if not ok.any():
+        # any sort will do: cuts fall between distinct values, so a cut's two sides never depend
+        # on how ties are ordered (and the default sort is several times faster than a stable one)
+        order = np.argsort(cols[a])
+        va = cols[a, order]
+        ii = np.flatnonzero(va[lo:hi + 1] > va[lo - 1:hi]) + lo
+        if not len(ii):
             continue
-        pmin, pmax = np.minimum.accumulate(s, axis=0), np.maximum.accumulate(s, axis=0)
-        smin = np.minimum.accumulate(s[::-1], axis=0)[::-1]
-        smax = np.maximum.accumulate(s[::-1], axis=0)[::-1]
-        ii = i[ok]
-        ext_left = pmax[ii - 1] - pmin[ii - 1]          # (m, 3) extents of each side
-        ext_right = smax[ii] - smin[ii]
-        if min_thickness > 0:
-            keep = (ext_left.min(1) >= min_thickness) & (ext_right.min(1) >= min_thickness)
-            ii, ext_left, ext_right = ii[keep], ext_left[keep], ext_right[keep]
-            if not len(ii):
+        el, er = [None] * 3, [None] * 3                               # side extents per axis
+        el[a], er[a] = va[ii - 1] - va[0], va[-1] - va[ii]
+        for c in range(3):
+            if c == a:
                 continue
+            v = cols[c, order]
+            el[c] = (np.maximum.accumulate(v) - np.minimum.accumulate(v))[ii - 1]
+            r = v[::-1]
+            er[c] = (np.maximum.accumulate(r) - np.minimum.accumulate(r))[::-1][ii]
+        if min_thickness > 0:
+            keep = ((el[0] >= min_thickness) & (el[1] >= min_thickness) & (el[2] >= min_thickness)
+                    & (er[0] >= min_thickness) & (er[1] >= min_thickness) & (er[2] >= min_thickness))
+            if not keep.all():
+                ii = ii[keep]
+                if not len(ii):
+                    continue
+                el = [e[keep] for e in el]
+                er = [e[keep] for e in er]
         for b in range(3):
             if b == a:
                 continue
-            face = (va[-1] - va[0]) * (pmax[-1, b] - pmin[-1, b])
+            face = span[a] * span[b]
             if face <= 0:
                 continue
-            cost = (ext_left[:, a] * ext_left[:, b] + ext_right[:, a] * ext_right[:, b]) / face
+            cost = (el[a] * el[b] + er[a] * er[b]) / face
             k = int(np.argmin(cost))
             if best is None or cost[k] < best.cost:
                 best = Split(float(cost[k]), a, b, int(ii[k]), order)
@@ -255,7 +352,8 @@ def decompose(points, *, t: float = 0.8, area_gain: float | None = None, min_poi
     cut of an H reduces the bounded volume, the cut after it does. 0 = the paper's greedy rule.
     merge: afterwards merge pairs of leaves whose joint box the t rule would not have split
     (the lookahead can cut a bar in two).
-    refine: least-area refinement of each PCA box (see fit_box); False = the paper's plain PCA.
+    refine: least-area refinement of the root and of the final leaves (see fit_box; the search in
+    between uses the cheaper _search_box); False = the paper's plain PCA boxes throughout.
     max_boxes, max_depth: hard bounds on the recursion.
     order: 'outermost' (farthest box centre from the cloud centroid first, the paper's choice),
     'largest' (volume), 'tree' (depth-first split order).
@@ -276,74 +374,85 @@ def decompose(points, *, t: float = 0.8, area_gain: float | None = None, min_poi
         raise MVBBError(f'order must be one of {BOX_ORDERS}, got {order!r}')
     cfg = Settings(float(t), area_gain, int(min_points), min_volume, float(min_thickness), int(lookahead),
                    bool(merge), bool(refine), int(max_boxes), int(max_depth))
+    cols = _columns(pts)
     leaves: list[Box] = []
     memo: dict = {}
-    stack = [fit_box(pts, refine=refine)]
+    root = _fit_columns(cols, np.arange(len(pts)), 0, cfg.refine)
+    stack = [root]
     while stack:
         box = stack.pop()
         children = None
         if box.depth < cfg.max_depth and len(leaves) + len(stack) + 2 <= cfg.max_boxes:
-            children = _accepted_split(pts, box, cfg, split_search, cfg.lookahead, memo)
+            children = _accepted_split(cols, box, cfg, split_search, cfg.lookahead, memo)
         if children is None:
             leaves.append(box)
         else:
             stack.extend(children[::-1])      # depth-first, first child next
+    if cfg.refine:
+        # the search used cheap boxes (_search_box); the leaves get the least-area polish, started
+        # from their search frame (an exact inherited frame stays put, a PCA frame is corrected)
+        leaves = [b if b is root else _fit_columns(cols[:, b.indices], b.indices, b.depth, True, b.axes)
+                  for b in leaves]
     if cfg.merge:
-        leaves = _merge_leaves(pts, leaves, cfg)
+        leaves = _merge_leaves(cols, leaves, cfg)
     return order_boxes(leaves, pts.mean(0), order)
 
 
-def _split(pts, box: Box, cfg: Settings, split_search, memo: dict):
+def _split(cols, box: Box, cfg: Settings, split_search, memo: dict):
     """The best split of a box as two refitted children, or None if no cut passes the guards."""
     if id(box) in memo:
         return memo[id(box)][1]
-    memo[id(box)] = (box, _split_uncached(pts, box, cfg, split_search))   # box kept alive: ids stay unique
+    memo[id(box)] = (box, _split_uncached(cols, box, cfg, split_search))   # box kept: ids stay unique
     return memo[id(box)][1]
 
 
-def _split_uncached(pts, box: Box, cfg: Settings, split_search):
-    sub = pts[box.indices]
-    local = (sub - box.center) @ box.axes
-    if split_search is best_split:
-        split = best_split(local, cfg.min_points, cfg.min_thickness)
-    else:
-        split = split_search(local, cfg.min_points, cfg.min_thickness)
+def _split_uncached(cols, box: Box, cfg: Settings, split_search):
+    sub = cols[:, box.indices]
+    local = box.axes.T @ (sub - box.center[:, None])        # (3, n); .T is the (n, 3) view
+    split = split_search(local.T, cfg.min_points, cfg.min_thickness)
     if split is None or (cfg.area_gain is not None and split.cost >= cfg.area_gain):
         return None
-    left = box.indices[split.order[:split.index]]
-    right = box.indices[split.order[split.index:]]
-    p = fit_box(pts[left], left, box.depth + 1, cfg.refine)
-    q = fit_box(pts[right], right, box.depth + 1, cfg.refine)
+    # each side keeps the cloud's own point order (a mask, not the sort order): the children do
+    # not depend on the sort used or on how it orders ties, so the naive reference agrees exactly
+    side = np.zeros(len(box.indices), dtype=bool)
+    side[split.order[:split.index]] = True
+    left, right = box.indices[side], box.indices[~side]
+    if cfg.refine:
+        p = _search_box(sub[:, side], left, box.depth + 1, box.axes)
+        q = _search_box(sub[:, ~side], right, box.depth + 1, box.axes)
+    else:
+        p = _fit_columns(sub[:, side], left, box.depth + 1, False)
+        q = _fit_columns(sub[:, ~side], right, box.depth + 1, False)
     if cfg.min_volume is not None and (p.volume <= cfg.min_volume or q.volume <= cfg.min_volume):
         return None
     return p, q
 
 
-def _best_volume(pts, box: Box, cfg: Settings, split_search, depth: int, memo: dict) -> float:
+def _best_volume(cols, box: Box, cfg: Settings, split_search, depth: int, memo: dict) -> float:
     """Least total volume reachable from box within depth further splits (for the lookahead)."""
     if depth <= 0 or box.volume <= 0:
         return box.volume
-    children = _split(pts, box, cfg, split_search, memo)
+    children = _split(cols, box, cfg, split_search, memo)
     if children is None:
         return box.volume
-    return min(box.volume, sum(_best_volume(pts, c, cfg, split_search, depth - 1, memo) for c in children))
+    return min(box.volume, sum(_best_volume(cols, c, cfg, split_search, depth - 1, memo) for c in children))
 
 
-def _accepted_split(pts, box: Box, cfg: Settings, split_search, lookahead: int, memo: dict):
-    children = _split(pts, box, cfg, split_search, memo)
+def _accepted_split(cols, box: Box, cfg: Settings, split_search, lookahead: int, memo: dict):
+    children = _split(cols, box, cfg, split_search, memo)
     if children is None or box.volume <= 0:
         return None
     p, q = children
     if (p.volume + q.volume) / box.volume < cfg.t:       # Algorithm 1, line 5
         return children
     if lookahead > 0:
-        reach = sum(_best_volume(pts, c, cfg, split_search, lookahead, memo) for c in children)
+        reach = sum(_best_volume(cols, c, cfg, split_search, lookahead, memo) for c in children)
         if reach / box.volume < cfg.t:
             return children
     return None
 
 
-def _merge_leaves(pts, leaves: list[Box], cfg: Settings) -> list[Box]:
+def _merge_leaves(cols, leaves: list[Box], cfg: Settings) -> list[Box]:
     """Greedily merge the touching pair whose joint box wastes least, while V_joint * t < V1 + V2."""
     leaves = list(leaves)
     while len(leaves) > 1:
@@ -354,8 +463,8 @@ def _merge_leaves(pts, leaves: list[Box], cfg: Settings) -> list[Box]:
                 reach = (np.linalg.norm(a.extents) + np.linalg.norm(b.extents)) / 2
                 if np.linalg.norm(a.center - b.center) > reach + 1e-6:
                     continue          # bounding spheres apart: the joint box is surely wasteful
-                idx = np.concatenate([a.indices, b.indices])
-                joint = fit_box(pts[idx], idx, min(a.depth, b.depth), cfg.refine)
+                idx = np.sort(np.concatenate([a.indices, b.indices]))
+                joint = _fit_columns(cols[:, idx], idx, min(a.depth, b.depth), cfg.refine)
                 ratio = joint.volume * cfg.t / max(a.volume + b.volume, 1e-300)
                 if ratio < 1.0 and (best is None or ratio < best[0]):
                     best = (ratio, i, j, joint)
