@@ -22,6 +22,7 @@ import hashlib
 import importlib.util
 import multiprocessing as mp
 import pathlib
+import queue
 import sys
 import threading
 import time
@@ -36,6 +37,7 @@ from softhand_sim.poses import Pose
 _TRIAL_MODULES = ('softhand_sim.grasp_trial', 'softhand_sim.emulator', 'softhand_sim.physics',
                   'softhand_sim.synergy', 'softhand_sim.objects')
 DEFAULT_MAX_CANDIDATES = 40   # per object; the paper's 5 boxes x 40 variations = 200 is the full set
+WORKER_START_TIMEOUT = 120.0  # s for every pool worker to build its world
 
 
 class BuildError(RuntimeError):
@@ -186,8 +188,12 @@ _WORKER_RUNNER = None
 
 def _pool_init(factory, config, ready) -> None:
     global _WORKER_RUNNER
-    _WORKER_RUNNER = factory(config)
-    ready.put(1)
+    try:
+        _WORKER_RUNNER = factory(config)
+    except Exception as exc:  # noqa: BLE001 - reported to the parent, which stops the build
+        ready.put(f'{type(exc).__name__}: {exc}')
+        raise
+    ready.put(None)
 
 
 def _pool_run(spec: TrialSpec):
@@ -380,8 +386,24 @@ def _execute_pool(specs, factory, config, workers, record, report) -> None:
     n = min(workers, len(specs))
     t0 = time.perf_counter()
     with ctx.Pool(n, initializer=_pool_init, initargs=(factory, config, ready)) as pool:
-        for _ in range(n):   # the clock starts when every worker holds its world
-            ready.get(timeout=300)
+        started, seen = 0, set()
+        deadline = time.monotonic() + WORKER_START_TIMEOUT
+        while started < n:   # the clock starts when every worker holds its world
+            try:
+                err = ready.get(timeout=0.5)
+            except queue.Empty:
+                # a worker that dies before its initializer (e.g. a script without a __main__ guard
+                # under spawn) is replaced by the pool for ever: more processes than workers means
+                # they die at start
+                seen |= {w.pid for w in getattr(pool, '_pool', [])}
+                if len(seen) > 2 * n or time.monotonic() > deadline:
+                    raise BuildError(f'the pool workers did not start ({len(seen)} processes for {n} '
+                                     'workers); a script calling build() needs an '
+                                     "`if __name__ == '__main__':` guard") from None
+                continue
+            if err is not None:
+                raise BuildError(f'a pool worker could not create its trial runner: {err}')
+            started += 1
         report.startup = time.perf_counter() - t0
         t0 = time.perf_counter()
         for item in pool.imap_unordered(_pool_run, specs, chunksize=1):
