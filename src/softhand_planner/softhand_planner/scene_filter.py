@@ -191,12 +191,14 @@ class SceneFilter:
         tw = T_world_h[rows]
         r = tw[:, None, :3, :3] @ tb[None, :, :3, :3]                     # (n, J, 3, 3) hand boxes
         c = (tw[:, None, :3, :3] @ tb[None, :, :3, 3:4])[..., 0] + tw[:, None, :3, 3]
-        aabb = np.abs(r) @ hb[None, :, :, None]                            # (n, J, 3, 1)
-        gap = np.abs(c[:, :, None, :] - self._fc[None, None])
-        d = np.all(gap <= aabb[:, :, None, :, 0] + self._f_aabb[None, None], axis=-1) & near[rows][:, None, :]
-        g, j, f = np.nonzero(d)                                            # (grasp, hand box, fixture)
-        if not len(g):
+        aabb = (np.abs(r) @ hb[None, :, :, None])[..., 0]                  # (n, J, 3) world half extents
+        # box-level cull on the (grasp, fixture) pairs the hand-level cull left, not on all of them
+        gi, fi = np.nonzero(near[rows])
+        gap = np.abs(c[gi] - self._fc[fi][:, None, :])                      # (P, J, 3)
+        p, j = np.nonzero(np.all(gap <= aabb[gi] + self._f_aabb[fi][:, None, :], axis=-1))
+        if not len(p):
             return hit
+        g, f = gi[p], fi[p]                                                 # (grasp, hand box, fixture)
         over = obb_overlap(c[g, j], r[g, j], hb[j], self._fc[f], self._fr[f], self._fh[f])
         hit[rows[g[over]]] = True
         return hit
