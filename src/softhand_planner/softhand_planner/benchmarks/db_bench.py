@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -44,6 +45,9 @@ def bench_speed(tmp: str, object_id: str, n: int, progress: bool) -> dict:
             tables.append(db.rows(deterministic=True))
     out['speed_trials'] = len(tables[0])
     out['rows_agree'] = tables[0] == tables[1]
+    if not out['rows_agree']:   # which columns differ (code_version: the trial code changed mid-run)
+        pairs = zip(tables[0], tables[1])
+        out['rows_diff_columns'] = sorted({k for a, b in pairs for k in a if a[k] != b.get(k)})
     t1 = out['trials_per_s_1']
     out['scaling'] = round(out['trials_per_s_2'] / t1, 3) if t1 > 0 else 0.0
     return out
@@ -143,6 +147,7 @@ def main(argv=None) -> int:
     if 'objects' in result:
         frac = result['objects_with_success'] / max(1, result['objects'])
         checks['objects_with_success'] = frac >= TARGETS['objects_with_success_frac']
+    result['load_average_1min'] = round(os.getloadavg()[0], 2)   # 2 shared cores: read rates against it
     result['targets'] = TARGETS
     result['meets_targets'] = checks
     if args.json:
