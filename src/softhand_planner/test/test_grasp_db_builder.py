@@ -193,3 +193,25 @@ def test_real_trials_pool_and_dask_agree(tmp_path):
         ra, rb = a.rows(deterministic=True), b.rows(deterministic=True)
     assert len(ra) == 3 and ra == rb
     assert all(r['sim_time'] > 0 for r in ra)   # simulated, not rejected before the trial
+
+
+def test_two_builder_processes_on_one_file(tmp_path):
+    """Two builders started together on the same file: no error, no duplicate, the complete table."""
+    shared, alone = tmp_path / 'shared.sqlite', tmp_path / 'alone.sqlite'
+    script = tmp_path / 'builder.py'
+    script.write_text(_SCRIPT.format(here=HERE, delay=0.02))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    procs = [subprocess.Popen([sys.executable, str(script), str(shared)], env=env, stderr=subprocess.PIPE)
+             for _ in range(2)]
+    for p in procs:
+        try:
+            _, err = p.communicate(timeout=90)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            raise
+        assert p.returncode == 0, err.decode()[-2000:]
+    build(alone, ['soap', 'drill'], workers=0, max_candidates=15, **KW)
+    with GraspDB(shared) as a, GraspDB(alone) as b:
+        assert len(a.rows(include_stale=True)) == 30
+        assert a.rows(deterministic=True) == b.rows(deterministic=True)
+        assert [x['status'] for x in a.builds()] == ['finished', 'finished']
