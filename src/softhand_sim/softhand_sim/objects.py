@@ -424,13 +424,17 @@ def _ring(r_mid, wall, height, n, z0=0.0, flare=0.0):
 
 
 def _mug():
+    # YCB 025_mug: 80 mm across, 82 mm tall; the handle a C of 10 mm thick, 15 mm wide bars
+    # protruding 30 mm from the wall (into it by 2 mm), clear hole 20 x 40 mm
     r, h, wall = 0.040, 0.082, 0.005
+    reach, thick, width, z_lo, z_hi = 0.030, 0.010, 0.015, 0.018, 0.068
     parts = _ring(r - wall / 2, wall, h - wall, 12, z0=wall)
     parts.append(_cyl(r, wall, _up(wall / 2)))
-    # the handle: a C of three bars outside the wall, clear hole about 20 x 45 mm
-    parts += [_box(0.030, 0.012, 0.008, _translation(r + 0.012, 0, 0.068)),
-              _box(0.030, 0.012, 0.008, _translation(r + 0.012, 0, 0.018)),
-              _box(0.008, 0.012, 0.058, _translation(r + 0.024, 0, 0.043))]
+    bar = reach + 0.002
+    parts += [_box(bar, width, thick, _translation(r - 0.002 + bar / 2, 0, z_hi)),
+              _box(bar, width, thick, _translation(r - 0.002 + bar / 2, 0, z_lo)),
+              _box(thick, width, z_hi - z_lo + thick,
+                   _translation(r + reach - thick / 2, 0, (z_lo + z_hi) / 2))]
     return parts
 
 
