@@ -21,6 +21,9 @@ from softhand_sim.poses import Pose
 BOX_ORDERS = ('outermost', 'largest', 'tree')
 MIN_CLOUD_POINTS = 8
 REFINE_POINTS = 1024     # points used to refine a box's rotation (the final bounds use all)
+# the root's second frame, tried when the least-area one gives no paying split (see _root_box):
+# PCA refined only in planes whose outline is not round (some flush rectangle > 10 % over the least)
+ROUND_OUTLINE = 0.10
 
 
 class MVBBError(ValueError):
@@ -164,22 +167,44 @@ def _hull_2d(uv: np.ndarray) -> np.ndarray:
     return pts[ConvexHull(pts).vertices]
 
 
-def _min_area_rotation(uv: np.ndarray) -> float:
-    """Angle of the least-area 2D bounding rectangle of the points uv (2, n): one hull edge is flush."""
+def _rectangles(uv: np.ndarray):
+    """(angles, areas) of the bounding rectangles of the points uv (2, n) with one hull edge flush
+    (rotating calipers), angles in [-pi/4, pi/4); None for a degenerate outline."""
     from scipy.spatial import QhullError
 
     try:
         hull = _hull_2d(uv)
     except (QhullError, ValueError):
-        return 0.0
+        return None
     edges = hull[np.r_[1:len(hull), 0]] - hull
     # in [-pi/4, pi/4): the smallest turn, so that the box axes keep their identities
     ang = np.mod(np.arctan2(edges[:, 1], edges[:, 0]) + np.pi / 4, np.pi / 2) - np.pi / 4
     c, s = np.cos(ang), np.sin(ang)
     pu = hull[:, 0][None, :] * c[:, None] + hull[:, 1][None, :] * s[:, None]
     pv = -hull[:, 0][None, :] * s[:, None] + hull[:, 1][None, :] * c[:, None]
-    area = (pu.max(1) - pu.min(1)) * (pv.max(1) - pv.min(1))
+    return ang, (pu.max(1) - pu.min(1)) * (pv.max(1) - pv.min(1))
+
+
+def _min_area_rotation(uv: np.ndarray, keep_round: float | None = None) -> float:
+    """Angle of the least-area 2D bounding rectangle of the points uv (2, n): one hull edge is flush.
+    keep_round: no turn (0) when every flush rectangle is within this fraction of the least, i.e. the
+    outline is round and its least-area orientation says nothing (see _root_box)."""
+    rect = _rectangles(uv)
+    if rect is None:
+        return 0.0
+    ang, area = rect
+    if keep_round is not None and area.max() <= (1.0 + keep_round) * area.min():
+        return 0.0
     return float(ang[int(np.argmin(area))])
+
+
+def _rotated(axes: np.ndarray, k: int, th: float) -> np.ndarray:
+    """axes turned by th about their own axis k (the other two rotate in their plane)."""
+    i, j = [a for a in range(3) if a != k]
+    c, s = np.cos(th), np.sin(th)
+    out = axes.copy()
+    out[:, i], out[:, j] = c * axes[:, i] + s * axes[:, j], -s * axes[:, i] + c * axes[:, j]
+    return out
 
 
 def _box_in_frame(x: np.ndarray, mean: np.ndarray, axes: np.ndarray, idx, depth: int,
@@ -204,19 +229,17 @@ def _pca_axes(x: np.ndarray) -> np.ndarray:
     return np.linalg.eigh(x @ x.T)[1][:, ::-1].copy()
 
 
-def _refined_axes(x: np.ndarray, axes: np.ndarray) -> np.ndarray:
-    """Turn ``axes`` about each of its axes to the least-area rectangle of the projected points x (3, n)."""
-    axes = axes.copy()
+def _refined_axes(x: np.ndarray, axes: np.ndarray, keep_round: float | None = None) -> np.ndarray:
+    """Turn ``axes`` about each of its axes to the least-area rectangle of the projected points x (3, n)
+    (keep_round: not in planes where the outline is round, see _min_area_rotation)."""
     # the rotation needs only the outline: a fixed stride subsample (invariant, deterministic)
     xs = x[:, ::max(1, x.shape[1] // REFINE_POINTS)]
     for k in (2, 0, 1):
         i, j = [a for a in range(3) if a != k]
-        th = _min_area_rotation(axes[:, [i, j]].T @ xs)
+        th = _min_area_rotation(axes[:, [i, j]].T @ xs, keep_round)
         if th:
-            c, s = np.cos(th), np.sin(th)
-            ai, aj = axes[:, i].copy(), axes[:, j].copy()
-            axes[:, i], axes[:, j] = c * ai + s * aj, -s * ai + c * aj
-    return axes
+            axes = _rotated(axes, k, th)
+    return axes.copy()
 
 
 def fit_box(points: np.ndarray, indices: np.ndarray | None = None, depth: int = 0,
@@ -377,7 +400,9 @@ def decompose(points, *, t: float = 0.8, area_gain: float | None = None, min_poi
     cols = _columns(pts)
     leaves: list[Box] = []
     memo: dict = {}
-    root = _fit_columns(cols, np.arange(len(pts)), 0, cfg.refine)
+    root = least_area = _fit_columns(cols, np.arange(len(pts)), 0, cfg.refine)
+    if cfg.refine and cfg.max_depth > 0 and cfg.max_boxes >= 2:
+        root = _root_box(cols, root, cfg, split_search, memo)
     stack = [root]
     while stack:
         box = stack.pop()
@@ -394,8 +419,32 @@ def decompose(points, *, t: float = 0.8, area_gain: float | None = None, min_poi
         leaves = [b if b is root else _fit_columns(cols[:, b.indices], b.indices, b.depth, True, b.axes)
                   for b in leaves]
     if cfg.merge:
-        leaves = _merge_leaves(cols, leaves, cfg)
+        leaves = _merge_leaves(cols, leaves, cfg, () if root is least_area else (root.axes,))
     return order_boxes(leaves, pts.mean(0), order)
+
+
+def _root_box(cols, root: Box, cfg: Settings, split_search, memo: dict) -> Box:
+    """The root box: the least-area one, unless it gives no paying split and the PCA frame, refined
+    only in the planes where the outline is not round, does.
+
+    A round body with a handle is the case. PCA puts the first axis along the handle (the only
+    asymmetry), as in the paper; the least-area outline seen from above, though, is turned ~30 deg
+    off it with the handle tucked into a corner, and no cut in that frame separates the handle.
+    The handle-aligned box is only a few percent larger and its cut pays at once (Algorithm 1's
+    rule, unchanged). A round outline's least-area orientation is arbitrary anyway.
+    """
+    children = _split(cols, root, cfg, split_search, memo)
+    if children is not None and root.volume > 0 and sum(c.volume for c in children) / root.volume < cfg.t:
+        return root
+    mean = cols.mean(1)
+    x = cols - mean[:, None]
+    box = _box_in_frame(x, mean, _refined_axes(x, _pca_axes(x), ROUND_OUTLINE), root.indices, 0, True)
+    if np.allclose(box.axes, root.axes, atol=1e-9):
+        return root
+    children = _split(cols, box, cfg, split_search, memo)
+    if children is not None and box.volume > 0 and sum(c.volume for c in children) / box.volume < cfg.t:
+        return box
+    return root
 
 
 def _split(cols, box: Box, cfg: Settings, split_search, memo: dict):
@@ -452,7 +501,7 @@ def _accepted_split(cols, box: Box, cfg: Settings, split_search, lookahead: int,
     return None
 
 
-def _merge_leaves(cols, leaves: list[Box], cfg: Settings) -> list[Box]:
+def _merge_leaves(cols, leaves: list[Box], cfg: Settings, frames=()) -> list[Box]:
     """Greedily merge the touching pair whose joint box wastes least, while V_joint * t < V1 + V2."""
     leaves = list(leaves)
     while len(leaves) > 1:
@@ -464,8 +513,16 @@ def _merge_leaves(cols, leaves: list[Box], cfg: Settings) -> list[Box]:
                 if np.linalg.norm(a.center - b.center) > reach + 1e-6:
                     continue          # bounding spheres apart: the joint box is surely wasteful
                 idx = np.sort(np.concatenate([a.indices, b.indices]))
-                joint = _fit_columns(cols[:, idx], idx, min(a.depth, b.depth), cfg.refine)
-                ratio = joint.volume * cfg.t / max(a.volume + b.volume, 1e-300)
+                sub = cols[:, idx]
+                joint = _fit_columns(sub, idx, min(a.depth, b.depth), cfg.refine)
+                # the t rule also in the frames the splits were decided in (the root's, when
+                # _root_box turned it): a split that paid there (a handle off a round body) is not
+                # undone only because a turned joint box is a few percent smaller
+                v = joint.volume
+                for axes in frames:
+                    mean = sub.mean(1)
+                    v = max(v, _box_in_frame(sub - mean[:, None], mean, axes, idx, 0, False).volume)
+                ratio = v * cfg.t / max(a.volume + b.volume, 1e-300)
                 if ratio < 1.0 and (best is None or ratio < best[0]):
                     best = (ratio, i, j, joint)
         if best is None:

@@ -42,6 +42,32 @@ def test_hammer_head_and_handle_mug_body_and_handle():
     assert np.linalg.norm(handle.center[:2] - body.center[:2]) > 0.04
 
 
+@pytest.mark.parametrize('seed', [0, 1, 2, 3])
+def test_procedural_mug_gives_body_and_handle(seed):
+    # a round body's least-area box is turned off the handle; the decomposition still finds it
+    mug = o.get_object('mug')
+    boxes = mvbb.decompose(mug.surface_points(3000, seed=seed), order='largest')
+    assert len(boxes) == 2
+    body, handle = boxes
+    np.testing.assert_allclose(sorted(body.extents), [0.08, 0.082, 0.082], atol=0.004)
+    assert body.volume > 10 * handle.volume
+    # the handle box sits outside the body's 40 mm radius (z is the mug's axis): 15 mm wide, 30 mm
+    # from the wall out, 60 mm tall
+    assert np.linalg.norm(handle.center[:2] - body.center[:2]) > 0.045
+    np.testing.assert_allclose(sorted(handle.extents), [0.015, 0.030, 0.060], atol=0.004)
+
+
+def test_mug_decomposition_is_rigid_invariant():
+    pts = o.get_object('mug').surface_points(3000, seed=5)
+    T_ = Pose((0.1, 0.2, -0.3), (0.2, 0.4, -0.1, 0.9)).matrix()
+    a = mvbb.decompose(pts, order='largest')
+    b = mvbb.decompose(pts @ T_[:3, :3].T + T_[:3, 3], order='largest')
+    assert len(a) == len(b) == 2
+    for x, y in zip(a, b):
+        np.testing.assert_allclose(y.extents, x.extents, atol=1e-6)
+        np.testing.assert_allclose(y.center, T_[:3, :3] @ x.center + T_[:3, 3], atol=1e-6)
+
+
 def test_invariant_under_rigid_transforms():
     pts = cloud('T')
     ref = mvbb.decompose(pts)
