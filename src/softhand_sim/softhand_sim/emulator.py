@@ -14,8 +14,9 @@ against pybullet's hard stops: that chattered and exploded)
 Underactuated joints are torque driven; the matched half of each rolling pair gets its partner's torque
 and is coupled to it by a JOINT_GEAR constraint, so for a pair tau_c is the mean of the contact torques
 about its two axes (the pair's generalised force per half). The synergy joint (the virtual wire) is a
-rate-limited position servo whose angle is sigma; the palm is servoed by a fixed constraint moved every
-substep along a minimum-jerk path. All pybullet calls go through ``softhand_sim.physics``.
+rate-limited position servo whose angle is sigma; the palm is servoed every substep (a PID wrench on the
+floating base, as the 2016 floating-base PD) along a minimum-jerk path or an online-tracked goal.
+All pybullet calls go through ``softhand_sim.physics``.
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ class HandEmulator:
     spring target q_rest + E^-1 R^T f is clamped this far inside the joint limits) and limit_stiffness
     (N m/rad, 1.0: the soft joint-limit spring beyond that), tendon_force_max (default the model's
     cap; None in the model = no cap), wrist_speed (m/s, 0.25) and wrist_angular_speed (rad/s, 1.5) for
-    paths without an explicit duration.
+    paths without an explicit duration, base_servo ('force': a PID wrench on the floating palm, the
+    default; 'constraint': a JOINT_FIXED constraint moved every substep, ~30 % slower in pybullet).
     """
 
     physics_dt = physics.PHYSICS_DT
@@ -78,7 +80,7 @@ class HandEmulator:
     def __init__(self, client_id: int, model, base_pose: Pose | None = None, *, contact_feedback: bool = True,
                  gravity_compensation: bool = True, friction: dict | None = None, synergy_speed: float = 2.0,
                  limit_margin: float = 0.01, limit_stiffness: float = 1.0, tendon_force_max=None,
-                 wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5):
+                 wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5, base_servo: str = 'force'):
         if not isinstance(model, HandModel):
             model = load_hand_model(model)
         self.model = model
@@ -92,7 +94,7 @@ class HandEmulator:
         # acceleration limits of the online wrist tracker: full speed within about 0.1 s
         self.wrist_accel, self.wrist_angular_accel = 10.0 * self.wrist_speed, 10.0 * self.wrist_angular_speed
         base_pose = base_pose or Pose()
-        self.hand = physics.HandBody(client_id, model, base_pose, friction)
+        self.hand = physics.HandBody(client_id, model, base_pose, friction, base_servo)
         self.body_id = self.hand.body
         h = self.hand
         self._movable = list(h.movable)
@@ -311,6 +313,7 @@ class HandEmulator:
             tau = [t + g[p] for t, p in zip(tau, self._drive_pos)]
         self._tau = tau
         h.apply_torques(self._drive_idx, tau)
+        h.servo_base()
         t1 = time.perf_counter()
         physics.step(self.cid)
         t2 = time.perf_counter()

@@ -24,7 +24,13 @@ SOLVER_ITERATIONS = 50
 VELOCITY_CAP = 100.0          # rad/s: pybullet clamps joint speeds here
 GEAR_MAX_FORCE = 50.0         # N m, the rolling-pair coupling (JOINT_GEAR, gearRatio -1, erp 0.2)
 GEAR_ERP = 0.2
-BASE_MAX_FORCE = 200.0        # N, the servoed base constraint
+BASE_MAX_FORCE = 200.0        # N, the servoed base constraint (base_servo='constraint')
+# base_servo='force' (default): a PID wrench on the free-floating palm, like the 2016 floating-base PD.
+# A JOINT_FIXED constraint cost ~120 us of every 1 ms step in the solver; the wrench costs ~5 us.
+BASE_OMEGA = 150.0            # rad/s, translation servo bandwidth (stiffness M w^2, ~9 kN/m for 0.4 kg)
+BASE_OMEGA_ROT = 80.0         # rad/s, rotation servo bandwidth
+BASE_ZETA = 0.9
+BASE_KI = 10.0                # 1/s, integral action (object weight, finger gravity about the palm)
 
 
 class PhysicsError(RuntimeError):
@@ -136,9 +142,13 @@ class HandBody:
     The base (palm) is servoed by a fixed constraint whose pivot is the palm *link* frame (not its COM).
     """
 
-    def __init__(self, cid: int, model, base_pose: Pose, friction: dict | None = None):
+    def __init__(self, cid: int, model, base_pose: Pose, friction: dict | None = None,
+                 base_servo: str = 'force'):
+        if base_servo not in ('force', 'constraint'):
+            raise ValueError(f"base_servo must be 'force' or 'constraint', got {base_servo!r}")
         self.cid = cid
         self.model = model
+        self.base_servo = base_servo
         flags = pb.URDF_USE_INERTIA_FROM_FILE
         try:
             com_pose = self._com_pose_guess(base_pose)
@@ -160,6 +170,8 @@ class HandBody:
         self.com_offset = tuple(dyn[3])        # base COM in the palm link frame (inertial rpy is 0)
         if any(abs(x) > 1e-9 for x in dyn[4][:3]):
             raise PhysicsError('the hand base inertial frame must not be rotated (rpy 0)')
+        self._servo_init(model)
+        self.base_constraint = None
         self.reset_base(base_pose)
         # velocity motors off: the joints are torque driven (setting 5)
         pb.setJointMotorControlArray(self.body, self.movable, pb.VELOCITY_CONTROL,
@@ -167,12 +179,13 @@ class HandBody:
         for link, mu in (friction if friction is not None else model.link_friction).items():
             if link in self.link_index:
                 pb.changeDynamics(self.body, self.link_index[link], lateralFriction=mu, physicsClientId=cid)
-        neg = tuple(-x for x in self.com_offset)
-        self.base_constraint = pb.createConstraint(
-            self.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], parentFramePosition=neg,
-            childFramePosition=base_pose.position.tolist(),
-            childFrameOrientation=base_pose.quaternion.tolist(), physicsClientId=cid)
-        pb.changeConstraint(self.base_constraint, maxForce=BASE_MAX_FORCE, physicsClientId=cid)
+        if base_servo == 'constraint':
+            neg = tuple(-x for x in self.com_offset)
+            self.base_constraint = pb.createConstraint(
+                self.body, -1, -1, -1, pb.JOINT_FIXED, [0, 0, 0], parentFramePosition=neg,
+                childFramePosition=base_pose.position.tolist(),
+                childFrameOrientation=base_pose.quaternion.tolist(), physicsClientId=cid)
+            pb.changeConstraint(self.base_constraint, maxForce=BASE_MAX_FORCE, physicsClientId=cid)
         # rolling pairs: JOINT_GEAR coupling matched -> underactuated half (setting 3)
         self.gears = []
         for m, u in model.matched_to.items():
@@ -196,17 +209,79 @@ class HandBody:
         off = pose.rotation() @ list(self.com_offset)
         return (pose.position + off).tolist(), pose.quaternion.tolist()
 
+    def _servo_init(self, model) -> None:
+        import numpy as np
+        frames = model.forward_kinematics()
+        masses, coms, inertias = [], [], []
+        for name, lk in model.links.items():
+            t = frames[name]
+            masses.append(lk.mass)
+            coms.append(t[:3, :3] @ lk.com + t[:3, 3])
+            inertias.append(t[:3, :3] @ lk.inertia @ t[:3, :3].T)
+        m = float(sum(masses))
+        c = sum(mi * ci for mi, ci in zip(masses, coms)) / m
+        J = sum(i + mi * (np.dot(r - c, r - c) * np.eye(3) - np.outer(r - c, r - c))
+                for mi, r, i in zip(masses, coms, inertias))
+        self._mass = m
+        self._inertia = float(np.linalg.eigvalsh(J).max())   # one scalar: stable for every axis
+        w, wr, z = BASE_OMEGA, BASE_OMEGA_ROT, BASE_ZETA
+        self._kp, self._kd = m * w * w, m * 2.0 * z * w
+        self._kpr, self._kdr = self._inertia * wr * wr, self._inertia * 2.0 * z * wr
+        self._target = None
+        self._v_ff = (0.0, 0.0, 0.0)
+        self._w_ff = (0.0, 0.0, 0.0)
+        self._int = [0.0] * 6
+
     def reset_base(self, pose: Pose) -> None:
         """Teleport the palm link frame to pose (set-up only, never during a trial) with zero velocity."""
         pos, orn = self._com_of(pose)
         pb.resetBasePositionAndOrientation(self.body, pos, orn, physicsClientId=self.cid)
         pb.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0], physicsClientId=self.cid)
+        self._target = (tuple(pose.position.tolist()), tuple(pose.quaternion.tolist()))
+        self._v_ff = self._w_ff = (0.0, 0.0, 0.0)
+        self._int = [0.0] * 6
 
     def move_base(self, position, quaternion) -> None:
-        """Move the base constraint's target (palm link frame) to (position, quaternion) lists."""
-        pb.changeConstraint(self.base_constraint, jointChildPivot=position,
-                            jointChildFrameOrientation=quaternion, maxForce=BASE_MAX_FORCE,
-                            physicsClientId=self.cid)
+        """Move the servo target of the palm link frame to (position, quaternion); called once per
+        substep along a path, the difference to the previous target is the feed-forward velocity."""
+        if self.base_servo == 'constraint':
+            pb.changeConstraint(self.base_constraint, jointChildPivot=position,
+                                jointChildFrameOrientation=quaternion, maxForce=BASE_MAX_FORCE,
+                                physicsClientId=self.cid)
+            return
+        p1, q1 = tuple(position), tuple(quaternion)
+        if self._target is not None:
+            p0, q0 = self._target
+            inv = 1.0 / PHYSICS_DT
+            self._v_ff = tuple((b - a) * inv for a, b in zip(p0, p1))
+            e = _quat_error(q1, q0)
+            self._w_ff = (e[0] * inv, e[1] * inv, e[2] * inv)
+        self._target = (p1, q1)
+
+    def servo_base(self) -> None:
+        """Apply this substep's servo wrench on the palm (force mode; forces are cleared by each step)."""
+        if self.base_servo != 'force' or self._target is None:
+            return
+        cid, body = self.cid, self.body
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=cid)
+        lin, ang = pb.getBaseVelocity(body, physicsClientId=cid)
+        p_t, q_t = self._target
+        off = quat_rotate(q_t, self.com_offset)
+        it = self._int
+        dt = PHYSICS_DT
+        force = [0.0, 0.0, 0.0]
+        torque = [0.0, 0.0, 0.0]
+        er = _quat_error(q_t, orn)
+        for i in range(3):
+            e = p_t[i] + off[i] - pos[i]
+            it[i] += e * dt
+            force[i] = self._kp * (e + BASE_KI * it[i]) + self._kd * (self._v_ff[i] - lin[i])
+            it[3 + i] += er[i] * dt
+            torque[i] = self._kpr * (er[i] + BASE_KI * it[3 + i]) + self._kdr * (self._w_ff[i] - ang[i])
+        force[2] -= self._mass * GRAVITY
+        pb.applyExternalForce(body, -1, force, pos, pb.WORLD_FRAME, physicsClientId=cid)
+        pb.applyExternalTorque(body, -1, torque, pb.WORLD_FRAME, physicsClientId=cid)
+        self._v_ff = self._w_ff = (0.0, 0.0, 0.0)
 
     def base_pose_raw(self) -> tuple:
         """(position, quaternion) of the palm link frame in the world, as tuples."""
@@ -263,6 +338,18 @@ class HandBody:
 
     def close(self) -> None:
         disconnect(self.gcid)
+
+
+def _quat_error(qa, qb) -> tuple:
+    """Rotation vector (world frame, small-angle: 2 vec(qa qb^-1), shortest way) taking qb to qa."""
+    ax, ay, az, aw = qa
+    bx, by, bz, bw = -qb[0], -qb[1], -qb[2], qb[3]
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    w = aw * bw - ax * bx - ay * by - az * bz
+    s = 2.0 if w >= 0.0 else -2.0
+    return (s * x, s * y, s * z)
 
 
 def quat_rotate(q, v) -> tuple:
