@@ -16,6 +16,8 @@ import numpy as np
 
 from softhand_planner import mvbb
 
+REPEAT = 7          # timed runs per cloud size below 50k (the best is reported)
+
 
 def naive_split(local: np.ndarray, min_points: int = 3, min_thickness: float = 0.0):
     """The 2016 reference: every cut recomputes both rectangles from scratch, O(n^2) per face."""
@@ -43,13 +45,18 @@ def naive_split(local: np.ndarray, min_points: int = 3, min_thickness: float = 0
     return best
 
 
-def _time(fn, repeat):
-    best = float('inf')
+def _time(fn, repeat, cpu: list | None = None):
+    """Best wall time of ``repeat`` runs (and, into ``cpu``, the best process CPU time: on a shared
+    machine the wall time includes waiting for a core, the CPU time does not)."""
+    best, best_cpu = float('inf'), float('inf')
     out = None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         best = min(best, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    if cpu is not None:
+        cpu.append(best_cpu)
     return best, out
 
 
@@ -60,12 +67,15 @@ def run(object_name: str = 'power_drill', n_objects: int | None = None) -> dict:
     res = {'object': object_name}
     for n in (2000, 10000, 50000):
         pts = obj.surface_points(n, seed=0)
-        dt, boxes = _time(lambda pts=pts: mvbb.decompose(pts), 3 if n < 50000 else 1)
+        # best of several: the machine is shared, the minimum is the least disturbed run
+        cpu: list = []
+        dt, boxes = _time(lambda pts=pts: mvbb.decompose(pts), REPEAT if n < 50000 else 2, cpu)
         res[f'ms_{n // 1000}k'] = round(dt * 1e3, 2)
+        res[f'cpu_ms_{n // 1000}k'] = round(cpu[0] * 1e3, 2)
         res[f'boxes_{n // 1000}k'] = len(boxes)
-        print(f'{n} points: {dt * 1e3:.1f} ms, {len(boxes)} boxes', file=sys.stderr)
+        print(f'{n} points: {dt * 1e3:.1f} ms ({cpu[0] * 1e3:.1f} CPU), {len(boxes)} boxes', file=sys.stderr)
     pts = obj.surface_points(2000, seed=0)
-    fast_t, fast = _time(lambda: mvbb.decompose(pts), 3)
+    fast_t, fast = _time(lambda: mvbb.decompose(pts), REPEAT)
     naive_t, slow = _time(lambda: mvbb.decompose(pts, split_search=naive_split), 1)
     same = len(fast) == len(slow) and all(np.allclose(a.extents, b.extents) for a, b in zip(fast, slow))
     res.update(ms_2k_naive=round(naive_t * 1e3, 1), speedup_2k=round(naive_t / fast_t, 1),
