@@ -27,8 +27,8 @@ GEAR_ERP = 0.2
 BASE_MAX_FORCE = 200.0        # N, the servoed base constraint (base_servo='constraint')
 # base_servo='force' (default): a PID wrench on the free-floating palm, like the 2016 floating-base PD.
 # A JOINT_FIXED constraint cost ~120 us of every 1 ms step in the solver; the wrench costs ~5 us.
-BASE_OMEGA = 150.0            # rad/s, translation servo bandwidth (stiffness M w^2, ~9 kN/m for 0.4 kg)
-BASE_OMEGA_ROT = 80.0         # rad/s, rotation servo bandwidth
+BASE_OMEGA = 250.0            # rad/s, translation servo bandwidth (stiffness M w^2, ~25 kN/m for 0.4 kg)
+BASE_OMEGA_ROT = 120.0        # rad/s, rotation servo bandwidth (150/80 dropped 2 of 12 grid grasps)
 BASE_ZETA = 0.9
 BASE_KI = 10.0                # 1/s, integral action (object weight, finger gravity about the palm)
 
