@@ -24,28 +24,43 @@ def _transform(t: np.ndarray) -> fcl.Transform:
     return fcl.Transform(t[:3, :3], t[:3, 3])
 
 
+_SIZE_COUNT = {'box': 3, 'sphere': 1, 'capsule': 2, 'cylinder': 2}
+
+
 def primitive_geometry(kind: str, size) -> fcl.CollisionGeometry:
-    """fcl geometry of a primitive with the CollisionShape size conventions."""
-    size = tuple(float(s) for s in size)
+    """fcl geometry of a primitive with the CollisionShape size conventions: box (x, y, z) full
+    extents, sphere (r,), capsule and cylinder (r, length along local z; a capsule's length is its
+    cylindrical section, the caps add r at each end)."""
+    if not isinstance(kind, str) or kind not in _SIZE_COUNT:
+        raise CollisionError(f'unknown shape kind {kind!r} (known: {", ".join(_SIZE_COUNT)})')
+    try:
+        size = tuple(float(s) for s in size)
+    except (TypeError, ValueError) as exc:
+        raise CollisionError(f'{kind} size must be numbers, got {size!r}') from exc
+    if len(size) != _SIZE_COUNT[kind] or not all(np.isfinite(size)) or min(size) <= 0:
+        raise CollisionError(f'{kind} size must be {_SIZE_COUNT[kind]} finite positive numbers, got {size}')
     if kind == 'box':
         return fcl.Box(*size)
     if kind == 'sphere':
         return fcl.Sphere(size[0])
     if kind == 'capsule':
         return fcl.Capsule(size[0], size[1])
-    if kind == 'cylinder':
-        return fcl.Cylinder(size[0], size[1])
-    raise CollisionError(f'unknown shape kind {kind!r}')
+    return fcl.Cylinder(size[0], size[1])
 
 
 def mesh_geometry(vertices, faces) -> fcl.BVHModel:
     """An fcl OBB-tree of a triangle mesh (surface only: a shape wholly inside does not touch it)."""
-    v = np.asarray(vertices, dtype=float)
-    f = np.asarray(faces, dtype=np.int64)
+    try:
+        v = np.asarray(vertices, dtype=float)
+        f = np.asarray(faces, dtype=np.int64)
+    except (TypeError, ValueError) as exc:
+        raise CollisionError(f'mesh vertices and faces must be numeric arrays: {exc}') from exc
     if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or not len(f):
         raise CollisionError('a mesh needs (n, 3) vertices and (m, 3) faces')
     if not np.all(np.isfinite(v)):
         raise CollisionError('mesh vertices are not finite')
+    if f.min() < 0 or f.max() >= len(v):
+        raise CollisionError(f'mesh faces index vertices 0..{len(v) - 1}, got {f.min()}..{f.max()}')
     bvh = fcl.BVHModel()
     bvh.beginModel(len(v), len(f))
     bvh.addSubModel(v, f)
