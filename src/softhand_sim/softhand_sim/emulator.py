@@ -449,8 +449,13 @@ class HandEmulator:
 
     @property
     def contact_torques(self) -> np.ndarray:
-        """tau_c on the underactuated joints (model.underactuated order) at the last substep."""
+        """tau_c on the underactuated joints (model.underactuated order) as the law used it in the last
+        substep (from the contacts before that substep's physics step)."""
         return np.array(self._tau_c)
+
+    def compute_contact_torques(self) -> np.ndarray:
+        """tau_c from the contacts of the current state (after the last physics step)."""
+        return np.array(self._contact_torques())
 
     def joint_state(self) -> tuple:
         """(names, q, dq, effort) of every movable joint, the synergy joint included (effort = tendon

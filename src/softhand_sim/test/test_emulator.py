@@ -92,7 +92,7 @@ def test_contact_torques_match_pybullet_jacobians(client):
     run(em, 0.6)
     h = em.hand
     em.control_step()
-    mine = em.contact_torques
+    mine = em.compute_contact_torques()
     assert np.abs(mine).max() > 0.01                       # fingers do press on the cylinder
     states = h.joint_states(h.movable)
     q_all = [s[0] for s in states]
@@ -111,7 +111,7 @@ def test_contact_torques_match_pybullet_jacobians(client):
     for u in m.underactuated:
         halves = [u] + [mm for mm, uu in m.matched_to.items() if uu == u]
         ref.append(np.mean([tau[col[h.joint_index[j]]] for j in halves]))
-    assert np.abs(mine - np.array(ref)).max() < 1e-3 * max(1.0, np.abs(ref).max())
+    assert np.abs(mine - np.array(ref)).max() < 1e-4 * max(1.0, np.abs(ref).max())
 
 
 def test_equilibrium_in_contact(client):
