@@ -32,7 +32,7 @@ def render_tiles(object_id: str, hand: str, grasps, *, size: int = TILE, options
         for g in grasps:
             res = world.run(obj, g.pose, seed=g.seed, shake=False)
             target = world.emulator.grasp_frame_pose().position
-            view = p.computeViewMatrixFromYawPitchRoll(list(map(float, target)), 0.45, 40.0, -25.0, 0.0, 2)
+            view = p.computeViewMatrixFromYawPitchRoll(list(map(float, target)), 0.35, 40.0, -25.0, 0.0, 2)
             proj = p.computeProjectionMatrixFOV(50.0, 1.0, 0.02, 5.0)
             _, _, rgba, _, _ = p.getCameraImage(size, size, view, proj, renderer=p.ER_TINY_RENDERER,
                                                 physicsClientId=world.cid)
