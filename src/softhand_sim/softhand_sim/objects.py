@@ -36,6 +36,9 @@ MAX_FACES = 20000          # meshes above this are simplified before anything el
 DEFAULT_DENSITY = 500.0    # kg/m^3 for meshes without a known mass (plausible for household objects)
 MASS_RANGE = (0.01, 3.0)   # documented clamp of density-derived masses, kg
 N_RANDOM_LISTED = 10       # random_urdfs listed by list_objects(); all 1000 resolve by id
+SUPPORT_TOL = 1e-4         # m: hull vertices this close to a support plane carry the object
+UPRIGHT_TILT = math.radians(2.0)      # a support this close to the mesh's -z counts as its upright
+UPRIGHT_MIN_TIP = math.radians(10.0)  # ... and is used when it takes this much tilt to tip over
 
 
 class ObjectError(ValueError):
@@ -343,46 +346,64 @@ def _inertia_of_parts(parts: list, mass: float) -> np.ndarray:
     return total * (mass / vol)
 
 
-def _stable_rotation(mesh: trimesh.Trimesh) -> np.ndarray:
-    """Rotation of the lowest statically stable rest on a plane (CoM at the origin).
-
-    A hull face plane is a stable support when the CoM projects inside the support polygon; the
-    lowest such (least potential energy) wins. The face normal is turned onto -z by the shortest
-    rotation. Falls back to the identity for a degenerate hull.
-    """
+def stable_supports(mesh: trimesh.Trimesh) -> list[tuple[np.ndarray, float, float]]:
+    """The statically stable rests of a mesh on a plane, CoM at the origin: (n, height, margin) per
+    support, n the outward normal of the supporting hull face (object frame), height the CoM above
+    it, margin the distance from the CoM's projection to the nearest edge of the support polygon
+    (vertices within SUPPORT_TOL of the plane). Sorted by normal, so the list is deterministic."""
     from scipy.spatial import ConvexHull, QhullError
 
     hull = mesh.convex_hull
     v = np.asarray(hull.vertices)
-    normals = np.unique(np.round(np.asarray(hull.face_normals), 6), axis=0)
-    best = None
-    for n in normals:
+    out = []
+    for n in np.unique(np.round(np.asarray(hull.face_normals), 6), axis=0):
         n = n / np.linalg.norm(n)
         d = v @ n
-        h = d.max()
-        on = v[d > h - 1e-6]
+        h = float(d.max())
+        on = v[d > h - SUPPORT_TOL]
         if len(on) < 3:
             continue
         u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
         u /= np.linalg.norm(u)
         w = np.cross(n, u)
-        uv = np.c_[on @ u, on @ w]
         try:
-            eq = ConvexHull(uv).equations
+            eq = ConvexHull(np.c_[on @ u, on @ w]).equations
         except (QhullError, ValueError):
             continue
-        if np.all(eq[:, 2] < -1e-6):          # the CoM's projection (0, 0) is strictly inside
-            if best is None or h < best[0] - 1e-9:
-                best = (h, n)
-    if best is None:
+        margin = float(-eq[:, 2].max())       # unit normals: -offset is the CoM's distance inside
+        if margin > 1e-6:
+            out.append((n, h, margin))
+    return out
+
+
+def _stable_rotation(mesh: trimesh.Trimesh) -> np.ndarray:
+    """Rotation (object -> world) of the rest on a plane: the mesh's own upright pose (its -z face
+    down) when that is stable with a tipping angle of at least UPRIGHT_MIN_TIP, else the stable pose
+    hardest to tip over (largest atan(margin / height), i.e. the widest support for its height).
+
+    A mug modelled z-up stands on its base instead of lying on its side (the lowest rest); a shape
+    with no stable upright face lies on its widest support. The support's normal is turned onto -z
+    by the shortest rotation. Falls back to the identity for a degenerate hull.
+    """
+    supports = stable_supports(mesh)
+    if not supports:
         return np.eye(3)
-    n, target = best[1], np.array([0.0, 0.0, -1.0])
-    axis = np.cross(n, target)
-    s, c = np.linalg.norm(axis), float(n @ target)
+    down = np.array([0.0, 0.0, -1.0])
+    tip = [math.atan2(m, h) for _, h, m in supports]
+    upright = [k for k, (n, _, _) in enumerate(supports)
+               if n @ down > math.cos(UPRIGHT_TILT) and tip[k] >= UPRIGHT_MIN_TIP]
+    if upright:
+        k = max(upright, key=lambda i: supports[i][0] @ down)
+    else:
+        # largest tipping angle; near-ties (0.1 deg) to the lower CoM, then the sorted order
+        k = min(range(len(supports)), key=lambda i: (-round(math.degrees(tip[i]) * 10), supports[i][1]))
+    n = supports[k][0]
+    axis = np.cross(n, down)
+    s, c = np.linalg.norm(axis), float(n @ down)
     if s < 1e-12:
         return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    k = axis / s
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    k_ = axis / s
+    kx = np.array([[0, -k_[2], k_[1]], [k_[2], 0, -k_[0]], [-k_[1], k_[0], 0]])
     return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
 
 

@@ -76,3 +76,58 @@ def test_large_meshes_are_simplified():
     small = o.simplify_mesh(big, 5000)
     assert len(small.faces) <= 5000
     assert abs(small.bounds - big.bounds).max() < 0.005
+
+
+def _box_file(tmp_path, name, extents, rotation=None):
+    box = trimesh.creation.box(extents)
+    if rotation is not None:
+        box.apply_transform(rotation)
+    path = tmp_path / f'{name}.stl'
+    box.export(path)
+    return o.load_object(path)
+
+
+def test_stable_supports_of_a_box():
+    sup = o.stable_supports(trimesh.creation.box((0.1, 0.06, 0.02)))
+    assert len(sup) == 6
+    by_height = sorted((round(h, 6), round(m, 6)) for _, h, m in sup)
+    # (CoM height, distance to the nearest support edge) on the 6 faces
+    assert by_height == [(0.01, 0.03)] * 2 + [(0.03, 0.01)] * 2 + [(0.05, 0.01)] * 2
+
+
+def test_rest_pose_prefers_the_upright_else_the_widest_support(tmp_path):
+    # a 50 x 50 x 200 mm block modelled z-up stands (14 deg to tip over), not lying on its side
+    tall = _box_file(tmp_path, 'tall', (0.05, 0.05, 0.2))
+    np.testing.assert_allclose(tall.rest_pose().rotation(), np.eye(3), atol=1e-9)
+    assert tall.rest_pose().position[2] == pytest.approx(0.1)
+    # a 20 x 20 x 200 mm rod would tip at 5.7 deg: it lies down
+    rod = _box_file(tmp_path, 'rod', (0.02, 0.02, 0.2))
+    r = rod.rest_pose().rotation()
+    assert np.ptp(rod.mesh.vertices @ r[2]) == pytest.approx(0.02, abs=1e-6)
+    # no face down at all (turned 30 deg about x): it lies on its widest face, 100 x 60 mm
+    slab = _box_file(tmp_path, 'slab', (0.1, 0.06, 0.02), o._rot('x', np.radians(30)))
+    r = slab.rest_pose().rotation()
+    np.testing.assert_allclose(np.ptp(slab.mesh.vertices @ r.T, axis=0)[2], 0.02, atol=1e-6)
+    np.testing.assert_allclose(sorted(np.ptp(slab.mesh.vertices @ r.T, axis=0)), [0.02, 0.06, 0.1], atol=1e-6)
+    # deterministic: the same file gives the same pose
+    again = o.load_object(tmp_path / 'slab.stl')
+    assert again.rest_pose().as_list() == slab.rest_pose().as_list()
+
+
+def test_pybullet_mug_stands_upright_and_stays():
+    mug = o.get_object('pb_mug')             # modelled z-up: base at -z, opening at +z
+    rest = mug.rest_pose()
+    assert rest.rotation()[2, 2] == pytest.approx(1.0, abs=1e-6)
+    cid = p.connect(p.DIRECT)
+    try:
+        p.setGravity(0, 0, -9.81, physicsClientId=cid)
+        p.createMultiBody(0, p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid), physicsClientId=cid)
+        body = mug.spawn(cid, rest, visual=False)
+        pos0, q0 = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        for _ in range(480):
+            p.stepSimulation(physicsClientId=cid)
+        pos, q = p.getBasePositionAndOrientation(body, physicsClientId=cid)
+        assert np.linalg.norm(np.subtract(pos, pos0)) < 0.005
+        assert abs(p.getDifferenceQuaternion(q0, q)[3]) > np.cos(np.radians(2.0) / 2)   # turned < 2 deg
+    finally:
+        p.disconnect(cid)
