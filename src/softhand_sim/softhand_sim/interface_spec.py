@@ -189,7 +189,8 @@ def render_markdown(specs: dict) -> str:
                                f'{_cell(e["description"])} |')
             out.append('')
         if s['parameters']:
-            out += ['### Parameters', '', '| name | type | default | range | read-only | units | description |',
+            out += ['### Parameters', '',
+                    '| name | type | default | range | read-only | units | description |',
                     '|---|---|---|---|---|---|---|']
             for p in s['parameters']:
                 rng = p.get('range')
