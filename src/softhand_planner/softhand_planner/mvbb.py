@@ -208,10 +208,11 @@ def _rotated(axes: np.ndarray, k: int, th: float) -> np.ndarray:
 
 
 def _box_in_frame(x: np.ndarray, mean: np.ndarray, axes: np.ndarray, idx, depth: int,
-                  by_extent: bool) -> Box:
+                  by_extent: bool, local: np.ndarray | None = None) -> Box:
     """The box of the centred points x (3, n) along ``axes`` (columns): optionally reordered longest
-    side first, then signed deterministically (_sign_flips) and made right-handed."""
-    local = axes.T @ x
+    side first, then signed deterministically (_sign_flips) and made right-handed.
+    local: axes.T @ x when the caller has it already."""
+    local = axes.T @ x if local is None else local
     lo, hi = local.min(1), local.max(1)
     if by_extent:
         perm = np.argsort(lo - hi, kind='stable')             # longest side first
@@ -281,9 +282,12 @@ def _search_box(cols: np.ndarray, idx: np.ndarray, depth: int, parent_axes: np.n
         return _fit_columns(cols, idx, depth, False)
     mean = cols.mean(1)
     x = cols - mean[:, None]
-    inherited = _box_in_frame(x, mean, parent_axes, idx, depth, True)
-    own = _box_in_frame(x, mean, _pca_axes(x), idx, depth, True)
-    return inherited if inherited.volume <= own.volume else own
+    pca = _pca_axes(x)
+    # compare the volumes first; only the chosen frame is signed and ordered
+    inherited, own = parent_axes.T @ x, pca.T @ x
+    if np.prod(inherited.max(1) - inherited.min(1)) <= np.prod(own.max(1) - own.min(1)):
+        return _box_in_frame(x, mean, parent_axes, idx, depth, True, inherited)
+    return _box_in_frame(x, mean, pca, idx, depth, True, own)
 
 
 def best_split(local: np.ndarray, min_points: int = 3, min_thickness: float = 0.0) -> Split | None:
@@ -504,13 +508,22 @@ def _accepted_split(cols, box: Box, cfg: Settings, split_search, lookahead: int,
 def _merge_leaves(cols, leaves: list[Box], cfg: Settings, frames=()) -> list[Box]:
     """Greedily merge the touching pair whose joint box wastes least, while V_joint * t < V1 + V2."""
     leaves = list(leaves)
+    # (id a, id b) -> (ratio, joint, a, b): a pair's test outlives a merge elsewhere (a and b are
+    # kept alive in the value, so their ids cannot be reused by a new box)
+    seen: dict = {}
     while len(leaves) > 1:
         best = None
         for i in range(len(leaves)):
             for j in range(i + 1, len(leaves)):
                 a, b = leaves[i], leaves[j]
+                if (id(a), id(b)) in seen:
+                    ratio, joint = seen[id(a), id(b)][:2]
+                    if ratio < 1.0 and (best is None or ratio < best[0]):
+                        best = (ratio, i, j, joint)
+                    continue
                 reach = (np.linalg.norm(a.extents) + np.linalg.norm(b.extents)) / 2
                 if np.linalg.norm(a.center - b.center) > reach + 1e-6:
+                    seen[id(a), id(b)] = (np.inf, None, a, b)
                     continue          # bounding spheres apart: the joint box is surely wasteful
                 idx = np.sort(np.concatenate([a.indices, b.indices]))
                 sub = cols[:, idx]
@@ -523,6 +536,7 @@ def _merge_leaves(cols, leaves: list[Box], cfg: Settings, frames=()) -> list[Box
                     mean = sub.mean(1)
                     v = max(v, _box_in_frame(sub - mean[:, None], mean, axes, idx, 0, False).volume)
                 ratio = v * cfg.t / max(a.volume + b.volume, 1e-300)
+                seen[id(a), id(b)] = (ratio, joint, a, b)
                 if ratio < 1.0 and (best is None or ratio < best[0]):
                     best = (ratio, i, j, joint)
         if best is None:
