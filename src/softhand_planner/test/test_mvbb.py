@@ -137,3 +137,17 @@ def test_options_change_the_result():
         mvbb.decompose(pts, order='random')
     big = mvbb.decompose(pts, order='largest')
     assert [b.volume for b in big] == sorted((b.volume for b in big), reverse=True)
+
+
+@pytest.mark.parametrize('name', ['L', 'H'])
+def test_sweep_and_naive_reference_give_the_same_boxes(name):
+    # box faces sample many equal coordinates: the fast (unstable) sort orders those ties
+    # differently from the reference's stable sort, and the boxes must not depend on it
+    from softhand_planner.benchmarks.mvbb_bench import naive_split
+
+    pts = cloud(name, n=400, seed=2)
+    fast, slow = mvbb.decompose(pts), mvbb.decompose(pts, split_search=naive_split)
+    assert len(fast) == len(slow)
+    for a, b in zip(fast, slow):
+        np.testing.assert_array_equal(np.sort(a.indices), np.sort(b.indices))
+        np.testing.assert_allclose(a.extents, b.extents, rtol=0, atol=1e-12)
