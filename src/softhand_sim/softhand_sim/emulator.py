@@ -295,10 +295,12 @@ class HandEmulator:
         # clamped inside the limits, plus the soft limit springs (+ G below)
         tau_u = []
         k_lim = self._k_lim
+        drive = [r[0] * f[0] for r in self._Rt] if self._n_a == 1 else \
+            [sum(r * x for r, x in zip(rk, f)) for rk in self._Rt]
         for k in range(self._n_u):
             qk, ek = q_u[k], self._E[k]
             lo, hi = self._zone_lo[k], self._zone_hi[k]
-            target = self._q_rest[k] + sum(r * x for r, x in zip(self._Rt[k], f)) / ek
+            target = self._q_rest[k] + drive[k] / ek
             target = hi if target > hi else (lo if target < lo else target)
             t = ek * (target - qk)
             if qk > hi:
@@ -307,9 +309,8 @@ class HandEmulator:
                 t += k_lim * (lo - qk)
             tau_u.append(t)
         tau = [tau_u[k] for k in self._drive_from_u]
-        if self.gravity_compensation:
-            g = h.gravity_torques(q, self._wrist_target[1] if self._wrist_path is None else
-                                  h.base_pose_raw()[1])
+        if self.gravity_compensation:   # the palm's commanded orientation: the servo holds it to ~1 mrad
+            g = h.gravity_torques(q, tuple(self._wrist_target[1]))
             tau = [t + g[p] for t, p in zip(tau, self._drive_pos)]
         self._tau = tau
         h.apply_torques(self._drive_idx, tau)
@@ -384,6 +385,8 @@ class HandEmulator:
             return tau_c
         per_link = {}
         for c in cs:
+            if c[9] == 0.0 and c[10] == 0.0 and c[12] == 0.0:
+                continue                     # a contact within the margin that carries no force
             li = c[3]
             fx, fy, fz = physics.contact_force_on_a(c)
             px, py, pz = c[5]
@@ -396,7 +399,6 @@ class HandEmulator:
             acc[3] += py * fz - pz * fy      # moment about the world origin, p x F
             acc[4] += pz * fx - px * fz
             acc[5] += px * fy - py * fx
-        frames = h.link_frames(self._axis_links)
         axes = self._axes
         sub = {}                             # per axis: summed (F, M) of the touched links below it
         for li, acc in per_link.items():
@@ -407,9 +409,12 @@ class HandEmulator:
                 else:
                     for i in range(6):
                         s[i] += acc[i]
-        for ai, (fx, fy, fz, mx, my, mz) in sub.items():
+        if not sub:
+            self._tau_c = tau_c
+            return tau_c
+        frames = h.link_frames([axes[ai][1] for ai in sub])   # only the frames the sums need
+        for (ai, (fx, fy, fz, mx, my, mz)), (o, qo) in zip(sub.items(), frames):
             k, _, axis, point, w = axes[ai]
-            o, qo = frames[ai]
             a = physics.quat_rotate(qo, axis)
             if point[0] or point[1] or point[2]:
                 d = physics.quat_rotate(qo, point)

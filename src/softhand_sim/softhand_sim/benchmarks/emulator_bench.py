@@ -106,13 +106,14 @@ def bench_free(hand: str) -> dict:
     cid = physics.make_client()
     try:
         em = HandEmulator(cid, model, Pose((0.0, 0.0, 0.6), (0.2, -0.5, 0.1, 0.84)))
-        err, sim, wall = 0.0, 0.0, 0.0
+        err, sim, wall, cpu = 0.0, 0.0, 0.0, 0.0
         for sigma in (0.25, 0.5, 1.0):
             em.command_synergy(sigma)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(120):
                 em.control_step()
             wall += time.perf_counter() - t0
+            cpu += time.process_time() - c0
             sim += 120 * em.control_dt
             q, _ = em.underactuated_state()
             ref = np.array([model.free_closure(sigma)[n] for n in model.underactuated])
@@ -120,7 +121,7 @@ def bench_free(hand: str) -> dict:
         em.close()
     finally:
         physics.disconnect(cid)
-    return {'rtf_free': sim / wall, 'free_closure_error_rad': err}
+    return {'rtf_free': sim / wall, 'rtf_free_cpu': sim / cpu, 'free_closure_error_rad': err}
 
 
 def bench_grasp(hand: str) -> dict:
@@ -139,12 +140,15 @@ def bench_grasp(hand: str) -> dict:
                 speeds.append(dq)
         st = world.emulator.step_timing
         before = dict(st)
+        c0 = time.process_time()
         r = world.run(obj, side_grasp(0.033, 0.0, toward_fingers=0.04), on_step=on_step)
+        cpu = time.process_time() - c0
         steps = st['steps'] - before['steps']
         raw = (st['physics_s'] - before['physics_s']) / steps
         emu = (st['total_s'] - before['total_s']) / steps
     jitter = float(np.sqrt(np.mean(np.square(speeds[10:])))) if len(speeds) > 10 else float('nan')
-    return {'rtf_grasp': r.sim_time / r.wall_time, 'grasp_success': r.success, 'raw_step_us': raw * 1e6,
+    return {'rtf_grasp': r.sim_time / r.wall_time, 'rtf_grasp_cpu': r.sim_time / cpu,
+            'grasp_success': r.success, 'raw_step_us': raw * 1e6,
             'emulated_step_us': emu * 1e6, 'overhead_ratio': emu / raw, 'hold_jitter_rad_s': jitter,
             'grasp_tendon_force': r.tendon_force}
 
@@ -153,7 +157,7 @@ def bench_grid(hand: str) -> dict:
     from softhand_sim.grasp_trial import GraspTrialWorld
     placements = grid(pybullet_mug())
     rows = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     sim = 0.0
     with GraspTrialWorld(hand) as world:
         for obj, g in placements:
@@ -166,9 +170,10 @@ def bench_grid(hand: str) -> dict:
                          'reason': r.reason})
             _log(f'  {obj.id:16s} success={r.success!s:5s} rise={r.object_rise:+.3f} '
                  f'wall={r.wall_time:.2f}s {r.reason}')
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {'lifts': sum(r['success'] for r in rows), 'trials': len(rows),
             'explosions': sum(r['exploded'] for r in rows), 'trials_per_s': len(rows) / wall,
+            'trials_per_cpu_s': len(rows) / cpu,
             'rtf_trials': sim / wall, 'grid': rows}
 
 
@@ -184,7 +189,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     out = {'hand': args.hand, 'physics_dt': physics.PHYSICS_DT, 'substeps': 10,
            'solver_iterations': physics.SOLVER_ITERATIONS, 'contact_feedback': True,
-           'cpu_count': os.cpu_count()}
+           'cpu_count': os.cpu_count(), 'load_average_start': round(os.getloadavg()[0], 2)}
     _log('free closure ...')
     out.update(bench_free(args.hand))
     _log('grasp and lift of a 6 cm cylinder ...')
@@ -192,6 +197,8 @@ def main(argv=None) -> int:
     if not args.skip_grid:
         _log('grid of 12 placements ...')
         out.update(bench_grid(args.hand))
+    # *_cpu figures divide by this process's CPU time: what the run gives on an otherwise idle core
+    out['load_average_end'] = round(os.getloadavg()[0], 2)
     out['targets_met'] = {k: (out[k] >= v if op == '>=' else out[k] <= v)
                           for k, (op, v) in TARGETS.items() if k in out}
     if args.json:
