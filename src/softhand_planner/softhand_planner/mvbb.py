@@ -327,14 +327,16 @@ def best_split(local: np.ndarray, min_points: int = 3, min_thickness: float = 0.
             r = v[::-1]
             er[c] = (np.maximum.accumulate(r) - np.minimum.accumulate(r))[::-1][ii]
         if min_thickness > 0:
-            keep = ((el[0] >= min_thickness) & (el[1] >= min_thickness) & (el[2] >= min_thickness)
-                    & (er[0] >= min_thickness) & (er[1] >= min_thickness) & (er[2] >= min_thickness))
-            if not keep.all():
-                ii = ii[keep]
-                if not len(ii):
-                    continue
-                el = [e[keep] for e in el]
-                er = [e[keep] for e in er]
+            # a side's extents only grow as it takes more points: the cuts leaving both sides
+            # thick enough are one run [first, last), found by bisection instead of masks
+            first = max(int(np.searchsorted(e, min_thickness, side='left')) for e in el)
+            last = min(len(ii) - int(np.searchsorted(e[::-1], min_thickness, side='left')) for e in er)
+            if first >= last:
+                continue
+            if first > 0 or last < len(ii):
+                ii = ii[first:last]
+                el = [e[first:last] for e in el]
+                er = [e[first:last] for e in er]
         for b in range(3):
             if b == a:
                 continue
