@@ -8,6 +8,15 @@ sorted sweep with prefix/suffix minima and maxima, O(n log n) per face instead o
 recomputing both rectangles per cut. Algorithm 1 keeps a split while the children's volume ratio
 (V1 + V2) / V is below t; the 2016 code's guards (area gain, minimum points, minimum volume) are
 options. Pure numpy, no rclpy.
+
+Where the time goes, and what keeps it small (ms_10k in benchmarks/mvbb_bench.py):
+- points are held column-major (3, n): numpy's reductions of a (n, 3) array along axis 0 are ~50x
+  slower, and the fits and the sweep are nothing but such passes;
+- the least-area refinement (2D hulls, rotating calipers) runs only for the root and the final
+  leaves; the boxes of the search (children, lookahead grandchildren that are mostly thrown away)
+  take the smaller of their parent's frame and their own PCA frame (_search_box);
+- the sweep's sort need not be stable: children keep the cloud's order (a mask), so ties cannot
+  change them, and the naive reference in the benchmark gives the same boxes.
 """
 
 from __future__ import annotations
