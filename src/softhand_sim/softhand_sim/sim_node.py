@@ -49,6 +49,7 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 BEST_EFFORT = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # as rclpy's TimeSource
 SERVICE_TIMEOUT = 30.0   # s a service waits for the simulation loop
+COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)   # only the latest counts
 
 
 def _frange(lo, hi):
@@ -134,9 +135,22 @@ class SimNode(Node):
         self._pose_msg = None
         self._twist_msg = None
         self._twist_wall = 0.0
-        self.create_subscription(Float64, 'synergy_command', self._on_synergy, RELIABLE)
-        self.create_subscription(PoseStamped, 'wrist_pose_command', self._on_pose, RELIABLE)
-        self.create_subscription(TwistStamped, 'wrist_twist_command', self._on_twist, RELIABLE)
+        self._command_subs = [
+            (self.create_subscription(Float64, 'synergy_command', self._on_synergy, COMMAND_QOS),
+             self._on_synergy),
+            (self.create_subscription(PoseStamped, 'wrist_pose_command', self._on_pose, COMMAND_QOS),
+             self._on_pose),
+            (self.create_subscription(TwistStamped, 'wrist_twist_command', self._on_twist, COMMAND_QOS),
+             self._on_twist)]
+        # The physics loop takes the commands itself, once per control step (depth 1: the latest only),
+        # so the executor never wakes for them: a Python executor wake-up per message would take the
+        # loop's GIL at flood rates (measured: a 1 kHz flood cut the paced rate to 0.75). rclpy has no
+        # public "poll-only subscription", so they leave the node's executor list here; if that list
+        # ever changes shape, the callbacks above (store the latest only) are the fallback.
+        self._polled = isinstance(getattr(self, '_subscriptions', None), list)
+        if self._polled:
+            for sub, _ in self._command_subs:
+                self._subscriptions.remove(sub)
         self.create_service(Trigger, 'reset', self._on_reset)
         self.create_service(SetBool, 'pause', self._on_pause)
         self.create_service(Trigger, 'step', self._on_step)
@@ -270,6 +284,11 @@ class SimNode(Node):
 
     def _apply_commands(self) -> None:
         w = self.world
+        if self._polled:
+            for sub, callback in self._command_subs:
+                msg = take_latest(sub)
+                if msg is not None:
+                    callback(msg)
         msg, self._synergy_msg = self._synergy_msg, None
         if msg is not None:
             try:
@@ -421,32 +440,41 @@ class SimNode(Node):
         if ev['contacts_rate'] and k % ev['contacts_rate'] == 0:
             self._publish_contacts()
 
-    def _publish_scene(self) -> None:
+    def _scene_markers(self) -> MarkerArray:
+        """The scene's markers, built once per world build; publishing only refreshes stamps and poses."""
         w = self.world
+        if getattr(self, '_scene_cache', (None,))[0] is w.scene:
+            return self._scene_cache[1]
         arr = MarkerArray()
         clear = Marker(action=Marker.DELETEALL)
         clear.header.frame_id = WORLD_FRAME
         arr.markers.append(clear)
-        ns = w.sim_time_ns
         for k, fx in enumerate(w.scene.fixtures):
             m = Marker(ns='fixtures', id=k, type=Marker.CUBE, action=Marker.ADD, text=fx.name)
             m.header.frame_id = WORLD_FRAME
-            _stamp(m.header.stamp, ns)
             _pose_msg(fx.pose, m.pose)
             m.scale.x, m.scale.y, m.scale.z = (float(s) for s in fx.size)
             m.color.r, m.color.g, m.color.b, m.color.a = (float(c) for c in fx.color)
             arr.markers.append(m)
-        for k, (obj, pose) in enumerate(zip(w.scene.objects, w.object_poses())):
+        for k, obj in enumerate(w.scene.objects):
             m = Marker(ns='objects', id=k, type=Marker.MESH_RESOURCE, action=Marker.ADD, text=obj.id)
             m.header.frame_id = WORLD_FRAME
-            _stamp(m.header.stamp, ns)
-            _pose_msg(pose, m.pose)
             m.scale.x = m.scale.y = m.scale.z = 1.0
             visual = getattr(obj, 'visual_file', None)
             m.mesh_resource = f'file://{visual()}' if visual else ''
             rgba = getattr(obj, 'rgba', (0.8, 0.6, 0.3, 1.0))
             m.color.r, m.color.g, m.color.b, m.color.a = (float(c) for c in rgba)
             arr.markers.append(m)
+        self._scene_cache = (w.scene, arr, arr.markers[-len(w.scene.objects):] if w.scene.objects else [])
+        return arr
+
+    def _publish_scene(self) -> None:
+        arr = self._scene_markers()
+        ns = self.world.sim_time_ns
+        for m in arr.markers[1:]:
+            _stamp(m.header.stamp, ns)
+        for m, pose in zip(self._scene_cache[2], self.world.object_poses()):
+            _pose_msg(pose, m.pose)
         self.scene_pub.publish(arr)
 
     def _publish_contacts(self) -> None:
@@ -521,7 +549,22 @@ class SimNode(Node):
         self._wake.set()
         if self._thread.is_alive():
             self._thread.join(5.0)
+        if self._polled:
+            for sub, _ in self._command_subs:
+                sub.destroy()
+            self._polled = False
         self.world.close()
+
+
+def take_latest(sub):
+    """The newest message waiting on a subscription (None if none), taken without an executor."""
+    latest = None
+    with sub.handle:
+        while True:
+            got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                return latest
+            latest = got[0]
 
 
 def main(args=None):
