@@ -70,7 +70,9 @@ class HandEmulator:
     (N m/rad, 1.0: the soft joint-limit spring beyond that), tendon_force_max (default the model's
     cap; None in the model = no cap), wrist_speed (m/s, 0.25) and wrist_angular_speed (rad/s, 1.5) for
     paths without an explicit duration, base_servo ('force': a PID wrench on the floating palm, the
-    default; 'constraint': a JOINT_FIXED constraint moved every substep, ~30 % slower in pybullet).
+    default; 'constraint': a JOINT_FIXED constraint moved every substep, ~13 % slower grasps here),
+    R_of_q (callable q_u -> R, n_a x n_u: a configuration-dependent transmission, re-evaluated with
+    A, B every substep; default the model's constant R).
     """
 
     physics_dt = physics.PHYSICS_DT
@@ -80,7 +82,8 @@ class HandEmulator:
     def __init__(self, client_id: int, model, base_pose: Pose | None = None, *, contact_feedback: bool = True,
                  gravity_compensation: bool = True, friction: dict | None = None, synergy_speed: float = 2.0,
                  limit_margin: float = 0.01, limit_stiffness: float = 1.0, tendon_force_max=None,
-                 wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5, base_servo: str = 'force'):
+                 wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5, base_servo: str = 'force',
+                 R_of_q=None):
         if not isinstance(model, HandModel):
             model = load_hand_model(model)
         self.model = model
@@ -108,6 +111,12 @@ class HandEmulator:
         self._drive_from_u = list(range(len(model.underactuated))) + [int(k) for k in model.m_to_u]
         # synergy law, constant R: plain-Python rows for the per-substep maths (tiny fixed-size arrays)
         syn = model.synergy
+        if R_of_q is not None:
+            from softhand_sim.synergy import AdaptiveSynergy
+            syn = AdaptiveSynergy(model.R, model.E, model.q_rest, model.sigma_scaling, model.sigma_offset,
+                                  model.effort_scaling, R_of_q=R_of_q)
+        self._syn = syn
+        self._R_of_q = R_of_q
         mats = syn.matrices()
         self._n_a, self._n_u = syn.n_a, syn.n_u
         self._A = mats.A.tolist()
@@ -276,6 +285,10 @@ class HandEmulator:
             if not (abs(v) < cap):   # also catches NaN
                 self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP})')
         q_u = [q[i] for i in self._u_pos]
+        if self._R_of_q is not None:     # R(q): the paper's small-displacement assumption per substep
+            mats = self._syn.matrices(q_u)
+            self._A, self._B = mats.A.tolist(), mats.B.tolist()
+            self._Rt = self._syn.R(q_u).T.tolist()
         # eq. 7: s = sigma + offset, sigma the synergy joint's angle (the tendon servo)
         s = [q[p] + off for p, off in zip(self._a_pos, self._s_off)]
         if self.contact_feedback:

@@ -190,3 +190,14 @@ def test_blown_up_simulation_raises(client):
     pb.resetJointState(h.body, h.joint_index['soft_hand_index_abd_joint'], 0.0, 500.0, physicsClientId=client)
     with pytest.raises(SimulationExploded, match='exploded'):
         em.control_step()
+
+
+def test_configuration_dependent_transmission_hook(client):
+    """R(q) reaches the law: doubling R halves D (D = E^-1 R^T (R E^-1 R^T)^-1 sigma_scaling)."""
+    m = load_hand_model('threefinger')
+    em = HandEmulator(client, m, TILTED, R_of_q=lambda q_u: 2.0 * m.R)
+    em.command_synergy(1.0)
+    run(em, 1.2)
+    q, _ = u_state(em)
+    ref = np.array([m.free_closure(1.0)[n] for n in m.underactuated])
+    assert np.abs(q - 0.5 * ref).max() < 0.02
