@@ -7,6 +7,12 @@ certain: a failure as soon as the object lags the hand by more than the threshol
 a success once the lift is done and the object has been still in the hand for ``still_time``.
 A grasp holds by contact and friction alone; nothing attaches the object to the hand.
 
+Measurements: success, object_rise, hand_rise, lift_margin and slip are taken at the end of the lift
+and hold, *before* any shake; the shake (``shake=True``) only sets shake_survived (the object still
+within the threshold of the hand after it). A grasp that drops the object during the shake is a
+success that did not survive the shake. ``closed_q`` is the hand's joint configuration once closed on
+the object (before the lift), for environment checks of the closed hand (the object stops the fingers).
+
 ``GraspTrialWorld`` keeps one pybullet world (plane, hand, current object) and resets it between
 trials with saveState/restoreState (reloading a world costs ~50 ms a trial).
 """
@@ -60,6 +66,7 @@ class TrialResult:
     reason: str
     tendon_force: float = 0.0   # final tendon tension
     exploded: bool = False
+    closed_q: dict | None = None  # {joint: rad} of the closed hand on the object, before the lift
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -148,13 +155,13 @@ class GraspTrialWorld:
         t_start = em.time
         acc = {'pen': 0.0}
 
-        def result(success, reason, shake_ok=None, exploded=False, contact_count=0, slip=0.0):
+        def result(success, reason, shake_ok=None, exploded=False, contact_count=0, slip=0.0, closed_q=None):
             hand_rise = float(em.base_pose().position[2] - base.position[2])
             rise = float(physics.body_pose(cid, body).position[2] - self._rest_z)
             return TrialResult(bool(success), rise, hand_rise, rise - (hand_rise - st.threshold), float(slip),
                                int(contact_count), acc['pen'], em.time - t_start, time.perf_counter() - wall0,
                                shake_ok, reason, float(em.tendon_force[0]) if em.tendon_force else 0.0,
-                               exploded)
+                               exploded, closed_q)
 
         if _hand_lowest_z(self.model, base) < -0.002:
             return result(False, 'hand_in_ground: the open hand intersects the plane at this grasp')
@@ -192,6 +199,8 @@ class GraspTrialWorld:
                 return float(np.abs(dq).max()) < st.still_joint_speed
             steps(st.close_time, closed, 'close')
             n_contacts = len(physics.contact_points(cid, em.body_id, body))
+            names, q_now, _, _ = em.joint_state()
+            closed_q = {n: float(v) for n, v in zip(names, q_now) if n not in self.model.actuated}
             p_grasp = palm_coords()
             lift = Pose(base.position + [0.0, 0.0, st.lift_height], base.quaternion)
             em.command_wrist(lift, st.lift_time)
@@ -202,7 +211,8 @@ class GraspTrialWorld:
                 return hand_rise - rise > st.threshold
             if steps(st.lift_time, lagging, 'lift'):
                 return result(False, 'dropped: the object lagged the hand by more than the threshold',
-                              contact_count=n_contacts, slip=float(np.linalg.norm(palm_coords() - p_grasp)))
+                              contact_count=n_contacts, slip=float(np.linalg.norm(palm_coords() - p_grasp)),
+                              closed_q=closed_q)
             still = {'since': None, 'prev': palm_coords()}
 
             def held(_cs):
@@ -217,25 +227,26 @@ class GraspTrialWorld:
                     still['since'] = em.time
                 return still['since'] is not None and em.time - still['since'] >= st.still_time
             steps(st.hold_time, held, 'hold')
+            # the paper's measurements end here, at the end of the lift and hold (before any shake)
             slip = float(np.linalg.norm(palm_coords() - p_grasp))
-            r = result(False, '', contact_count=n_contacts, slip=slip)
+            r = result(False, '', contact_count=n_contacts, slip=slip, closed_q=closed_q)
             if r.lift_margin <= 0:
                 r.reason = 'dropped during the hold'
                 return r
-            shake_ok = None
+            r.success, r.reason = True, 'held'
             if shake:
                 ang = float(np.random.default_rng(seed).uniform(0, math.pi))
                 d = np.array([math.cos(ang), math.sin(ang), 0.0]) * st.shake_amplitude
-                for _ in range(st.shake_cycles):
-                    for sgn in (1.0, -1.0):
-                        em.command_wrist(Pose(lift.position + sgn * d, lift.quaternion), st.shake_period / 2)
-                        steps(st.shake_period / 2, phase='shake')
-                em.command_wrist(lift, st.shake_period / 2)
-                steps(st.shake_period / 2 + 0.1, phase='shake')
-                r2 = result(True, '', contact_count=n_contacts, slip=slip)
-                shake_ok = r2.lift_margin > 0
-            r = result(True, 'held', shake_ok, contact_count=n_contacts,
-                       slip=float(np.linalg.norm(palm_coords() - p_grasp)))
+                half = st.shake_period / 2
+                legs = [(sgn * d, half) for _ in range(st.shake_cycles) for sgn in (1.0, -1.0)]
+                for off, dur in legs + [(0.0 * d, half + 0.1)]:   # back to the lift pose, then settle
+                    em.command_wrist(Pose(lift.position + off, lift.quaternion), half)
+                    if steps(dur, lagging, phase='shake'):
+                        break                       # dropped: the outcome is certain
+                after = result(True, '', closed_q=closed_q)
+                r.shake_survived = bool(after.lift_margin > 0)
+                r.reason = 'held' if r.shake_survived else 'held; dropped during the shake'
+                r.sim_time, r.wall_time = after.sim_time, after.wall_time
             return r
         except SimulationExploded as e:
             self._obj_key = None           # rebuild the world for the next trial
