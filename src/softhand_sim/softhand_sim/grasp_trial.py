@@ -5,7 +5,9 @@ the object's CoM rose with the hand: object_rise >= hand_rise - 0.1 m (the 2016 
 when the hand rose more than 0.1 m more than the object). The trial stops early once the outcome is
 certain: a failure as soon as the object lags the hand by more than the threshold (it cannot catch up),
 a success once the lift is done and the object has been still in the hand for ``still_time``.
-A grasp holds by contact and friction alone; nothing attaches the object to the hand.
+A grasp holds by contact and friction alone; nothing attaches the object to the hand. A grasp whose open
+hand intersects the plane or overlaps the object by more than 5 mm is refused without simulating it
+(the planner filters such candidates; simulating them only blows up the solver).
 
 Measurements: success, object_rise, hand_rise, lift_margin and slip are taken at the end of the lift
 and hold, *before* any shake; the shake (``shake=True``) only sets shake_survived (the object still
@@ -45,6 +47,7 @@ class TrialSettings:
     still_time: float = 0.1            # s, object still relative to the palm: success is certain
     still_speed: float = 0.01          # m/s
     threshold: float = 0.1             # m, allowed lag of the object behind the hand
+    max_start_penetration: float = 0.005   # m, deeper hand-object overlap at the start: refused
     sigma: float = 1.0                 # synergy command for the grasp
     shake_amplitude: float = 0.05      # m
     shake_period: float = 0.3          # s per back-and-forth
@@ -167,6 +170,11 @@ class GraspTrialWorld:
             return result(False, 'hand_in_ground: the open hand intersects the plane at this grasp')
         em.set_base_pose(base)
         em.reset_state()
+        depth = -physics.min_distance(cid, em.body_id, body)
+        if depth > st.max_start_penetration:
+            acc['pen'] = depth
+            return result(False, f'hand_in_object: the open hand overlaps the object by '
+                                 f'{depth * 1000:.1f} mm')
 
         def steps(duration, stop=None, phase=''):
             n = max(1, int(round(duration / em.control_dt)))

@@ -134,6 +134,12 @@ def contact_force_on_a(c) -> tuple:
             fn * n[2] + s * (f1 * d1[2] + f2 * d2[2]))
 
 
+def min_distance(cid: int, body_a: int, body_b: int, max_distance: float = 0.0) -> float:
+    """Smallest signed distance between two bodies (negative = penetration); inf beyond max_distance."""
+    pts = pb.getClosestPoints(body_a, body_b, max_distance, physicsClientId=cid)
+    return min((p[8] for p in pts), default=float('inf'))
+
+
 def set_gravity(cid: int, g) -> None:
     pb.setGravity(float(g[0]), float(g[1]), float(g[2]), physicsClientId=cid)
 

@@ -88,3 +88,10 @@ def test_grasp_trial_accepts_a_bad_pose_type():
     with pytest.raises((TypeError, AttributeError)):
         grasp_trial('softhand', cylinder(), 'not a pose')
     assert Pose()  # the convention module is what grasps are made of
+
+
+def test_hand_inside_the_object_is_refused_without_simulating(world):
+    inside = side_grasp(0.01, 0.0, toward_fingers=0.045)   # palm 2 cm inside the cylinder
+    r = world.run(cylinder(), inside)
+    assert not r.success and r.reason.startswith('hand_in_object') and r.sim_time == 0.0
+    assert r.peak_penetration > 0.01 and not r.exploded

@@ -33,7 +33,10 @@ def test_softhand_structure_names_limits_and_mass():
         pattern = r'soft_hand_(thumb|index|middle|ring|little)_(abd|inner|middle|outer)_joint(_mimic)?'
         assert re.fullmatch(pattern, name)
     assert not any('thumb_middle' in n for n in m.underactuated)
-    # every matched half is the kinematic parent of the underactuated half it follows (a rolling pair)
+    # every matched half is the kinematic parent of the underactuated half it follows (a rolling pair);
+    # each follows a different one (the 2016 code mapped by position, and reset its counter in the loop)
+    assert len(set(m.m_to_u.tolist())) == 14
+    assert [m.underactuated[k] for k in m.m_to_u] == [m.matched_to[mm] for mm in m.matched]
     for mm, u in m.matched_to.items():
         assert u + '_mimic' == mm
         assert m.joints[u].parent == m.joints[mm].child
