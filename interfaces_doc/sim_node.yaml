@@ -1,0 +1,242 @@
+node: sim_node
+package: softhand_sim
+executable: sim_node
+description: >
+  The simulated hand and its world (pybullet, softhand_sim.emulator) over ROS 2. The physics runs in
+  its own thread, one control step (10 x 1 ms substeps) at a time, paced to the wall clock times
+  real_time_factor (0 = as fast as possible); every step it publishes /clock, joint_states and the
+  palm pose. Scenes (softhand_sim.scenes) are the table, the competition shelf with its box, and the
+  hand-in-hand basket with four target boxes; objects come from softhand_sim.objects.
+publishers:
+  - name: /clock
+    type: rosgraph_msgs/msg/Clock
+    qos: {reliability: best_effort, durability: volatile, depth: 1}
+    rate: every control step (100 Hz of sim time); none while paused
+    frame: ""
+    units: s
+    description: Sim time, exactly steps x 10 ms; monotonic across resets. Best effort, as rclpy's time source subscribes.
+  - name: /joint_states
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: every control step (100 Hz of sim time)
+    frame: ""
+    units: "rad, rad/s, N m (synergy joint: sigma 0..1, effort = tendon force)"
+    description: Every movable hand joint (underactuated, matched rolling halves) and the synergy joint, stamped with sim time.
+  - name: /wrist_pose
+    type: geometry_msgs/msg/PoseStamped
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: every control step
+    frame: world
+    units: m
+    description: Pose of the hand's base (palm) link, the frame wrist_pose_command servoes.
+  - name: /grasp_frame_pose
+    type: geometry_msgs/msg/PoseStamped
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: every control step
+    frame: world
+    units: m
+    description: Pose of the grasp frame H (palm centre, z out of the palm) = wrist_pose * T_base_grasp.
+  - name: /object_poses
+    type: geometry_msgs/msg/PoseArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: object_pose_rate (50 Hz of sim time)
+    frame: world
+    units: m
+    description: Object frame (centre of mass) poses, in the order of the scene markers of namespace 'objects' (marker id k = pose k).
+  - name: /contacts
+    type: visualization_msgs/msg/MarkerArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: contacts_rate (20 Hz of sim time)
+    frame: world
+    units: m (arrow length = normal force x contact_force_scale)
+    description: A DELETEALL marker, then one ARROW per contact from the contact point along the normal (toward the hand link); namespace = hand link, text = the other body (object id or fixture:<name>).
+  - name: /scene
+    type: visualization_msgs/msg/MarkerArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: scene_rate (10 Hz of sim time), and at start and after every reset
+    frame: world
+    units: m
+    description: A DELETEALL marker, the fixtures (namespace 'fixtures', CUBE, text = name) and the objects (namespace 'objects', MESH_RESOURCE file:// of the object's visual mesh, text = object id) at their current poses.
+  - name: /robot_description
+    type: std_msgs/msg/String
+    qos: {reliability: reliable, durability: transient_local, depth: 1}
+    rate: once (latched)
+    frame: ""
+    units: ""
+    description: The hand's URDF text, synergy block included.
+  - name: /diagnostics
+    type: diagnostic_msgs/msg/DiagnosticArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: diagnostics_rate (1 Hz of wall time), and at once after an explosion
+    frame: ""
+    units: ""
+    description: "One status 'sim_node: simulation' with real_time_factor (achieved) and its target, step_time_ms (mean physics time per control step) and its max, sim_time, steps, paused, explosions, last_explosion, scene, seed, rejected_commands, clamped_commands. ERROR for 5 s after an explosion (the world was reset), WARN when the paced rate is under 90 % of its target."
+  - name: /camera/image_raw
+    type: sensor_msgs/msg/Image
+    qos: {reliability: best_effort, durability: volatile, depth: 5}
+    rate: camera_rate (5 Hz of wall time); only created when headless (no GUI)
+    frame: camera
+    units: rgb8
+    description: The scene from a fixed camera behind and above the start (pybullet's tiny renderer).
+subscriptions:
+  - name: /synergy_command
+    type: std_msgs/msg/Float64
+    qos: {reliability: reliable, durability: volatile, depth: 1}
+    rate: any; the latest is applied at the next control step
+    frame: ""
+    units: 0 open .. 1 closed
+    description: Synergy reference. NaN/inf rejected (previous command stays); outside [0, 1] clamped; each with a throttled warning.
+  - name: /wrist_pose_command
+    type: geometry_msgs/msg/PoseStamped
+    qos: {reliability: reliable, durability: volatile, depth: 1}
+    rate: any; the latest is applied at the next control step
+    frame: world ('' is taken as world)
+    units: m
+    description: Target of the palm (base link) pose, reached by a straight minimum-jerk path at max_linear_speed / max_angular_speed; cancels a twist. Rejected - another frame, non-finite numbers, a zero quaternion; normalised - a non-unit quaternion; clamped - a position outside the workspace.
+  - name: /wrist_twist_command
+    type: geometry_msgs/msg/TwistStamped
+    qos: {reliability: reliable, durability: volatile, depth: 1}
+    rate: teleop rate (e.g. 20 Hz); stops twist_timeout (wall) after the last one
+    frame: world ('' = world) or the hand base link (palm_link)
+    units: m/s, rad/s
+    description: Wrist velocity, integrated into the wrist target every control step (clamped to the workspace); a zero twist holds. Rejected - other frames, non-finite numbers; too fast - scaled down to the speed limits.
+services:
+  - name: /reset
+    type: std_srvs/srv/Trigger
+    description: Rebuild the world from scratch with the current seed parameter (set it first for another placement) - scene, objects, hand open at its start pose. The same seed gives the same world and, with the same commands, the same run. Fails (success false) when the placement fails; the old world then stays. Works while paused.
+  - name: /pause
+    type: std_srvs/srv/SetBool
+    description: data true pauses the physics (/clock stops), false resumes. Always succeeds; the message tells the state and sim time.
+  - name: /step
+    type: std_srvs/srv/Trigger
+    description: While paused, advance exactly one control step (10 ms of sim time) and publish its messages; fails when not paused.
+parameters:
+  - name: hand
+    type: string
+    default: softhand
+    read_only: true
+    units: ""
+    description: Hand model (softhand_sim.hands - softhand, threefinger).
+  - name: scene
+    type: string
+    default: basket
+    read_only: true
+    units: ""
+    description: table, shelf or basket.
+  - name: objects
+    type: string
+    default: ""
+    read_only: true
+    units: ""
+    description: Comma-separated object ids (softhand_sim.objects); empty = the scene's default set.
+  - name: seed
+    type: integer
+    default: 0
+    range: [0, 2147483647, 1]
+    read_only: false
+    units: ""
+    description: Seed of the object placement; reset uses its current value.
+  - name: real_time_factor
+    type: double
+    default: 1.0
+    range: [0.0, 100.0, 0.0]
+    read_only: false
+    units: ""
+    description: 1.0 paces the simulation to the wall clock, 0 runs as fast as possible; may change at run time.
+  - name: gui
+    type: string
+    default: auto
+    read_only: true
+    units: ""
+    description: true, false or auto (the pybullet GUI when DISPLAY is set); a dynamically typed parameter, so gui:=true works. Without GUI, camera/image_raw is published.
+  - name: workspace
+    type: double_array
+    default: [-1.0, -1.5, 0.02, 2.0, 1.5, 1.5]
+    read_only: true
+    units: m
+    description: Box [xmin, ymin, zmin, xmax, ymax, zmax] (world) wrist targets are clamped to.
+  - name: max_linear_speed
+    type: double
+    default: 0.5
+    range: [0.01, 5.0, 0.0]
+    read_only: true
+    units: m/s
+    description: Twist speed limit and the speed of wrist pose paths.
+  - name: max_angular_speed
+    type: double
+    default: 2.0
+    range: [0.05, 20.0, 0.0]
+    read_only: true
+    units: rad/s
+    description: Twist angular limit and the angular speed of wrist pose paths.
+  - name: twist_timeout
+    type: double
+    default: 0.5
+    range: [0.01, 10.0, 0.0]
+    read_only: true
+    units: s
+    description: A twist stops this long (wall time) after the last wrist_twist_command.
+  - name: contacts_rate
+    type: double
+    default: 20.0
+    range: [0.0, 100.0, 0.0]
+    read_only: true
+    units: Hz (sim time)
+    description: Rate of the contacts markers; 0 = off.
+  - name: object_pose_rate
+    type: double
+    default: 50.0
+    range: [0.0, 100.0, 0.0]
+    read_only: true
+    units: Hz (sim time)
+    description: Rate of object_poses; 0 = off.
+  - name: scene_rate
+    type: double
+    default: 10.0
+    range: [0.0, 100.0, 0.0]
+    read_only: true
+    units: Hz (sim time)
+    description: Rate of the scene markers; 0 = only at start and after resets.
+  - name: camera_rate
+    type: double
+    default: 5.0
+    range: [0.0, 100.0, 0.0]
+    read_only: true
+    units: Hz (wall time)
+    description: Rate of camera images when headless; 0 = off. Each 320 x 240 frame costs about 25 ms of the physics thread.
+  - name: diagnostics_rate
+    type: double
+    default: 1.0
+    range: [0.1, 50.0, 0.0]
+    read_only: true
+    units: Hz (wall time)
+    description: Rate of /diagnostics.
+  - name: camera_width
+    type: integer
+    default: 320
+    range: [16, 1920, 1]
+    read_only: true
+    units: pixel
+    description: Camera image width.
+  - name: camera_height
+    type: integer
+    default: 240
+    range: [16, 1920, 1]
+    read_only: true
+    units: pixel
+    description: Camera image height.
+  - name: contact_force_scale
+    type: double
+    default: 0.01
+    range: [0.0001, 1.0, 0.0]
+    read_only: true
+    units: m/N
+    description: Length of a contact arrow per newton of normal force.
+notes: >
+  Bad input never stops the simulation: each rejected, normalised or clamped command is counted in
+  /diagnostics and named in a warning throttled to one per 2 s per kind of problem. Commands are taken
+  by the physics loop once per control step (depth 1, the latest wins), so command floods cost the
+  loop nothing per message. A blown-up step (softhand_sim.emulator.SimulationExploded, or an object
+  thrown beyond 100 m) is logged, reported as ERROR on /diagnostics, and the world is rebuilt with the
+  same seed. The task node reads object identities from the scene markers (namespace objects, text =
+  id) and poses from them or from object_poses.
