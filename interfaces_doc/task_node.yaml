@@ -107,11 +107,13 @@ parameters:
     description: State machine updates per second; motion progress is capped per tick so a starved task moves slower, never in jumps.
   - name: planner_service
     type: string
-    default: plan_grasps
+    default: filter_grasps
     read_only: true
     units: ""
     description: >-
-      Name of the planner's nav_msgs/srv/GetPlan service (goal.header.frame_id = object id, goal.pose =
+      Name of the planner's nav_msgs/srv/GetPlan service: filter_grasps (the object's database grasps
+      that are collision-free against the scene's fixtures, open and closed and along the approach) or
+      plan_grasps (raw MVBB candidates). Request: goal.header.frame_id = object id, goal.pose =
       object pose, start = palm pose H; the reply's plan.poses = grasps of H in the world, best first).
   - name: planner_timeout
     type: double

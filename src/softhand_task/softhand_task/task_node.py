@@ -86,7 +86,8 @@ class TaskNode(Node):
     Publishers: state (std_msgs/String, latched), /diagnostics (diagnostic_msgs/DiagnosticArray),
     wrist_pose_command (geometry_msgs/PoseStamped), synergy_command (std_msgs/Float64).
     Subscriptions: wrist_pose (geometry_msgs/PoseStamped), scene (visualization_msgs/MarkerArray).
-    Services: start (std_srvs/Trigger). Client: plan_grasps (nav_msgs/GetPlan).
+    Services: start (std_srvs/Trigger). Client: filter_grasps (nav_msgs/GetPlan; the planner's database
+    grasps of the object, filtered against the scene's fixtures, world frame, ranked).
     """
 
     def __init__(self):
@@ -103,8 +104,9 @@ class TaskNode(Node):
             read_only=True))
         self.declare_parameter('tick_rate', 50.0, _desc(
             'state machine updates per second of wall time', read_only=True, lo=5.0, hi=200.0))
-        self.declare_parameter('planner_service', 'plan_grasps', _desc(
-            'name of the planner\'s nav_msgs/GetPlan service', read_only=True))
+        self.declare_parameter('planner_service', 'filter_grasps', _desc(
+            'name of the planner\'s nav_msgs/GetPlan service (filter_grasps: database grasps free in the '
+            'scene; plan_grasps: raw MVBB candidates)', read_only=True))
         self.declare_parameter('planner_timeout', 20.0, _desc(
             'wall seconds to wait for one planner reply', read_only=True, lo=0.5, hi=600.0))
         self.declare_parameter('planner_retries', 3, _desc(

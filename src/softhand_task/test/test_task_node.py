@@ -27,7 +27,7 @@ pytestmark = pytest.mark.ros
 
 
 class FakeSimAndPlanner:
-    """Publishes /clock, wrist_pose and a one-object scene; serves plan_grasps with a fixed answer."""
+    """Publishes /clock, wrist_pose and a one-object scene; serves filter_grasps with a fixed answer."""
 
     def __init__(self, grasps=(), serve=True):
         self.ctx = rclpy.context.Context()
@@ -48,7 +48,7 @@ class FakeSimAndPlanner:
         n.create_subscription(Float64, 'synergy_command', lambda m: self.synergy.append(m.data), 10)
         self.grasps = list(grasps)
         if serve:
-            n.create_service(GetPlan, 'plan_grasps', self._plan)
+            n.create_service(GetPlan, 'filter_grasps', self._plan)
         self.start = n.create_client(Trigger, 'start')
         self.t = 0.0
         self.wrist = Pose((0.0, 0.0, 0.65), H_FORWARD)
