@@ -179,6 +179,13 @@ class HandEmulator:
             w = 1.0 / (1 + len(partners))
             for j in [u] + partners:
                 axes.append((k, h.joint_index[j], m.joints[j].axis.tolist(), [0.0, 0.0, 0.0], w))
+        # fast path: the axis a signed unit vector and the point on the frame's x axis (both hands here)
+        self._axis_fast = []
+        for _, _, axis, point, _ in axes:
+            nz = [i for i, v in enumerate(axis) if v != 0.0]
+            unit = len(nz) == 1 and abs(abs(axis[nz[0]]) - 1.0) < 1e-12
+            on_x = point[1] == 0.0 and point[2] == 0.0
+            self._axis_fast.append((nz[0], axis[nz[0]], point[0]) if unit and on_x else None)
         self._axes = axes
         self._axis_links = [a[1] for a in axes]
         # ancestors: axis a acts on link L when the axis's child link is L or an ancestor of L
@@ -426,12 +433,29 @@ class HandEmulator:
             self._tau_c = tau_c
             return tau_c
         frames = h.link_frames([axes[ai][1] for ai in sub])   # only the frames the sums need
+        fast = self._axis_fast
         for (ai, (fx, fy, fz, mx, my, mz)), (o, qo) in zip(sub.items(), frames):
             k, _, axis, point, w = axes[ai]
-            a = physics.quat_rotate(qo, axis)
-            if point[0] or point[1] or point[2]:
-                d = physics.quat_rotate(qo, point)
-                o = (o[0] + d[0], o[1] + d[1], o[2] + d[2])
+            fp = fast[ai]
+            if fp is not None:               # columns of the frame's rotation matrix, no full rotation
+                x, y, z, qw = qo
+                i, sgn, px = fp
+                if i == 0:
+                    a = (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * qw), 2.0 * (x * z - y * qw))
+                elif i == 1:
+                    a = (2.0 * (x * y - z * qw), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + x * qw))
+                else:
+                    a = (2.0 * (x * z + y * qw), 2.0 * (y * z - x * qw), 1.0 - 2.0 * (x * x + y * y))
+                if sgn < 0.0:
+                    a = (-a[0], -a[1], -a[2])
+                if px != 0.0:
+                    o = (o[0] + px * (1.0 - 2.0 * (y * y + z * z)), o[1] + px * 2.0 * (x * y + z * qw),
+                         o[2] + px * 2.0 * (x * z - y * qw))
+            else:
+                a = physics.quat_rotate(qo, axis)
+                if point[0] or point[1] or point[2]:
+                    d = physics.quat_rotate(qo, point)
+                    o = (o[0] + d[0], o[1] + d[1], o[2] + d[2])
             # axis . (M - o x F): the moment about the joint point o
             tx = mx - (o[1] * fz - o[2] * fy)
             ty = my - (o[2] * fx - o[0] * fz)
