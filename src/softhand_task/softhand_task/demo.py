@@ -1,13 +1,18 @@
 """The shelf demo (`./softhand demo`): the competition's task 2 end to end, then a summary and pictures.
 
-Starts the `shelf` profile of softhand_task.launcher (simulator, planner and task as separate
-processes on sim time), with the task started at once and writing its summary file; waits until the
-task ends (bounded by --timeout), then prints the table (object, grasp used, attempts, result, time)
-and the score, and renders a PNG strip and a GIF of the run with its own pybullet camera from the
-snapshots the task recorded at every state change (object poses from the simulator's scene, the wrist
-pose, the synergy). No rclpy here: the processes talk over ROS, this module only supervises them.
+Takes a ROS_DOMAIN_ID of its own (softhand_sim.ros_domain), so a test or a second demo on the same
+machine never hears it. Checks the shipped grasp database (DEMO_DB, built by the project's own builder
+for the five demo objects) against the provenance the current code would build (hand and mesh hashes,
+code version, trial settings) and rebuilds it in place when it is stale, missing objects or incomplete.
+Then starts the `shelf` profile of softhand_task.launcher (simulator, planner on that database, task;
+separate processes on sim time), with the task started at once and writing its summary file; waits
+until the task ends (bounded by --timeout), prints the table (object, grasp used, attempts, result,
+time) and the score, and renders a PNG strip and a GIF of the run with its own pybullet camera from the
+snapshots the task recorded at every state change. No rclpy here: the processes talk over ROS, this
+module only supervises them.
 
-    python -m softhand_task.demo [--json] [--seed N] [--out DIR] [--timeout S]
+    python -m softhand_task.demo [--json] [--seed N] [--out DIR] [--timeout S] [--db PATH]
+    python -m softhand_task.demo --sweep 1-10 [--json]      one run per seed, placed fraction overall
 
 With --json, stdout carries exactly one JSON object (score, placed, objects, wall_s, ...); every log
 line goes to stderr.
@@ -29,6 +34,9 @@ from softhand_task.launcher import PROFILES, find_executable, launch
 
 ROOT = pathlib.Path(os.environ.get('SOFTHAND_ROOT', pathlib.Path.cwd()))
 STRIP_FRAMES = 8
+# the shipped grasp database of the demo's objects (grasp_db_cli.DEMO_OBJECTS), next to this module
+DEMO_DB = pathlib.Path(__file__).resolve().parent / 'data' / 'shelf_demo_grasps.sqlite'
+DEMO_DB_CANDIDATES = 40     # candidates simulated per object (the builder's default)
 
 
 class _Tee:
@@ -54,15 +62,58 @@ class _Tee:
         self.file.close()
 
 
+def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
+                    max_candidates: int = DEMO_DB_CANDIDATES) -> dict:
+    """Check the demo's grasp database against the current provenance; rebuild it when not fresh.
+
+    Returns {'path', 'fresh' (before any rebuild), 'problems', 'rebuilt', 'build_s'}. With rebuild
+    False a stale database is reported, not touched. The build is the project's own
+    (grasp_db_builder.build, deterministic: the same code gives the same rows)."""
+    from softhand_planner.grasp_db import GraspDB, GraspDBError, check_provenance
+    from softhand_planner.grasp_db_builder import build, expected_provenance
+    from softhand_planner.grasp_db_cli import DEMO_OBJECTS
+    from softhand_sim.objects import stdout_to_stderr
+
+    expected = expected_provenance(DEMO_OBJECTS)
+    info = {'path': str(path), 'fresh': False, 'problems': '', 'rebuilt': False, 'build_s': 0.0}
+    if path.exists():
+        try:
+            with GraspDB(path, readonly=True) as db:
+                rep = check_provenance(db, expected)
+            info['fresh'], info['problems'] = rep.fresh, ('' if rep.fresh else rep.summary())
+        except GraspDBError as e:
+            info['problems'] = f'unusable: {e}'
+    else:
+        info['problems'] = 'missing'
+    if info['fresh'] or not rebuild:
+        return info
+    print(f'softhand demo: grasp database {path} not fresh ({info["problems"]}): rebuilding it '
+          f'({len(DEMO_OBJECTS)} objects x {max_candidates} candidates, {workers} workers)', file=sys.stderr)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    with stdout_to_stderr():   # the builder's progress bar and pybullet's banner stay off stdout
+        build(path, list(DEMO_OBJECTS), workers=workers, max_candidates=max_candidates, progress=True)
+        with GraspDB(path) as db:
+            db.prune_stale()
+            rep = check_provenance(db, expected)
+    info['rebuilt'], info['build_s'] = True, round(time.monotonic() - t0, 1)
+    if not rep.fresh:
+        raise RuntimeError(f'the rebuilt grasp database {path} is still not fresh: {rep.summary()}')
+    print(f'softhand demo: grasp database rebuilt in {info["build_s"]:.0f} s', file=sys.stderr)
+    return info
+
+
 def run_shelf(seed: int, out_dir: pathlib.Path, timeout: float, max_attempts: int = 3,
-              echo: bool = True, resolve=find_executable) -> tuple[int, dict | None, float]:
+              echo: bool = True, resolve=find_executable,
+              grasp_db: pathlib.Path | None = None) -> tuple[int, dict | None, float]:
     """Run the shelf profile once; (launch status, the task's summary or None, wall seconds)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     summary_path = out_dir / f'summary_seed{seed}.json'
     if summary_path.exists():
         summary_path.unlink()
-    profile = [dataclasses.replace(n, params={**n.params, 'summary_path': str(summary_path),
-                                              'autostart': 'true'}) if n.name == 'task' else n
+    extra = {'task': {'summary_path': str(summary_path), 'autostart': 'true'},
+             'planner': {'grasp_db': str(grasp_db)} if grasp_db else {}}
+    profile = [dataclasses.replace(n, params={**n.params, **extra.get(n.name, {})})
                for n in PROFILES['shelf']]
     tee = _Tee(out_dir / f'launch_seed{seed}.log', echo)
     # bound the whole run: SIGINT to ourselves makes the launcher stop every node (the task writes
@@ -146,52 +197,113 @@ def render_run(summary: dict, seed: int, out_dir: pathlib.Path, width: int = 320
     return png, gif
 
 
+def parse_seeds(text: str) -> list:
+    """'1-10' or '1,3,5' or '2' -> sorted unique seeds; ValueError on anything else."""
+    seeds = set()
+    for part in text.split(','):
+        part = part.strip()
+        lo, sep, hi = part.partition('-')
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise ValueError(f'seeds are N, N-M or a comma list of those, got {text!r}')
+        a, b = int(lo), int(hi) if sep else int(lo)
+        if b < a:
+            raise ValueError(f'empty seed range {part!r}')
+        seeds.update(range(a, b + 1))
+    return sorted(seeds)
+
+
+def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictures: bool) -> dict:
+    """One shelf run; the per-run result dict (as --json prints it)."""
+    t0 = time.monotonic()
+    print(f'softhand demo: shelf task, seed {seed} (log in {out_dir})', file=sys.stderr)
+    rc, summary, _ = run_shelf(seed, out_dir, args.timeout, args.max_attempts, grasp_db=db_path)
+    if summary is None:
+        msg = f'the task wrote no summary (launch status {rc}); see {out_dir}/launch_seed{seed}.log'
+        print(f'softhand demo: {msg}', file=sys.stderr)
+        return {'score': 0, 'max_score': 0, 'placed': 0, 'objects': [],
+                'wall_s': round(time.monotonic() - t0, 1), 'seed': seed, 'state': 'no summary',
+                'reason': msg, 'status': rc, 'summary': None}
+    png = gif = None
+    if pictures:
+        try:
+            png, gif = render_run(summary, seed, out_dir)
+        except Exception as e:  # pictures are a by-product: report, never lose the result for them
+            print(f'softhand demo: could not render pictures: {e}', file=sys.stderr)
+    n = len(summary['objects'])
+    return {'score': summary['score'], 'max_score': 5 * n, 'placed': summary['placed'],
+            'objects': summary['objects'], 'wall_s': round(time.monotonic() - t0, 1),
+            'sim_s': summary['sim_time'], 'seed': seed, 'state': summary['state'],
+            'reason': summary['reason'], 'status': rc, 'png': str(png) if png else None,
+            'gif': str(gif) if gif else None, 'summary': summary}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='softhand demo', description='the shelf task end to end')
     ap.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     ap.add_argument('--seed', type=int, default=0, help='object placement seed of the shelf (default 0)')
+    ap.add_argument('--sweep', metavar='SEEDS', help='run these seeds one after the other (e.g. 1-10) and '
+                    'report the placed fraction; no pictures')
     ap.add_argument('--out', default=str(ROOT / 'log' / 'demo'), help='directory for summary, log, pictures')
-    ap.add_argument('--timeout', type=float, default=540.0, help='wall seconds before the run is stopped')
+    ap.add_argument('--timeout', type=float, default=480.0, help='wall seconds before a run is stopped')
     ap.add_argument('--max-attempts', type=int, default=3, help='grasps tried per object')
     ap.add_argument('--no-pictures', action='store_true', help='skip the PNG strip and GIF')
+    ap.add_argument('--db', default=str(DEMO_DB), help='grasp database (default: the shipped %(default)s)')
+    ap.add_argument('--no-rebuild', action='store_true',
+                    help='do not rebuild a stale database (run on it anyway, reporting it)')
     args = ap.parse_args(argv)
     if args.seed < 0:
         ap.error('--seed must be >= 0')
     if not args.timeout > 0:
         ap.error('--timeout must be > 0')
-    out_dir = pathlib.Path(args.out)
+    try:
+        seeds = parse_seeds(args.sweep) if args.sweep else [args.seed]
+    except ValueError as e:
+        ap.error(str(e))
     t0 = time.monotonic()
-    print(f'softhand demo: shelf task, seed {args.seed} (log in {out_dir})', file=sys.stderr)
-    rc, summary, _ = run_shelf(args.seed, out_dir, args.timeout, args.max_attempts)
-    if summary is None:
-        msg = f'the task wrote no summary (launch status {rc}); see {out_dir}/launch_seed{args.seed}.log'
-        print(f'softhand demo: {msg}', file=sys.stderr)
+    from softhand_sim.ros_domain import reserve_ros_domain
+    domain = reserve_ros_domain()   # every node process inherits it: no other run hears this one
+    print(f'softhand demo: ROS_DOMAIN_ID {domain}', file=sys.stderr)
+    out_dir = pathlib.Path(args.out)
+    db_path = pathlib.Path(args.db)
+    try:
+        db = ensure_database(db_path, rebuild=not args.no_rebuild)
+    except Exception as e:  # noqa: BLE001 -- a failed build is reported, the demo runs without it
+        print(f'softhand demo: could not rebuild the grasp database: {e}', file=sys.stderr)
+        db = {'path': str(db_path), 'fresh': False, 'problems': str(e), 'rebuilt': False, 'build_s': 0.0}
+    runs = [run_one(seed, args, out_dir, db_path, pictures=not (args.no_pictures or args.sweep))
+            for seed in seeds]
+    wall = round(time.monotonic() - t0, 1)
+    if args.sweep:
+        placed = sum(r['placed'] for r in runs)
+        total = sum(len(r['objects']) for r in runs) or 5 * len(runs)
+        result = {'seeds': seeds, 'placed': placed, 'objects': total,
+                  'placed_fraction': round(placed / total, 3), 'score': sum(r['score'] for r in runs),
+                  'wall_s': wall, 'db': db, 'domain': domain,
+                  'runs': [{k: v for k, v in r.items() if k != 'summary'} for r in runs]}
         if args.json:
-            wall = round(time.monotonic() - t0, 1)
-            print(json.dumps({'score': 0, 'placed': 0, 'objects': [], 'wall_s': wall,
-                              'seed': args.seed, 'state': 'no summary', 'reason': msg, 'status': rc}))
-        return 1
-    png = gif = None
-    if not args.no_pictures:
-        try:
-            png, gif = render_run(summary, args.seed, out_dir)
-        except Exception as e:  # pictures are a by-product: report, never lose the result for them
-            print(f'softhand demo: could not render pictures: {e}', file=sys.stderr)
-    wall = time.monotonic() - t0
-    n = len(summary['objects'])
-    result = {'score': summary['score'], 'max_score': 5 * n, 'placed': summary['placed'],
-              'objects': summary['objects'], 'wall_s': round(wall, 1), 'sim_s': summary['sim_time'],
-              'seed': args.seed, 'state': summary['state'], 'reason': summary['reason'], 'status': rc,
-              'png': str(png) if png else None, 'gif': str(gif) if gif else None}
+            print(json.dumps(result))
+        else:
+            print(f'{"seed":>4}  {"score":>5}  {"placed":>6}  {"wall s":>6}  state')
+            for r in runs:
+                print(f'{r["seed"]:>4}  {r["score"]:>5}  {r["placed"]:>6}  {r["wall_s"]:>6.0f}  '
+                      f'{r["state"]}: {r["reason"]}')
+            pct = 100 * result['placed_fraction']
+            print(f'\n{placed} of {total} objects placed ({pct:.0f} %) over seeds {args.sweep}; '
+                  f'{wall:.0f} s wall')
+        return 0 if all(r['state'] == 'done' for r in runs) else 1
+    r = runs[0]
+    result = {**{k: v for k, v in r.items() if k != 'summary'}, 'wall_s': wall, 'db': db, 'domain': domain}
     if args.json:
         print(json.dumps(result))
-    else:
-        print(table(summary))
-        print(f'\nscore {summary["score"]} of {5 * n} ({summary["placed"]} of {n} objects in the box), '
-              f'task {summary["state"]}: {summary["reason"]}')
-        pics = f'; pictures: {png}, {gif}' if png else ''
-        print(f'{wall:.0f} s wall, {summary["sim_time"]:.0f} s sim{pics}')
-    return 0 if summary['state'] == 'done' else 1
+    elif r['summary'] is not None:
+        n = len(r['objects'])
+        print(table(r['summary']))
+        print(f'\nscore {r["score"]} of {5 * n} ({r["placed"]} of {n} objects in the box), '
+              f'task {r["state"]}: {r["reason"]}')
+        pics = f'; pictures: {r["png"]}, {r["gif"]}' if r['png'] else ''
+        rebuilt = f' (grasp database rebuilt in {db["build_s"]:.0f} s)' if db['rebuilt'] else ''
+        print(f'{wall:.0f} s wall{rebuilt}, {r["sim_s"]:.0f} s sim{pics}')
+    return 0 if r['state'] == 'done' else 1
 
 
 if __name__ == '__main__':
