@@ -35,6 +35,13 @@ BOX_OUTER = (0.5, 0.5, 0.3)
 
 # Preferred objects per scene (used when present in the object library; the rest is filled from it).
 _SHELF_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book')
+# Shelf yaws (rad) per object, about the rest pose: the hand comes from the front (-x) or from above
+# within the 0.3 m height, so each object shows the face its feasible grasps need. Long axis along the
+# depth x: the cracker box's 60 mm face toward the hand (a front grasp with the fingers up), the soap
+# bar and the clamp under a top grasp with the fingers along their length; the drill's side toward the
+# hand (its 46 mm body under the shelf top). Objects not listed take any multiple of 90 deg.
+SHELF_YAWS = {'cracker_box': (0.0, math.pi), 'soap_bar': (0.0, math.pi), 'large_clamp': (0.0, math.pi),
+              'power_drill': (0.5 * math.pi, -0.5 * math.pi)}
 _BASKET_OBJECTS = ('water_bottle', 'hammer', 'mug', 'banana', 'tomato_soup_can', 'tennis_ball',
                    'foam_brick', 'large_marker', 'rubiks_cube', 'tuna_can')
 
@@ -158,21 +165,25 @@ def rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def place_footprints(footprints, region: Region, rng: np.random.Generator, *, margin: float | None = None,
-                     max_tries: int = 300, restarts: int = 150, names=None) -> list:
+                     max_tries: int = 300, restarts: int = 150, names=None, yaws=None) -> list:
     """Seeded random collision-free placement (see _place_once); a dead end (an object that finds no
     room after the others took theirs) starts over, continuing the same random stream, up to
-    ``restarts`` times, so the result stays a function of the seed."""
+    ``restarts`` times, so the result stays a function of the seed. yaws: per footprint None (the
+    region's rule) or a tuple of base yaws to draw from (plus the region's jitter)."""
     margin = region.margin if margin is None else margin
+    yaws = list(yaws) if yaws is not None else [None] * len(footprints)
+    if len(yaws) != len(footprints):
+        raise SceneError(f'{len(yaws)} yaw choices given for {len(footprints)} footprints')
     for attempt in range(restarts + 1):
         try:
-            return _place_once(footprints, region, rng, margin, max_tries, names)
+            return _place_once(footprints, region, rng, margin, max_tries, names, yaws)
         except PlacementError as e:
             if attempt == restarts or e.final:
                 raise
 
 
 def _place_once(footprints, region: Region, rng: np.random.Generator, margin: float, max_tries: int,
-                names) -> list:
+                names, yaws) -> list:
     """Seeded random collision-free placement of footprints in a region (competition.md: random x, y
     and yaw inside the region until collision-free). Returns one (x, y, z, yaw) per footprint: the
     rectangle centre and the support height of its layer. With region.stacking, an object that finds
@@ -199,7 +210,10 @@ def _place_once(footprints, region: Region, rng: np.random.Generator, margin: fl
             for _ in range(max_tries):
                 x = rng.uniform(region.x[0], region.x[1])
                 y = rng.uniform(region.y[0], region.y[1])
-                if region.yaw_jitter is None:
+                if yaws[k]:
+                    j = region.yaw_jitter or 0.0
+                    yaw = float(yaws[k][int(rng.integers(len(yaws[k])))]) + rng.uniform(-j, j)
+                elif region.yaw_jitter is None:
                     yaw = rng.uniform(-math.pi, math.pi)
                 else:
                     j = region.yaw_jitter
@@ -331,14 +345,15 @@ def _floor() -> FixtureBox:
     return FixtureBox.from_bounds('floor', (-3.0, -3.0, -0.05), (3.0, 3.0, 0.0), (0.8, 0.8, 0.8, 1.0))
 
 
-def _place(objects, region: Region, seed: int, object_poses):
+def _place(objects, region: Region, seed: int, object_poses, yaws=None):
     if object_poses is not None:
         if len(object_poses) != len(objects):
             raise SceneError(f'{len(object_poses)} object poses given for {len(objects)} objects')
         return [p if isinstance(p, Pose) else Pose.from_list(p) for p in object_poses]
     footprints = [Footprint.of(o) for o in objects]
     rng = np.random.default_rng(seed)
-    slots = place_footprints(footprints, region, rng, names=[o.id for o in objects])
+    slots = place_footprints(footprints, region, rng, names=[o.id for o in objects],
+                             yaws=[(yaws or {}).get(o.id) for o in objects])
     return [object_pose_from_placement(o.rest_pose(), fp, *slot)
             for o, fp, slot in zip(objects, footprints, slots)]
 
@@ -382,7 +397,7 @@ def shelf_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
     shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP, margin=0.004, yaw_jitter=0.1)
     regions = {'shelf': shelf, 'box': _open_box_region('box', box_xy, 0.0, BOX_OUTER, True)}
     objs = _resolve_objects(objects, _SHELF_OBJECTS, 5)
-    return Scene('shelf', fixtures, objs, _place(objs, shelf, seed, object_poses), regions,
+    return Scene('shelf', fixtures, objs, _place(objs, shelf, seed, object_poses, SHELF_YAWS), regions,
                  Pose((0.0, 0.0, z0 + 0.5 * h), H_FORWARD), seed)
 
 
