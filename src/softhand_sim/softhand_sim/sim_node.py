@@ -50,6 +50,7 @@ BEST_EFFORT = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # as rclpy's TimeSource
 SERVICE_TIMEOUT = 30.0   # s a service waits for the simulation loop
 COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)   # only the latest counts
+COMMAND_POLL = 0.001     # s between command polls while the paced loop waits
 
 
 def _frange(lo, hi):
@@ -282,13 +283,35 @@ class SimNode(Node):
             self._last_warn[key] = now
             self.get_logger().warning(text)
 
-    def _apply_commands(self) -> None:
-        w = self.world
+    def _take_commands(self) -> bool:
+        """Move waiting command messages into the latest-command slots; True if any arrived."""
+        got = False
         if self._polled:
             for sub, callback in self._command_subs:
                 msg = take_latest(sub)
                 if msg is not None:
                     callback(msg)
+                    got = True
+        return got
+
+    def _pace(self, due: float, lead: float) -> None:
+        """Sleep until the next step is due, polling the commands every millisecond: a command that
+        arrives starts the step at once if that is at most one step ahead of the schedule (so the
+        command-to-state latency is about one step's compute, not up to two steps, and the pace over
+        time is unchanged)."""
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= due:
+                return
+            pending = self._synergy_msg is not None or self._pose_msg is not None or \
+                self._twist_msg is not None or self._take_commands()
+            if pending and now >= due - lead:
+                return
+            self._stop.wait(min(COMMAND_POLL, due - now))
+
+    def _apply_commands(self) -> None:
+        w = self.world
+        self._take_commands()
         msg, self._synergy_msg = self._synergy_msg, None
         if msg is not None:
             try:
@@ -399,7 +422,7 @@ class SimNode(Node):
                         self._anchor = (now, self.world.steps)
                     due = self._anchor[0] + (self.world.steps - self._anchor[1]) * dt / self.rtf
                     if due > now:
-                        self._stop.wait(due - now)
+                        self._pace(due, dt / self.rtf)
                     elif now - due > 0.2:   # too far behind to catch up: keep the pace from here
                         self._anchor = (now, self.world.steps)
             except Exception as e:  # noqa: BLE001 - keep simulating; the message names the problem
