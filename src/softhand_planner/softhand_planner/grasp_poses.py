@@ -6,8 +6,15 @@ smallest angle to the approach direction (or, when that is the longest axis, to 
 centre to the object centroid); y = z x x. H sits ``offset`` (5 mm) outside the face, measured from the
 box centre (not the point mean, a 2016 fault), and a mirrored pose faces the opposite side. Variations
 translate by x_t along and rotate by alpha_t about the box's longest axis (through its centre): first
-the collision-free range of each (scanned at 1 mm and 1 deg), then uniform random draws inside it until
-``samples_per_box`` collision-free poses are found.
+the collision-free interval of each around the base pose (scanned outward at 1 mm and 1 deg), then
+uniform random draws inside it until ``samples_per_box`` collision-free poses are found.
+
+Added to the paper's rules (each one recorded on the Candidate, see ``candidates``): the support plane
+at the rest pose (no pose whose open hand cuts it; a lost face is replaced by the third axis's faces),
+a standoff that backs a pose off along -z until the open hand clears the object (the SoftHand's thumb
+stands 15 mm proud of the palm, so at 5 mm every face wider than the thumb collided and only poses
+slid off the box's end, into the ground, were left), rolls of the hand about its approach axis, and a
+finger shift that puts the box centre between the fingers and the thumb.
 """
 
 from __future__ import annotations
@@ -24,6 +31,9 @@ from softhand_sim.poses import Pose
 ALPHA_MAX = math.radians(40.0)   # the 2015 tools' rotation range
 X_STEP = 0.001                   # m, range scan step
 ALPHA_STEP = math.radians(1.0)
+MAX_STANDOFF = 0.03              # m, how far a nominal pose may back off along -z to clear the object
+FINGER_SHIFTS = (0.0, 0.04)      # m, box centre toward the fingers along y_H (0 = the paper's rule)
+ROLL_MAX_LENGTH = 0.12           # m, longest side up to which the hand may also roll by +-90 deg
 
 
 class GraspPoseError(ValueError):
@@ -40,6 +50,10 @@ class Candidate:
     x_t: float = 0.0
     alpha_t: float = 0.0
     mirrored: bool = False
+    roll: float = 0.0            # rad about H's z from the paper's frame (0, pi, +-pi/2)
+    finger_shift: float = 0.0    # m, box centre toward the fingers along y_H (0 = the paper's rule)
+    standoff: float = 0.005      # m, H outside the face (the paper's 5 mm, more when backed off)
+    face: int = 0                # 0 nominal, 1 mirrored, 2-3 the third axis's faces (support lost one)
 
 
 def _unit(v, what) -> np.ndarray:
@@ -101,80 +115,237 @@ class PoseChecker:
         return not self.collider.collides(T_O_H @ self.T_grasp_base, self.target)
 
 
-def free_range(checker: PoseChecker, T0, box: mvbb.Box):
-    """((x_lo, x_hi), (a_lo, a_hi)) spanned by the collision-free scan values, or None if none is free."""
+def free_range(checker: PoseChecker, T0, box: mvbb.Box, support=None):
+    """((x_lo, x_hi), (a_lo, a_hi)): the collision-free interval of x_t and of alpha_t around 0, scanned
+    outward from the base pose in 1 mm and 1 deg steps (a free stretch beyond a collision, where the hand
+    has slid off the box's end, is not part of the range). support: a SupportCheck the poses must pass."""
     half = box.extents[box.longest] / 2
-    xs = np.arange(-half, half + 1e-12, X_STEP)
-    al = np.arange(-ALPHA_MAX, ALPHA_MAX + 1e-12, ALPHA_STEP)
-    fx = [x for x in xs if checker.free(vary(T0, box, x, 0.0))]
-    fa = [a for a in al if checker.free(vary(T0, box, 0.0, a))]
-    if not fx and not fa:
-        return None
-    xr = (min(fx), max(fx)) if fx else (0.0, 0.0)
-    ar = (min(fa), max(fa)) if fa else (0.0, 0.0)
+
+    def ok(T):
+        return checker.free(T) and (support is None or support.ok(T))
+
+    def reach(step, limit, make):
+        last = 0.0
+        for k in range(1, int(math.floor(limit / step + 1e-9)) + 1):
+            if not ok(make(k * step)):
+                break
+            last = k * step
+        return last
+
+    xr = (-reach(X_STEP, half, lambda v: vary(T0, box, -v, 0.0)),
+          reach(X_STEP, half, lambda v: vary(T0, box, v, 0.0)))
+    ar = (-reach(ALPHA_STEP, ALPHA_MAX, lambda v: vary(T0, box, 0.0, -v)),
+          reach(ALPHA_STEP, ALPHA_MAX, lambda v: vary(T0, box, 0.0, v)))
     return xr, ar
 
 
-def _score(rank: int, x_t: float, alpha_t: float, half: float) -> float:
-    """Outer boxes first, then poses near the box's middle and nominal orientation."""
-    return float(math.exp(-(x_t / max(half, 1e-6)) ** 2 - (alpha_t / ALPHA_MAX) ** 2) / (1 + rank))
+def _rot_z(T: np.ndarray, roll: float) -> np.ndarray:
+    """T rolled by `roll` about its own z (the approach axis): the palm's rotation in its plane."""
+    if roll == 0.0:
+        return T
+    c, s = math.cos(roll), math.sin(roll)
+    r = np.eye(4)
+    r[:2, :2] = [[c, -s], [s, c]]
+    return T @ r
+
+
+def _shift(T: np.ndarray, along_y: float = 0.0, back: float = 0.0) -> np.ndarray:
+    """T moved by -along_y along its y (the object toward the fingers) and by -back along its z."""
+    t = T.copy()
+    t[:3, 3] -= along_y * T[:3, 1] + back * T[:3, 2]
+    return t
+
+
+class SupportCheck:
+    """Does the open hand at an H pose (object frame) cut the support plane of the object at rest?
+
+    The same test as the grasp trial's refusal (lowest point of the open hand's shapes below
+    -tolerance in the world at the rest pose), on the box shapes' corners, vectorised."""
+
+    def __init__(self, hand_model, rest: Pose, tolerance: float = 0.002):
+        t_gb = np.linalg.inv(np.asarray(hand_model.T_base_grasp, dtype=float))
+        pts = []
+        for sh in hand_model.collision_geometry():
+            t = t_gb @ sh.T_base_shape
+            if sh.kind == 'box':
+                c = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * np.asarray(
+                    sh.size) / 2
+                pts.append(c @ t[:3, :3].T + t[:3, 3])
+            else:   # sphere/capsule/cylinder: the end centres lowered by the radius (conservative below)
+                half = sh.size[1] / 2 if len(sh.size) > 1 else 0.0
+                ends = t[:3, 3] + np.outer([-1, 1], t[:3, 2] * half)
+                pts.append(np.vstack([ends + [0, 0, sg * sh.size[0]] for sg in (-1, 1)]))
+        self._pts = np.vstack(pts + [np.zeros((1, 3))])
+        self._rest = rest.matrix()
+        self._radius = max((sh.size[0] for sh in hand_model.collision_geometry() if sh.kind != 'box'),
+                           default=0.0)
+        self.tolerance = float(tolerance)
+
+    def lowest(self, T_O_H: np.ndarray) -> float:
+        t = self._rest @ T_O_H
+        z = self._pts @ t[2, :3] + t[2, 3]
+        return float(z.min()) - self._radius
+
+    def ok(self, T_O_H: np.ndarray) -> bool:
+        return self.lowest(T_O_H) >= -self.tolerance
+
+
+def _score(rank: int, x_t: float, alpha_t: float, half: float, prior: float = 1.0) -> float:
+    """Outer boxes first, then poses near the box's middle and nominal orientation, times the base's
+    prior (the paper's nominal pose 1; the added rolls, shifts and faces below it, see candidates)."""
+    return float(prior * math.exp(-(x_t / max(half, 1e-6)) ** 2 - (alpha_t / ALPHA_MAX) ** 2) / (1 + rank))
+
+
+@dataclass(frozen=True)
+class _Base:
+    """A base pose of a box before the x_t / alpha_t variation."""
+
+    T: np.ndarray
+    mirrored: bool
+    roll: float
+    finger_shift: float
+    standoff: float
+    face: int
+    prior: float
+    ranges: tuple
+
+
+def _back_off(checker: PoseChecker, T: np.ndarray, max_back: float):
+    """The smallest extra standoff (1 mm steps up to max_back) at which T's open hand is free, or None."""
+    n = int(round(max_back / X_STEP))
+    for k in range(n + 1):
+        t = _shift(T, back=k * X_STEP)
+        if checker.free(t):
+            return k * X_STEP, t
+    return None
 
 
 def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, seed: int = 0,
                offset: float = 0.005, approach=None, n_points: int = 3000, mvbb_options: dict | None = None,
                boxes: list | None = None, points=None, max_attempts_factor: int = 20,
-               stats: dict | None = None) -> list[Candidate]:
+               stats: dict | None = None, support: bool = True, max_standoff: float = MAX_STANDOFF,
+               finger_shifts=FINGER_SHIFTS, rolls: bool = True,
+               roll_max_length: float = ROLL_MAX_LENGTH) -> list[Candidate]:
     """Up to n_boxes x samples_per_box collision-free candidates for obj, best first.
 
     obj: an ObjectSpec (``mesh``, ``surface_points``, ``rest_pose``). approach: the hand's approach
     direction in the object frame; default world -z at the object's rest pose (from above).
     boxes/points: reuse a decomposition (then points are the cloud it was made from).
     stats (optional dict) receives draws, free draws and checks.
+
+    The paper's rules give the nominal pose of each face (box_frames). Added, each documented on the
+    Candidate: ``support`` drops poses whose open hand cuts the support plane at the rest pose (the
+    trial's ``hand_in_ground``), and when a nominal face is lost that way (the mirrored pose of a top
+    grasp comes from below) the third box axis's two faces are used instead; a pose whose open hand
+    touches the object at ``offset`` (the thumb stands 15 mm proud of the palm) is backed off along -z
+    in 1 mm steps up to ``max_standoff``; ``rolls``: the hand rolled by pi about its approach axis (x
+    flipped: thumb on the other side) and, for boxes whose longest side is at most ``roll_max_length``,
+    by +-pi/2 (the fingers along the long side instead of across it); ``finger_shifts``: H moved back
+    along -y so the box centre sits that far toward the fingers (the SoftHand closes its fingers on
+    objects at 4-5 cm from the palm centre). Every base pose is then varied by x_t and alpha_t.
     """
     if int(n_boxes) < 1 or int(samples_per_box) < 1:
         raise GraspPoseError('n_boxes and samples_per_box must be >= 1')
     if not (0.0 <= offset < 0.1):
         raise GraspPoseError(f'offset must be in [0, 0.1) m, got {offset!r}')
+    if not (0.0 <= max_standoff <= 0.1):
+        raise GraspPoseError(f'max_standoff must be in [0, 0.1] m, got {max_standoff!r}')
+    shifts = tuple(float(v) for v in finger_shifts) or (0.0,)
+    if not all(math.isfinite(v) and abs(v) < 0.15 for v in shifts):
+        raise GraspPoseError(f'finger_shifts must be finite and below 0.15 m, got {finger_shifts!r}')
     if points is None:
         points = obj.surface_points(n_points, seed=seed)
     if boxes is None:
         boxes = mvbb.decompose(points, **(mvbb_options or {}))
     if not boxes:
         raise GraspPoseError('no boxes to plan on')
+    rest = obj.rest_pose()
     if approach is None:
-        approach = obj.rest_pose().rotation().T @ np.array([0.0, 0.0, -1.0])
+        approach = rest.rotation().T @ np.array([0.0, 0.0, -1.0])
     centroid = np.asarray(points, dtype=float).mean(0)
     checker = PoseChecker(hand_model, obj.mesh)
+    ground = SupportCheck(hand_model, rest) if support else None
     rng = np.random.default_rng(seed)
     out: list[Candidate] = []
-    draws = free_draws = 0
+    draws = free_draws = dropped_support = 0
     for rank, box in enumerate(boxes[:int(n_boxes)]):
         half = box.extents[box.longest] / 2
-        sides = []
-        for mirrored, T0 in enumerate(box_frames(box, centroid, approach, offset)):
-            rngs = free_range(checker, T0, box)
-            if rngs is not None:
-                sides.append((bool(mirrored), T0, rngs))
-        if not sides:
+        nominal = box_frames(box, centroid, approach, offset)
+        faces = [(bool(m), T0) for m, T0 in enumerate(nominal)]
+        if ground is not None and not all(ground.ok(T0) for _, T0 in faces):
+            # a nominal face under the support (e.g. the mirrored top grasp): add the third axis's faces
+            x = nominal[0][:3, 0]
+            k = int(np.argmax(np.abs(box.axes.T @ nominal[0][:3, 2])))
+            j = 3 - box.longest - k
+            for sgn in (1.0, -1.0):
+                z = sgn * box.axes[:, j]
+                t = np.eye(4)
+                t[:3, 0], t[:3, 1], t[:3, 2] = x, np.cross(z, x), z
+                t[:3, 3] = box.center - (box.extents[j] / 2 + offset) * z
+                faces.append((False, t))
+        roll_set = [0.0]
+        if rolls:
+            roll_set.append(math.pi)
+            if box.extents[box.longest] <= roll_max_length:
+                roll_set += [math.pi / 2, -math.pi / 2]
+        bases: list[_Base] = []
+        for face, (mirrored, T_face) in enumerate(faces):
+            for roll in roll_set:
+                for shift in shifts:
+                    T = _shift(_rot_z(T_face, roll), along_y=shift)
+                    backed = _back_off(checker, T, max_standoff)
+                    if backed is None:
+                        continue
+                    back, T = backed
+                    if ground is not None and not ground.ok(T):
+                        dropped_support += 1
+                        continue
+                    rngs = free_range(checker, T, box, ground)
+                    bases.append(_Base(T, mirrored, roll, shift, offset + back, face, 1.0, rngs))
+        if not bases:
             continue
+        bases = _interleave(bases)
         found: list[Candidate] = []
-        for mirrored, T0, _ in sides:           # the nominal poses first, when free
-            if len(found) < samples_per_box and checker.free(T0):
-                found.append(Candidate(Pose.from_matrix(T0), rank, _score(rank, 0, 0, half), 0.0, 0.0,
-                                       mirrored))
+        for b in bases:                 # every base pose itself first (x_t = alpha_t = 0), best prior first
+            if len(found) < samples_per_box:
+                found.append(_candidate(b, b.T, rank, 0.0, 0.0, half))
         attempts = 0
         while len(found) < samples_per_box and attempts < max_attempts_factor * samples_per_box:
             attempts += 1
-            mirrored, T0, (xr, ar) = sides[int(rng.integers(len(sides)))]
+            b = bases[int(rng.integers(len(bases)))]
+            (xr, ar) = b.ranges
             x_t, a_t = float(rng.uniform(*xr)), float(rng.uniform(*ar))
             draws += 1
-            T = vary(T0, box, x_t, a_t)
-            if checker.free(T):
+            T = vary(b.T, box, x_t, a_t)
+            if checker.free(T) and (ground is None or ground.ok(T)):
                 free_draws += 1
-                found.append(Candidate(Pose.from_matrix(T), rank, _score(rank, x_t, a_t, half), x_t, a_t,
-                                       mirrored))
+                found.append(_candidate(b, T, rank, x_t, a_t, half))
         out.extend(found)
     if stats is not None:
-        stats.update(draws=draws, free_draws=free_draws, checks=checker.checks, boxes=len(boxes))
+        stats.update(draws=draws, free_draws=free_draws, checks=checker.checks, boxes=len(boxes),
+                     dropped_support=dropped_support)
     order = np.argsort([-c.score for c in out], kind='stable')
     return [out[i] for i in order]
+
+
+def _interleave(bases: list) -> list:
+    """The base poses in a round-robin over their (roll, finger shift) kind, faces in order within a
+    kind, so that the first few candidates of a box already differ in kind (a small trial budget tries
+    several); prior = 1 for the first (the paper's nominal pose when it is usable), then 0.98, 0.96 ...
+    (floored at 0.5)."""
+    kinds: dict = {}
+    for b in bases:
+        kinds.setdefault((b.roll, b.finger_shift), []).append(b)
+    queues = [sorted(v, key=lambda b: b.face) for v in kinds.values()]
+    out = []
+    while any(queues):
+        for q in queues:
+            if q:
+                out.append(q.pop(0))
+    return [_Base(b.T, b.mirrored, b.roll, b.finger_shift, b.standoff, b.face, max(0.5, 1.0 - 0.02 * i),
+                  b.ranges) for i, b in enumerate(out)]
+
+
+def _candidate(b: _Base, T: np.ndarray, rank: int, x_t: float, a_t: float, half: float) -> Candidate:
+    return Candidate(Pose.from_matrix(T), rank, _score(rank, x_t, a_t, half, b.prior), x_t, a_t, b.mirrored,
+                     b.roll, b.finger_shift, b.standoff, b.face)

@@ -22,22 +22,71 @@ def _cands(name, hand, seed=0, **kw):
     return obj, boxes, grasp_poses.candidates(obj, hand, seed=seed, boxes=boxes, points=pts, **kw)
 
 
+def _unrolled(c):
+    """The candidate's frame with the added roll and finger shift undone (the paper's frame + variation)."""
+    t = grasp_poses._rot_z(c.pose.matrix(), -c.roll)
+    t[:3, 3] = c.pose.position + c.finger_shift * c.pose.rotation()[:, 1]
+    return t
+
+
 def test_candidate_frames_follow_the_rules(hand):
     obj, boxes, cands = _cands('hammer', hand)
     assert 0 < len(cands) <= 80
+    kinds = set()
     for c in cands:
         r = c.pose.rotation()
         assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-9)
         box = boxes[c.box_index]
         a = box.axes[:, box.longest]
-        assert abs(r[:, 0] @ a) == pytest.approx(1.0, abs=1e-9)          # x along the longest side
-        # undo the variation: H is 5 mm outside the face, measured from the box centre
-        d = (box.center - c.pose.position)
+        t = _unrolled(c)
+        assert abs(t[:3, 0] @ a) == pytest.approx(1.0, abs=1e-9)          # x along the longest side
+        # undo the variation: H is 5 mm (or the backed-off standoff) outside the face, from the box centre
+        d = (box.center - t[:3, 3])
         d -= (d @ a) * a
-        z = r[:, 2]
+        z = t[:3, 2]
         k = int(np.argmax(np.abs(box.axes.T @ z)))
-        assert abs(d @ z) == pytest.approx(box.extents[k] / 2 + 0.005, abs=1e-9)
+        assert abs(d @ z) == pytest.approx(box.extents[k] / 2 + c.standoff, abs=1e-9)
+        assert 0.005 - 1e-12 <= c.standoff <= 0.005 + grasp_poses.MAX_STANDOFF + 1e-12
         assert np.linalg.norm(d - (d @ z) * z) < 1e-9                        # z points at the centre
+        kinds.add((round(c.roll, 3), c.finger_shift))
+    assert len(kinds) >= 3          # the added rolls and finger shifts are there
+
+
+def test_paper_nominal_pose_comes_first_and_the_additions_can_be_switched_off(hand):
+    _, boxes, cands = _cands('tomato_soup_can', hand, rolls=False, finger_shifts=(0.0,), samples_per_box=5)
+    assert all(c.roll == 0.0 and c.finger_shift == 0.0 for c in cands)
+    _, _, full = _cands('tomato_soup_can', hand, samples_per_box=5)
+    assert full[0].score == max(c.score for c in full)
+
+
+@pytest.mark.parametrize('name', ['cracker_box', 'tomato_soup_can', 'sugar_box', 'wood_block'])
+def test_upright_objects_get_side_grasps_at_mid_height(hand, name):
+    """The thumb stands 15 mm proud of the palm: a side grasp backs off instead of sliding off the box's
+    end into the ground (the fault that left tall objects without a single simulated candidate)."""
+    obj, _, cands = _cands(name, hand, samples_per_box=20)
+    rest = obj.rest_pose().matrix()
+    ground = grasp_poses.SupportCheck(hand, obj.rest_pose())
+    height = obj.extents[2] if obj.rest_pose().rotation()[2, 2] > 0.99 else None
+    side = 0
+    for c in cands:
+        t = rest @ c.pose.matrix()
+        assert ground.ok(c.pose.matrix())                                  # never into the support
+        if abs(t[2, 2]) < 0.1:                                             # approach horizontal
+            side += 1
+            if c.x_t == 0.0 and height is not None:
+                assert t[2, 3] == pytest.approx(rest[2, 3], abs=0.01)      # at the box centre's height
+    assert side >= 1
+
+
+@pytest.mark.parametrize('name', ['book', 'soap_bar', 'gelatin_box'])
+def test_no_candidate_of_a_flat_object_comes_from_below(hand, name):
+    obj, _, cands = _cands(name, hand, samples_per_box=20)
+    rest = obj.rest_pose().matrix()
+    assert cands
+    for c in cands:
+        t = rest @ c.pose.matrix()
+        assert t[2, 2] < 0.5                       # approach never upward, out of the support
+        assert grasp_poses.SupportCheck(hand, obj.rest_pose()).lowest(c.pose.matrix()) >= -0.002
 
 
 def test_same_seed_same_candidates(hand):
