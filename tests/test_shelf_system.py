@@ -1,6 +1,7 @@
 """The shelf task end to end with real node processes (sim_node, planner_node, task_node) over DDS.
 
-The verdict comes from the simulator's own scene topic, never from the task's belief.
+The verdict comes from the simulator's own scene topic, never from the task's belief. The planner
+serves the shipped demo grasp database (softhand_task.demo.DEMO_DB) through filter_grasps.
 """
 
 import json
@@ -12,6 +13,7 @@ from visualization_msgs.msg import MarkerArray
 
 from harness import Probe, running
 from softhand_sim.scenes import build_scene
+from softhand_task.demo import DEMO_DB
 from softhand_task.shelf_task import TaskGeometry
 from softhand_task.task_node import LATCHED, SCENE_QOS, objects_from_scene
 
@@ -19,6 +21,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 GEOM = TaskGeometry.from_scene(build_scene('shelf', objects=[]))
 SMALL_SCENE = 'soap_bar,cracker_box'
+PLANNER = {'use_sim_time': True, 'grasp_db': str(DEMO_DB)}
 
 
 @pytest.fixture
@@ -43,11 +46,12 @@ def _wait_exit(probe, proc, timeout, what):
 
 @pytest.mark.timeout(600)
 def test_objects_end_in_the_box_by_the_simulators_state(probe, tmp_path):
+    assert DEMO_DB.exists(), f'the shipped grasp database {DEMO_DB} is missing: run ./softhand demo once'
     summary = tmp_path / 'summary.json'
     seen = _watch(probe)
     with running('softhand_sim', 'sim_node', params={'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1,
                                                       'real_time_factor': 0.0, 'camera_rate': 0.0}), \
-            running('softhand_planner', 'planner_node', params={'use_sim_time': True}), \
+            running('softhand_planner', 'planner_node', params=PLANNER), \
             running('softhand_task', 'task_node', params={'use_sim_time': True, 'autostart': True,
                                                           'summary_path': str(summary)}) as task:
         rc = _wait_exit(probe, task, 480.0, 'the task to finish')
@@ -70,7 +74,7 @@ def test_killing_the_planner_mid_task_ends_cleanly_never_hangs(probe, tmp_path):
     seen = _watch(probe)
     with running('softhand_sim', 'sim_node', params={'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1,
                                                       'real_time_factor': 0.0, 'camera_rate': 0.0}), \
-            running('softhand_planner', 'planner_node', params={'use_sim_time': True}) as planner, \
+            running('softhand_planner', 'planner_node', params=PLANNER) as planner, \
             running('softhand_task', 'task_node', params={
                 'use_sim_time': True, 'autostart': True, 'summary_path': str(summary),
                 'planner_timeout': 5.0, 'planner_retries': 2}) as task:
