@@ -203,6 +203,7 @@ class StoredGrasp:
     lift_margin: float | None = None
     slip: float | None = None
     shake_survived: bool | None = None
+    closed_q: dict | None = None   # {joint: rad} of the hand closed on the object in its trial, or None
 
 
 def _check_header(path: pathlib.Path) -> None:
@@ -451,14 +452,14 @@ class GraspDB:
                     f'the grasps of {object_id!r} in {self.path} were built for another {name} '
                     f'(hash {have[:12]}, current {want[:12]}): stale; rebuild with `grasp_db build`')
         sql = (f'SELECT candidate_index, {", ".join(POSE_COLUMNS)}, success, quality, box_index, '
-               f'lift_margin, slip, shake_survived FROM trials WHERE {_PROV_WHERE}'
+               f'lift_margin, slip, shake_survived, extra FROM trials WHERE {_PROV_WHERE}'
                + (' AND success = 1' if successful_only else '')
                + ' ORDER BY quality DESC, candidate_index ASC, pose_key ASC'
                + (f' LIMIT {int(limit)}' if limit is not None else ''))
         out = []
         for r in self._con.execute(sql, prov.key()):
             out.append(StoredGrasp(object_id, r[0], Pose(r[1:4], r[4:8]), bool(r[8]), r[9], r[10], r[11],
-                                   r[12], None if r[13] is None else bool(r[13])))
+                                   r[12], None if r[13] is None else bool(r[13]), _closed_q(r[14])))
         return out
 
     def rows(self, object_id: str | None = None, hand_id: str | None = None, *,
@@ -569,6 +570,16 @@ def check_provenance(db: GraspDB, expected) -> ProvenanceReport:
             incomplete.append((prov.object_id, n, want))
     return ProvenanceReport(not (missing or stale or incomplete), tuple(missing), tuple(stale),
                             tuple(incomplete))
+
+
+def _closed_q(extra: str | None) -> dict | None:
+    """The closed-hand configuration a trial stored in ``extra`` (TrialResult.closed_q), or None."""
+    if not extra or '"closed_q"' not in extra:
+        return None
+    q = json.loads(extra).get('closed_q')
+    if not isinstance(q, dict) or not q:
+        return None
+    return {str(k): float(v) for k, v in q.items() if v is not None}
 
 
 def _jsonable(v):

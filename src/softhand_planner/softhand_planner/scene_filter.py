@@ -4,7 +4,9 @@ Pure numpy, no rclpy, no pybullet. Given the environment (fixture boxes in the w
 ``Scene.fixture_boxes()``), an object's world pose and its stored grasps (pose of the grasp frame H in
 the object frame), keep the grasps whose hand does not collide with the environment
 
-- at the grasp, open (q_rest) and closed (the free closure at ``closed_sigma``), and
+- at the grasp, open (q_rest) and closed: in the joint configuration the trial reached once the hand
+  had closed on the object (``StoredGrasp.closed_q``; the object stopped the fingers), or, for a grasp
+  without a stored configuration, the free closure at ``closed_sigma``, and
 - along the straight approach path: the open hand translated back along H's z (the approach direction)
   by 1 cm steps up to ``approach_distance``;
 
@@ -120,6 +122,54 @@ def _hand_boxes(shapes, T_grasp_base):
     return ts, hs, (0.5 * (lo + hi), 0.5 * (hi - lo))
 
 
+class _BatchedHandBoxes:
+    """The hand's box shapes in H for many joint configurations at once (batched forward kinematics
+    over the model's joint tree: one (N, 4, 4) product per joint instead of one FK per grasp)."""
+
+    def __init__(self, hand_model, T_grasp_base):
+        self.model = hand_model
+        self.T_grasp_base = T_grasp_base
+        self.joints = [j for j in hand_model._order]          # parents before children
+        self.movable = hand_model.movable_joints
+        self.shapes = []                                      # (link, T_link_shape, half extents)
+        for name, lk in hand_model.links.items():
+            for kind, size, t in lk.shapes:
+                if kind != 'box':
+                    raise SceneFilterError(f'hand link {name} has a {kind} shape: the numpy backend needs '
+                                           "boxes; use backend='fcl'")
+                self.shapes.append((name, np.asarray(t, dtype=float), 0.5 * np.asarray(size, dtype=float)))
+        self.half = np.array([h for _, _, h in self.shapes])
+
+    def angles(self, configs) -> np.ndarray:
+        """(N, M) angles of the movable joints (the model's full_configuration of each dict)."""
+        return np.array([[qf[n] for n in self.movable] for qf in map(self.model.full_configuration, configs)])
+
+    def poses(self, q: np.ndarray) -> np.ndarray:
+        """(N, J, 4, 4) box poses in H for angles q (N, M)."""
+        n = len(q)
+        col = {name: k for k, name in enumerate(self.movable)}
+        frames = {self.model.base_link: np.broadcast_to(self.T_grasp_base, (n, 4, 4))}
+        for j in self.joints:
+            t = frames[j.parent] @ j.T_origin
+            if j.type in ('revolute', 'continuous') and j.name in col:
+                a = q[:, col[j.name]]
+                x, y, z = j.axis
+                c, si = np.cos(a), np.sin(a)
+                C = 1.0 - c
+                r = np.zeros((n, 4, 4))
+                r[:, 0] = np.stack([c + x * x * C, x * y * C - z * si, x * z * C + y * si, 0 * a], -1)
+                r[:, 1] = np.stack([y * x * C + z * si, c + y * y * C, y * z * C - x * si, 0 * a], -1)
+                r[:, 2] = np.stack([z * x * C - y * si, z * y * C + x * si, c + z * z * C, 0 * a], -1)
+                r[:, 3, 3] = 1.0
+                t = t @ r
+            elif j.type == 'prismatic' and j.name in col:
+                m = np.tile(np.eye(4), (n, 1, 1))
+                m[:, :3, 3] = np.outer(q[:, col[j.name]], j.axis)
+                t = t @ m
+            frames[j.child] = t
+        return np.stack([frames[link] @ ts for link, ts, _ in self.shapes], axis=1)
+
+
 class SceneFilter:
     """The environment filter for one hand and one scene (fixtures fixed at construction).
 
@@ -161,6 +211,7 @@ class SceneFilter:
         if backend == 'numpy':
             self._open = _hand_boxes(self.open_shapes, self.T_grasp_base)
             self._closed = _hand_boxes(self.closed_shapes, self.T_grasp_base)
+            self._batched = None        # built on the first grasp with a stored closed configuration
         else:
             from softhand_planner import collision
 
@@ -189,8 +240,9 @@ class SceneFilter:
             return hit
         tb, hb, _ = boxes
         tw = T_world_h[rows]
-        r = tw[:, None, :3, :3] @ tb[None, :, :3, :3]                     # (n, J, 3, 3) hand boxes
-        c = (tw[:, None, :3, :3] @ tb[None, :, :3, 3:4])[..., 0] + tw[:, None, :3, 3]
+        tb = tb[None] if tb.ndim == 3 else tb[rows]                        # shared or per-grasp hand boxes
+        r = tw[:, None, :3, :3] @ tb[:, :, :3, :3]                        # (n, J, 3, 3) hand boxes
+        c = (tw[:, None, :3, :3] @ tb[:, :, :3, 3:4])[..., 0] + tw[:, None, :3, 3]
         aabb = (np.abs(r) @ hb[None, :, :, None])[..., 0]                  # (n, J, 3) world half extents
         # box-level cull on the (grasp, fixture) pairs the hand-level cull left, not on all of them
         gi, fi = np.nonzero(near[rows])
@@ -207,17 +259,29 @@ class SceneFilter:
         return np.array([collider.collides(t @ self.T_grasp_base, self._target) for t in T_world_h],
                         dtype=bool)
 
-    def free_mask(self, T_world_h: np.ndarray) -> np.ndarray:
+    def free_mask(self, T_world_h: np.ndarray, closed_q=None) -> np.ndarray:
         """(N,) bool for grasp poses T_world_h (N, 4, 4) of H in the world: True where the open and the
-        closed hand at the grasp and the open hand along the approach are collision-free."""
+        closed hand at the grasp and the open hand along the approach are collision-free. closed_q: per
+        grasp the stored closed configuration ({joint: rad}) or None (then the free closure at
+        closed_sigma); None for all: the free closure everywhere."""
         T_world_h = np.asarray(T_world_h, dtype=float).reshape(-1, 4, 4)
         n = len(T_world_h)
         if not n or not len(self._fc):
             return np.ones(n, dtype=bool)
+        if closed_q is not None and len(closed_q) != n:
+            raise SceneFilterError(f'closed_q needs one entry per grasp ({n}), got {len(closed_q)}')
+        stored = [] if closed_q is None else [k for k, q in enumerate(closed_q) if q]
         if self.backend == 'fcl':
             free = ~self._collides_fcl(T_world_h, self._open_fcl)
-            idx = np.nonzero(free)[0]
-            free[idx[self._collides_fcl(T_world_h[idx], self._closed_fcl)]] = False
+            own = set(stored)
+            idx = np.array([k for k in np.nonzero(free)[0] if k not in own], dtype=int)
+            if len(idx):
+                free[idx[self._collides_fcl(T_world_h[idx], self._closed_fcl)]] = False
+            from softhand_planner import collision
+            for k in stored:
+                if free[k]:
+                    hand = collision.HandCollider(self.model.collision_geometry(closed_q[k]))
+                    free[k] = not hand.collides(T_world_h[k] @ self.T_grasp_base, self._target)
             for d in self.offsets:
                 idx = np.nonzero(free)[0]
                 back = T_world_h[idx].copy()
@@ -229,8 +293,25 @@ class SceneFilter:
         near_open = self._near(T_world_h, self._open[2], sweep)
         near_closed = self._near(T_world_h, self._closed[2])
         free = ~self._collides(T_world_h, self._open, near_open)
-        idx = np.nonzero(free)[0]
+        use_free = np.ones(n, dtype=bool)
+        use_free[stored] = False
+        idx = np.nonzero(free & use_free)[0]
         free[idx[self._collides(T_world_h[idx], self._closed, near_closed[idx])]] = False
+        idx = np.array([k for k in stored if free[k]], dtype=int)
+        if len(idx):   # the closed hand as the trial left it on the object, batched forward kinematics
+            if self._batched is None:
+                self._batched = _BatchedHandBoxes(self.model, self.T_grasp_base)
+            bt = self._batched
+            tb = bt.poses(bt.angles([closed_q[k] for k in idx]))
+            hb = bt.half
+            ext = (np.abs(tb[:, :, :3, :3]) @ hb[None, :, :, None])[..., 0]
+            lo = (tb[:, :, :3, 3] - ext).min(axis=1)
+            hi = (tb[:, :, :3, 3] + ext).max(axis=1)
+            r = T_world_h[idx, :3, :3]                      # per-grasp bounds cull, as in _near
+            c = np.einsum('nij,nj->ni', r, 0.5 * (lo + hi)) + T_world_h[idx, :3, 3]
+            h = np.einsum('nij,nj->ni', np.abs(r), 0.5 * (hi - lo))
+            near = np.all(np.abs(c[:, None] - self._fc[None]) <= h[:, None] + self._f_aabb[None], axis=-1)
+            free[idx[self._collides(T_world_h[idx], (tb, hb, None), near)]] = False
         for d in self.offsets:   # walk back along the approach; only the still-free grasps near a fixture
             idx = np.nonzero(free & near_open.any(axis=1))[0]
             if not len(idx):
@@ -260,7 +341,8 @@ class SceneFilter:
         t_oh[:, :3, 3] = pos
         t_oh[:, 3, 3] = 1.0
         t_wh = np.einsum('ij,njk->nik', object_pose.matrix(), t_oh)
-        free = np.nonzero(self.free_mask(t_wh))[0]
+        closed = [getattr(g, 'closed_q', None) for g in grasps]
+        free = np.nonzero(self.free_mask(t_wh, closed if any(closed) else None))[0]
         if not len(free):
             return []
         quality = np.array([float(getattr(g, 'quality', 0.0)) for g in grasps])[free]

@@ -175,3 +175,13 @@ def test_quality_score_and_keys(monkeypatch, tmp_path):
     monkeypatch.delenv('SOFTHAND_GRASP_DB')
     monkeypatch.setenv('XDG_DATA_HOME', str(tmp_path))
     assert default_db_path() == tmp_path / 'softhand' / 'grasps.sqlite'
+
+
+def test_closed_configuration_is_stored_with_the_row(tmp_path):
+    q = {'thumb_abd': 0.5, 'index_inner': 0.31}
+    with GraspDB(tmp_path / 'g.sqlite') as db:
+        db.set_current(PROV, {}, 2)
+        db.add_trial(PROV, 0, Pose((0, 0, 0.1)), {**_result(), 'closed_q': q}, seed=1)
+        db.add_trial(PROV, 1, Pose((0, 0, 0.2)), _result(margin=0.05), seed=2)
+        got = {g.candidate_index: g.closed_q for g in db.grasps('soap', 'softhand')}
+    assert got == {0: q, 1: None}

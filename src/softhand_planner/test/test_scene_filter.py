@@ -112,3 +112,36 @@ def test_bad_input(hand, shelf):
         SceneFilter(hand, [((0.1, -0.1, 0.1), np.eye(4))])
     with pytest.raises(SceneFilterError, match='Pose'):
         SceneFilter(hand, shelf.fixture_boxes()).filter([FREE], [0, 0, 0])
+
+
+def test_batched_closed_hand_matches_the_model(hand):
+    """The per-grasp closed hand (batched forward kinematics) equals the model's own geometry."""
+    from softhand_planner.scene_filter import _BatchedHandBoxes
+
+    inv = np.linalg.inv(hand.T_base_grasp)
+    qs = [hand.free_closure(s) for s in (0.0, 0.4, 1.0)]
+    qs[1] = {k: v * 0.7 for k, v in qs[1].items()}
+    bt = _BatchedHandBoxes(hand, inv)
+    got = bt.poses(bt.angles(qs))
+    for q, boxes in zip(qs, got):
+        want = [inv @ s.T_base_shape for s in hand.collision_geometry(q)]
+        assert np.allclose(boxes, np.array(want), atol=1e-12)
+
+
+def test_closed_hand_checked_in_the_stored_configuration(hand, shelf):
+    """A top grasp of a 3 cm flat object on the shelf bottom: the FREE-closed fingers reach 4.4 cm
+    below the palm, into the bottom; the configuration the trial stored (fingers stopped by the object)
+    does not. Without a stored configuration the filter falls back to the free closure."""
+    top = Pose((0.93, 0.0, 0.5 + 0.03 + 0.009), (1.0, 0.0, 0.0, 0.0))         # palm down, 9 mm above
+    assert abs(top.rotation()[2, 2] + 1.0) < 1e-12                         # H's z points down
+    flt = SceneFilter(hand, shelf.fixture_boxes(), approach_distance=0.0)
+    assert not flt.free_mask(top.matrix()[None])[0]
+    held = {k: 0.08 * v for k, v in hand.free_closure(1.0).items()}          # stopped early by the object
+    assert flt.free_mask(top.matrix()[None], [held])[0]
+    assert not flt.free_mask(top.matrix()[None], [None])[0]
+    g_with = StoredGrasp('box', 0, OBJECT.inverse() * top, True, 0.5, closed_q=held)
+    g_without = StoredGrasp('box', 1, OBJECT.inverse() * top, True, 0.9)
+    kept = flt.filter([g_with, g_without], OBJECT)
+    assert [g.candidate_index for g in kept] == [0]
+    fcl = SceneFilter(hand, shelf.fixture_boxes(), approach_distance=0.0, backend='fcl')
+    assert [g.candidate_index for g in fcl.filter([g_with, g_without], OBJECT)] == [0]
