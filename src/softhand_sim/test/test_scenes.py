@@ -162,3 +162,18 @@ def test_spawned_scene_settles_in_pybullet(name):
             assert np.linalg.norm(np.array(pos[:2]) - start.position[:2]) < 0.05
     finally:
         p.disconnect(client)
+
+
+@pytest.mark.parametrize('name', scenes.SCENE_NAMES)
+def test_default_library_scenes_place_for_several_seeds(name):
+    """The scenes' default sets from softhand_sim.objects (the five competition objects on the shelf,
+    ten in the basket) place collision-free for several seeds."""
+    for seed in range(3):
+        sc = scenes.build_scene(name, seed=seed)
+        assert len(sc.objects) == {'table': 3, 'shelf': 5, 'basket': 10}[name]
+        if name == 'shelf':
+            assert set(sc.object_ids()) == {'large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book'}
+        for o, q in zip(sc.objects, sc.object_poses):
+            v = q.transform_points(o.mesh.vertices)
+            for fx in sc.fixtures:
+                assert not np.any(fx.contains(v, margin=-1e-6)), (seed, o.id, fx.name)
