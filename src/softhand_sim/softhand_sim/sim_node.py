@@ -351,7 +351,7 @@ class SimNode(Node):
             except CommandError as e:
                 self.rejected['wrist_twist'] += 1
                 self._throttled(str(e)[:40], str(e))
-        elif w._twist is not None and time.monotonic() - self._twist_wall > self.twist_timeout:
+        elif w.twist_active and time.monotonic() - self._twist_wall > self.twist_timeout:
             w.stop_twist()   # the teleop went quiet: hold the hand where it is
 
     def _serve(self) -> None:

@@ -228,8 +228,13 @@ class SimWorld:
             self.stop_twist()
             return
         if self._twist is None:
+            # start from where the wrist servo is now (mid-path too); the emulator has no public getter
             self._target = Pose(*self.emulator._current_wrist_target())
         self._twist = (v, w)
+
+    @property
+    def twist_active(self) -> bool:
+        return self._twist is not None
 
     def stop_twist(self) -> None:
         if self._twist is not None:
