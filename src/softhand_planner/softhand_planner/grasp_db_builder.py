@@ -113,14 +113,14 @@ def trial_seed(build_seed: int, object_id: str, candidate_index: int) -> int:
 class SimTrialFactory:
     """Runner factory for the real grasp trial (softhand_sim.grasp_trial.GraspTrialWorld).
 
-    reuse_world=False (default): a fresh world (pybullet DIRECT client, plane, hand, settled object)
-    for every trial, about 0.1-0.2 s on top of a 1-3 s trial. A reused world carries the emulator's
-    clock from trial to trial, which moves results in the 15th digit, so a trial's row would depend on
-    which trials its worker ran before; fresh worlds make every engine and every resume store the very
-    same rows. reuse_world=True keeps one world per object (faster, not bit-identical across histories).
+    reuse_world=True (default): one world per object and worker, reset between trials with
+    restoreState and a restarted emulator clock, which gives bit-identical rows to a fresh world, so
+    every engine and every resume stores the very same rows whatever a worker ran before (tested).
+    reuse_world=False: a fresh world (pybullet DIRECT client, plane, hand, settled object) for every
+    trial, 0.1-0.2 s on top of a 1-3 s trial.
     """
 
-    def __init__(self, reuse_world: bool = False):
+    def __init__(self, reuse_world: bool = True):
         self.reuse_world = bool(reuse_world)
 
     def __call__(self, config: TrialConfig):

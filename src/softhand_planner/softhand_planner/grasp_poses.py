@@ -10,7 +10,8 @@ the collision-free interval of each around the base pose (scanned outward at 1 m
 uniform random draws inside it until ``samples_per_box`` collision-free poses are found.
 
 Added to the paper's rules (each one recorded on the Candidate, see ``candidates``): the support plane
-at the rest pose (no pose whose open hand cuts it; a lost face is replaced by the third axis's faces),
+at the rest pose (no pose whose open hand cuts it: a side pose of a short object is lifted clear while
+H stays below the box's top; a lost face is replaced by the third axis's faces),
 a standoff that backs a pose off along -z until the open hand clears the object (the SoftHand's thumb
 stands 15 mm proud of the palm, so at 5 mm every face wider than the thumb collided and only poses
 slid off the box's end, into the ground, were left), rolls of the hand about its approach axis, and a
@@ -54,6 +55,7 @@ class Candidate:
     finger_shift: float = 0.0    # m, box centre toward the fingers along y_H (0 = the paper's rule)
     standoff: float = 0.005      # m, H outside the face (the paper's 5 mm, more when backed off)
     face: int = 0                # 0 nominal, 1 mirrored, 2-3 the third axis's faces (support lost one)
+    lift: float = 0.0            # m along world up at rest, to clear the support (a short object's side)
 
 
 def _unit(v, what) -> np.ndarray:
@@ -208,6 +210,7 @@ class _Base:
     face: int
     prior: float
     ranges: tuple
+    lift: float = 0.0
 
 
 def _back_off(checker: PoseChecker, T: np.ndarray, max_back: float):
@@ -260,6 +263,7 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
     if not boxes:
         raise GraspPoseError('no boxes to plan on')
     rest = obj.rest_pose()
+    up = rest.rotation().T @ np.array([0.0, 0.0, 1.0])          # world up in the object frame
     if approach is None:
         approach = rest.rotation().T @ np.array([0.0, 0.0, -1.0])
     centroid = np.asarray(points, dtype=float).mean(0)
@@ -298,10 +302,17 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
                         continue
                     back, T = backed
                     if ground is not None and not ground.ok(T):
-                        dropped_support += 1
-                        continue
+                        # lift the hand clear of the support (a side grasp of a short object), as long
+                        # as H stays below the box's top and the lifted hand is still free
+                        lifted = _lift_clear(ground, checker, T, box, up)
+                        if lifted is None:
+                            dropped_support += 1
+                            continue
+                        lift, T = lifted
+                    else:
+                        lift = 0.0
                     rngs = free_range(checker, T, box, ground)
-                    bases.append(_Base(T, mirrored, roll, shift, offset + back, face, 1.0, rngs))
+                    bases.append(_Base(T, mirrored, roll, shift, offset + back, face, 1.0, rngs, lift))
         if not bases:
             continue
         bases = _interleave(bases)
@@ -328,6 +339,18 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
     return [out[i] for i in order]
 
 
+def _lift_clear(ground: SupportCheck, checker: PoseChecker, T: np.ndarray, box: mvbb.Box, up: np.ndarray):
+    """(lift, T moved up by it along world z at rest) just enough for the open hand to clear the
+    support, or None when that puts H above the box's top or into the object."""
+    lift = ground.tolerance / 2 - ground.lowest(T)
+    top = float(box.center @ up + 0.5 * np.abs(box.axes.T @ up) @ box.extents)
+    t = T.copy()
+    t[:3, 3] += lift * up
+    if t[:3, 3] @ up > top or not ground.ok(t) or not checker.free(t):
+        return None
+    return float(lift), t
+
+
 def _interleave(bases: list) -> list:
     """The base poses in a round-robin over their (roll, finger shift) kind, faces in order within a
     kind, so that the first few candidates of a box already differ in kind (a small trial budget tries
@@ -343,9 +366,9 @@ def _interleave(bases: list) -> list:
             if q:
                 out.append(q.pop(0))
     return [_Base(b.T, b.mirrored, b.roll, b.finger_shift, b.standoff, b.face, max(0.5, 1.0 - 0.02 * i),
-                  b.ranges) for i, b in enumerate(out)]
+                  b.ranges, b.lift) for i, b in enumerate(out)]
 
 
 def _candidate(b: _Base, T: np.ndarray, rank: int, x_t: float, a_t: float, half: float) -> Candidate:
     return Candidate(Pose.from_matrix(T), rank, _score(rank, x_t, a_t, half, b.prior), x_t, a_t, b.mirrored,
-                     b.roll, b.finger_shift, b.standoff, b.face)
+                     b.roll, b.finger_shift, b.standoff, b.face, b.lift)

@@ -22,10 +22,12 @@ def _cands(name, hand, seed=0, **kw):
     return obj, boxes, grasp_poses.candidates(obj, hand, seed=seed, boxes=boxes, points=pts, **kw)
 
 
-def _unrolled(c):
-    """The candidate's frame with the added roll and finger shift undone (the paper's frame + variation)."""
+def _unrolled(c, obj):
+    """The candidate's frame with the added roll, finger shift and lift undone (the paper's frame +
+    variation; the variation rotates about the box axis, so undo the lift first)."""
+    up = obj.rest_pose().rotation().T @ np.array([0.0, 0.0, 1.0])
     t = grasp_poses._rot_z(c.pose.matrix(), -c.roll)
-    t[:3, 3] = c.pose.position + c.finger_shift * c.pose.rotation()[:, 1]
+    t[:3, 3] = c.pose.position - c.lift * up + c.finger_shift * c.pose.rotation()[:, 1]
     return t
 
 
@@ -38,7 +40,9 @@ def test_candidate_frames_follow_the_rules(hand):
         assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-9)
         box = boxes[c.box_index]
         a = box.axes[:, box.longest]
-        t = _unrolled(c)
+        if c.lift and (c.x_t or c.alpha_t):
+            continue                  # lifted then varied: the lift turned with alpha_t
+        t = _unrolled(c, obj)
         assert abs(t[:3, 0] @ a) == pytest.approx(1.0, abs=1e-9)          # x along the longest side
         # undo the variation: H is 5 mm (or the backed-off standoff) outside the face, from the box centre
         d = (box.center - t[:3, 3])
@@ -59,7 +63,7 @@ def test_paper_nominal_pose_comes_first_and_the_additions_can_be_switched_off(ha
     assert full[0].score == max(c.score for c in full)
 
 
-@pytest.mark.parametrize('name', ['cracker_box', 'tomato_soup_can', 'sugar_box', 'wood_block'])
+@pytest.mark.parametrize('name', ['cracker_box', 'tomato_soup_can', 'sugar_box', 'wood_block', 'mug'])
 def test_upright_objects_get_side_grasps_at_mid_height(hand, name):
     """The thumb stands 15 mm proud of the palm: a side grasp backs off instead of sliding off the box's
     end into the ground (the fault that left tall objects without a single simulated candidate)."""
@@ -74,7 +78,7 @@ def test_upright_objects_get_side_grasps_at_mid_height(hand, name):
         if abs(t[2, 2]) < 0.1:                                             # approach horizontal
             side += 1
             if c.x_t == 0.0 and height is not None:
-                assert t[2, 3] == pytest.approx(rest[2, 3], abs=0.01)      # at the box centre's height
+                assert t[2, 3] >= rest[2, 3] - 0.01      # at the box centre's height or lifted clear
     assert side >= 1
 
 
