@@ -152,6 +152,9 @@ class SimNode(Node):
         if self._polled:
             for sub, _ in self._command_subs:
                 self._subscriptions.remove(sub)
+                # and their QoS event handlers (message lost etc.), which would wake it per sample
+                for handler in getattr(sub, 'event_handlers', ()):
+                    self.remove_waitable(handler)
         self.create_service(Trigger, 'reset', self._on_reset)
         self.create_service(SetBool, 'pause', self._on_pause)
         self.create_service(Trigger, 'step', self._on_step)
