@@ -102,6 +102,17 @@ def body_pose(cid: int, body: int) -> Pose:
     return Pose(pos, orn)
 
 
+def body_frame_pose(cid: int, body: int) -> Pose:
+    """Pose of a body's own base frame (an object's frame, as it was spawned) in the world.
+
+    pybullet reports the base inertial frame, which ObjectSpec.spawn turns to the principal axes of
+    inertia: world_inertial = world_frame * local_inertial, so world_frame = world_inertial *
+    inverse(local_inertial)."""
+    dyn = pb.getDynamicsInfo(body, -1, physicsClientId=cid)
+    local = Pose(dyn[3], dyn[4])
+    return body_pose(cid, body) * local.inverse()
+
+
 def body_velocity(cid: int, body: int) -> tuple:
     return pb.getBaseVelocity(body, physicsClientId=cid)
 

@@ -271,7 +271,9 @@ class SimWorld:
         return self.steps * round(self.control_dt * 1e9)
 
     def object_poses(self) -> list:
-        return [physics.body_pose(self.cid, b) for b in self.bodies.object_bodies]
+        """Every object's frame in the world (the frame of its mesh and of its grasps), not pybullet's
+        principal-axes inertial frame."""
+        return [physics.body_frame_pose(self.cid, b) for b in self.bodies.object_bodies]
 
     def render(self, width: int, height: int) -> np.ndarray:
         """An RGB image (height, width, 3) uint8 of the scene from a fixed camera behind the start."""
