@@ -189,3 +189,13 @@ parameters:
     description: >-
       Synergy of the closed hand filter_grasps checks (free closure, no object; 1 = fully closed as the
       paper, lower values spare the support surface under flat objects).
+  - name: clearance
+    type: double
+    default: 0.0
+    range: [-0.01, 0.05, 0.0]
+    read_only: false
+    units: m
+    description: >-
+      filter_grasps grows every fixture box by this much on each side; a negative value tolerates that much
+      contact (the grasp trial accepts the open hand 2 mm into the support plane, so a grasp of an object
+      lying on a shelf board needs about -0.003 there).

@@ -54,7 +54,7 @@ class PlannerNode(Node):
     candidate palm frames of the last request; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
     Parameters: hand (read-only), t, area_gain (0 = off), min_volume (0 = off), min_points, lookahead,
     box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
-    world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma.
+    world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma, clearance.
     """
 
     def __init__(self, **kwargs):
@@ -94,6 +94,11 @@ class PlannerNode(Node):
             description='scene whose fixture boxes filter_grasps checks against: table, shelf or basket'))
         self.declare_parameter('approach_distance', 0.10, fdesc('straight approach checked (m)', 0.0, 0.5))
         self.declare_parameter('closed_sigma', 1.0, fdesc('synergy of the closed hand checked', 0.0, 1.0))
+        # the grasp trial tolerates the open hand 2 mm into its support plane; a grasp of an object lying
+        # on a shelf board touches that board just as much, so the shelf needs the same tolerance
+        self.declare_parameter('clearance', 0.0, fdesc(
+            'filter_grasps: fixture boxes grown by this (m; negative tolerates that much contact)',
+            -0.01, 0.05))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         from softhand_sim.hand_model import load_hand_model
@@ -209,6 +214,7 @@ class PlannerNode(Node):
             flt = SceneFilter(self._hand, scene.fixture_boxes(),
                               approach_distance=self.get_parameter('approach_distance').value,
                               closed_sigma=self.get_parameter('closed_sigma').value,
+                              clearance=self.get_parameter('clearance').value,
                               rotation_weight=self.get_parameter('rotation_weight').value)
             kept = flt.filter(stored, T_wo, start, object_id=object_id)
             for g in kept:
