@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 GEOM = TaskGeometry.from_scene(build_scene('shelf', objects=[]))
 SMALL_SCENE = 'soap_bar,cracker_box'
-PLANNER = {'use_sim_time': True, 'grasp_db': str(DEMO_DB)}
+PLANNER = {'use_sim_time': True, 'grasp_db': str(DEMO_DB), 'clearance': -0.003}   # as the shelf profile
 
 
 @pytest.fixture

@@ -152,6 +152,7 @@ def render_run(summary: dict, seed: int, out_dir: pathlib.Path, width: int = 320
     from softhand_sim.hand_model import load_hand_model
     from softhand_sim.hands import hand_urdf_path
     from softhand_sim.objects import stdout_to_stderr
+    from softhand_sim.poses import Pose
     from softhand_sim.scenes import build_scene
 
     snaps = [s for s in summary.get('snapshots', []) if s.get('wrist')]
@@ -163,6 +164,10 @@ def render_run(summary: dict, seed: int, out_dir: pathlib.Path, width: int = 320
         scene = build_scene('shelf', seed=seed)
         bodies = scene.spawn(cid)
         ids = {o.id: b for o, b in zip(scene.objects, bodies.object_bodies)}
+        inertial = {}
+        for oid, b in ids.items():
+            dyn = pb.getDynamicsInfo(b, -1, physicsClientId=cid)
+            inertial[oid] = Pose(dyn[3], dyn[4])
         model = load_hand_model(hand_urdf_path('softhand'))
         with stdout_to_stderr():
             hand = pb.loadURDF(str(model.urdf_path), useFixedBase=True, physicsClientId=cid)
@@ -173,8 +178,10 @@ def render_run(summary: dict, seed: int, out_dir: pathlib.Path, width: int = 320
         frames = []
         for s in snaps:
             for oid, pose in s['objects'].items():
-                if oid in ids:
-                    pb.resetBasePositionAndOrientation(ids[oid], pose[:3], pose[3:], physicsClientId=cid)
+                if oid in ids:   # the snapshot has the object's frame; pybullet places its inertial frame
+                    b = Pose.from_list(pose) * inertial[oid]
+                    pb.resetBasePositionAndOrientation(ids[oid], b.position.tolist(), b.quaternion.tolist(),
+                                                       physicsClientId=cid)
             w = s['wrist']
             pb.resetBasePositionAndOrientation(hand, w[:3], w[3:], physicsClientId=cid)
             for name, q in model.free_closure(float(s['synergy'])).items():

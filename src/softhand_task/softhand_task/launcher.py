@@ -50,7 +50,8 @@ PROFILES = {
     'shelf': [
         NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'shelf', 'real_time_factor': '0.0'},
                     accepts=frozenset({'seed', 'real_time_factor', 'gui', 'hand', 'objects'})),
-        NodeProcess('softhand_planner', 'planner_node', 'planner', dict(_SIM_TIME),
+        # clearance: the shelf boards are the objects' supports, touched as the trial's plane was
+        NodeProcess('softhand_planner', 'planner_node', 'planner', {**_SIM_TIME, 'clearance': '-0.003'},
                     accepts=frozenset({'seed', 'hand', 'grasp_db'})),
         NodeProcess('softhand_task', 'task_node', 'task', dict(_SIM_TIME),
                     accepts=frozenset({'seed', 'autostart', 'max_attempts'}), ends_profile=True),
