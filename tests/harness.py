@@ -176,6 +176,8 @@ def live_interface(probe: Probe, node_name: str, namespace: str = '/', settle: f
         elif snap is not None and time.monotonic() - since >= settle:
             break
         probe.spin_for(0.1)
+    if last is None:
+        raise TimeoutError(f'node {node_name} was seen but its endpoints could not be read in {timeout} s')
     pubs, subs, srvs = last
     live = LiveNode(publishers=_types(pubs), subscriptions=_types(subs), services=_types(srvs))
     for kind, getter, names in (('publishers', n.get_publishers_info_by_topic, live.publishers),

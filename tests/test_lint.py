@@ -17,7 +17,10 @@ def test_ruff_is_clean():
 def test_pure_cores_do_not_import_rclpy():
     """The algorithm modules stay testable without ROS (nav2 / ros2 demos style)."""
     offenders = []
-    for path in (ROOT / 'src').glob('*/*/*.py'):
+    for path in (ROOT / 'src').glob('*/*/**/*.py'):
+        package_dir = path.relative_to(ROOT / 'src').parts[1]
+        if package_dir != path.relative_to(ROOT / 'src').parts[0]:   # tests and setup.py may use rclpy
+            continue
         if path.stem.endswith('_node') or path.stem.startswith('teleop_') or path.stem == 'node_common':
             continue
         text = path.read_text()
