@@ -72,7 +72,9 @@ class HandEmulator:
     paths without an explicit duration, base_servo ('force': a PID wrench on the floating palm, the
     default; 'constraint': a JOINT_FIXED constraint moved every substep, ~13 % slower grasps here),
     R_of_q (callable q_u -> R, n_a x n_u: a configuration-dependent transmission, re-evaluated with
-    A, B every substep; default the model's constant R).
+    A, B every substep; default the model's constant R), geometry_refresh (substeps, 5: the joint axes
+    and points that map contact wrenches to tau_c are re-read every this many substeps and on a new
+    contact link; the contact wrenches themselves are read every substep; 1 = exact every substep).
     """
 
     physics_dt = physics.PHYSICS_DT
@@ -83,7 +85,7 @@ class HandEmulator:
                  gravity_compensation: bool = True, friction: dict | None = None, synergy_speed: float = 2.0,
                  limit_margin: float = 0.01, limit_stiffness: float = 1.0, tendon_force_max=None,
                  wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5, base_servo: str = 'force',
-                 R_of_q=None):
+                 R_of_q=None, geometry_refresh: int = 5):
         if not isinstance(model, HandModel):
             model = load_hand_model(model)
         self.model = model
@@ -136,7 +138,12 @@ class HandEmulator:
         # limit_stiffness acts beyond; no torque is ever held against pybullet's hard limits
         self._zone_lo = [min(lo + limit_margin, r) for lo, r in zip(model.lower_u, self._q_rest)]
         self._zone_hi = [max(hi - limit_margin, r) for hi, r in zip(model.upper_u, self._q_rest)]
+        if not (isinstance(geometry_refresh, int) and geometry_refresh >= 1):
+            raise ValueError(f'geometry_refresh must be an int >= 1 (substeps), got {geometry_refresh!r}')
+        self.geometry_refresh = geometry_refresh
         self._build_contact_tables()
+        # per tau_c axis and synergy, the law's coefficient A[a][k] w (constant R; R(q) forms tau_c)
+        self._axis_coef = [[row[k] * w for k, _, _, _, w in self._axes] for row in self._A]
         self._sigma_cmd = [0.0] * self._n_a
         self._t = 0.0
         self._wrist_path = None
@@ -144,12 +151,15 @@ class HandEmulator:
         self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
         self._wrist_target = (base_pose.position.tolist(), base_pose.quaternion.tolist())
         self._last_contacts = ()
-        self._tau_c = [0.0] * self._n_u
+        self._per_link, self._tau_c = {}, None
         self._f = [0.0] * self._n_a
         self._tau = [0.0] * len(self._drive_idx)
         self._q = [0.0] * len(self._movable)
         self._dq = [0.0] * len(self._movable)
-        self.step_timing = {'steps': 0, 'physics_s': 0.0, 'total_s': 0.0}
+        # wall (perf_counter) and CPU (process_time) seconds: the machine is shared, CPU time is the
+        # figure that does not depend on other processes
+        self.step_timing = {'steps': 0, 'physics_s': 0.0, 'total_s': 0.0, 'physics_cpu_s': 0.0,
+                            'total_cpu_s': 0.0}
         self.reset_state()
 
     def _joint_name(self, index: int) -> str:
@@ -266,7 +276,8 @@ class HandEmulator:
         self._wrist_path = self._wrist_goal = None
         self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
         self.hand.move_base(*self._wrist_target)
-        self._tau_c = [0.0] * self._n_u
+        self._per_link, self._tau_c = {}, None
+        self._geo, self._link_uv, self._geo_age = {}, {}, self.geometry_refresh   # fresh axes next substep
         self._f = [0.0] * self._n_a
         self._last_contacts = ()
 
@@ -277,20 +288,18 @@ class HandEmulator:
             self._substep()
 
     def _substep(self) -> None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         h = self.hand
         if self._wrist_path is not None:
             self._advance_wrist()
         elif self._wrist_goal is not None:
             self._track_wrist()
-        states = h.joint_states(self._movable)
-        q = [s[0] for s in states]
-        dq = [s[1] for s in states]
+        q, dq, _, _ = zip(*h.joint_states(self._movable))
         self._q, self._dq = q, dq
         cap = 0.99 * physics.VELOCITY_CAP
-        for v in dq:
-            if not (abs(v) < cap):   # also catches NaN
-                self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP})')
+        if not (max(dq) < cap and min(dq) > -cap and sum(dq) == sum(dq)):   # the sum catches NaN
+            v = next(v for v in dq if not abs(v) < cap)
+            self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP})')
         q_u = [q[i] for i in self._u_pos]
         if self._R_of_q is not None:     # R(q): the paper's small-displacement assumption per substep
             mats = self._syn.matrices(q_u)
@@ -298,29 +307,32 @@ class HandEmulator:
             self._Rt = self._syn.R(q_u).T.tolist()
         # eq. 7: s = sigma + offset, sigma the synergy joint's angle (the tendon servo)
         s = [q[p] + off for p, off in zip(self._a_pos, self._s_off)]
+        self._geo_age += 1
         if self.contact_feedback:
-            tau_c = self._contact_torques()
+            per_link = self._link_wrenches()
+            if self._R_of_q is None:     # constant A: the contact term A tau_c directly
+                contact = self._law_contact_term(per_link)
+            else:
+                self._tau_c = self._tau_c_from(per_link)
+                contact = [sum(c * x for c, x in zip(row, self._tau_c)) for row in self._A]
         else:
-            self._last_contacts = ()
-            tau_c = None
+            self._last_contacts, self._per_link, self._tau_c = (), {}, None
+            contact = [0.0] * self._n_a
         # eq. 4 with the tendon clamp 0 <= f <= f_max (a tendon cannot push)
-        f = []
-        for a in range(self._n_a):
-            v = sum(b * x for b, x in zip(self._B[a], s))
-            if tau_c is not None:
-                v += sum(c * x for c, x in zip(self._A[a], tau_c))
-            f.append(min(self._f_max[a], max(0.0, v)))
+        f = [min(fm, max(0.0, sum(b * x for b, x in zip(row, s)) + ct))
+             for row, ct, fm in zip(self._B, contact, self._f_max)]
         self._f = f
         # eqs. 8 and 6: tau = R^T f - E (q - q_rest) = E (q_target - q), q_target = q_rest + E^-1 R^T f
         # clamped inside the limits, plus the soft limit springs (+ G below)
-        tau_u = []
         k_lim = self._k_lim
-        drive = [r[0] * f[0] for r in self._Rt] if self._n_a == 1 else \
-            [sum(r * x for r, x in zip(rk, f)) for rk in self._Rt]
-        for k in range(self._n_u):
-            qk, ek = q_u[k], self._E[k]
-            lo, hi = self._zone_lo[k], self._zone_hi[k]
-            target = self._q_rest[k] + drive[k] / ek
+        if self._n_a == 1:
+            f0 = f[0]
+            drive = [r[0] * f0 for r in self._Rt]
+        else:
+            drive = [sum(r * x for r, x in zip(rk, f)) for rk in self._Rt]
+        tau_u = []
+        for qk, ek, rest, dk, lo, hi in zip(q_u, self._E, self._q_rest, drive, self._zone_lo, self._zone_hi):
+            target = rest + dk / ek
             target = hi if target > hi else (lo if target < lo else target)
             t = ek * (target - qk)
             if qk > hi:
@@ -328,21 +340,24 @@ class HandEmulator:
             elif qk < lo:
                 t += k_lim * (lo - qk)
             tau_u.append(t)
-        tau = [tau_u[k] for k in self._drive_from_u]
         if self.gravity_compensation:   # the palm's commanded orientation: the servo holds it to ~1 mrad
             g = h.gravity_torques(q, tuple(self._wrist_target[1]))
-            tau = [t + g[p] for t, p in zip(tau, self._drive_pos)]
+            tau = [tau_u[k] + g[p] for k, p in zip(self._drive_from_u, self._drive_pos)]
+        else:
+            tau = [tau_u[k] for k in self._drive_from_u]
         self._tau = tau
         h.apply_torques(self._drive_idx, tau)
         h.servo_base()
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         physics.step(self.cid)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         self._t += self.physics_dt
         st = self.step_timing
         st['steps'] += 1
         st['physics_s'] += t2 - t1
         st['total_s'] += t2 - t0
+        st['physics_cpu_s'] += c2 - c1
+        st['total_cpu_s'] += c2 - c0
 
     def _advance_wrist(self) -> None:
         t0, dur, p0, p1, q0, q1, half = self._wrist_path
@@ -393,49 +408,46 @@ class HandEmulator:
         if dist <= 1e-7 and angle <= 1e-7:
             self._wrist_goal = None
 
-    def _contact_torques(self) -> list:
-        """tau_c on the underactuated joints from all contacts on the hand, batched: one contact query,
-        one cached link-frame query, forces and moments summed per link, then per axis."""
-        h = self.hand
-        cs = h.contacts()
+    def _link_wrenches(self) -> dict:
+        """One contact query: per touched hand link the summed world force F and moment about the world
+        origin M = sum p x F, as [Fx, Fy, Fz, Mx, My, Mz]. The force on the hand link is the normal part
+        plus s (f1 d1 + f2 d2), s = sign((d1 x d2) . n) (physics.contact_force_on_a, inlined: it runs for
+        every contact of every substep)."""
+        cs = self.hand.contacts()
         self._last_contacts = cs
-        tau_c = [0.0] * self._n_u
-        if not cs:
-            self._tau_c = tau_c
-            return tau_c
         per_link = {}
         for c in cs:
-            if c[9] == 0.0 and c[10] == 0.0 and c[12] == 0.0:
+            fn, f1, f2 = c[9], c[10], c[12]
+            if fn == 0.0 and f1 == 0.0 and f2 == 0.0:
                 continue                     # a contact within the margin that carries no force
-            li = c[3]
-            fx, fy, fz = physics.contact_force_on_a(c)
+            n, d1, d2 = c[7], c[11], c[13]
+            if ((d1[1] * d2[2] - d1[2] * d2[1]) * n[0] + (d1[2] * d2[0] - d1[0] * d2[2]) * n[1]
+                    + (d1[0] * d2[1] - d1[1] * d2[0]) * n[2]) < 0.0:
+                f1, f2 = -f1, -f2
+            fx = fn * n[0] + f1 * d1[0] + f2 * d2[0]
+            fy = fn * n[1] + f1 * d1[1] + f2 * d2[1]
+            fz = fn * n[2] + f1 * d1[2] + f2 * d2[2]
             px, py, pz = c[5]
-            acc = per_link.get(li)
+            acc = per_link.get(c[3])
             if acc is None:
-                acc = per_link[li] = [0.0] * 6
-            acc[0] += fx
-            acc[1] += fy
-            acc[2] += fz
-            acc[3] += py * fz - pz * fy      # moment about the world origin, p x F
-            acc[4] += pz * fx - px * fz
-            acc[5] += px * fy - py * fx
-        axes = self._axes
-        sub = {}                             # per axis: summed (F, M) of the touched links below it
-        for li, acc in per_link.items():
-            for ai in self._link_axes.get(li, ()):
-                s = sub.get(ai)
-                if s is None:
-                    sub[ai] = list(acc)
-                else:
-                    for i in range(6):
-                        s[i] += acc[i]
-        if not sub:
-            self._tau_c = tau_c
-            return tau_c
-        frames = h.link_frames([axes[ai][1] for ai in sub])   # only the frames the sums need
-        fast = self._axis_fast
-        for (ai, (fx, fy, fz, mx, my, mz)), (o, qo) in zip(sub.items(), frames):
-            k, _, axis, point, w = axes[ai]
+                per_link[c[3]] = [fx, fy, fz, py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx]
+            else:
+                acc[0] += fx
+                acc[1] += fy
+                acc[2] += fz
+                acc[3] += py * fz - pz * fy
+                acc[4] += pz * fx - px * fz
+                acc[5] += px * fy - py * fx
+        self._per_link = per_link
+        self._tau_c = None                   # tau_c itself is computed on demand (contact_torques)
+        return per_link
+
+    def _axis_geometry(self, axis_ids) -> None:
+        """World joint axis a and joint point o of the given tau_c axes into the geometry cache, from one
+        cached link-frame read (computeForwardKinematics=0: the frames the contacts were solved with)."""
+        axes, fast, geo = self._axes, self._axis_fast, self._geo
+        frames = self.hand.link_frames([axes[ai][1] for ai in axis_ids])
+        for ai, (o, qo) in zip(axis_ids, frames):
             fp = fast[ai]
             if fp is not None:               # columns of the frame's rotation matrix, no full rotation
                 x, y, z, qw = qo
@@ -452,16 +464,70 @@ class HandEmulator:
                     o = (o[0] + px * (1.0 - 2.0 * (y * y + z * z)), o[1] + px * 2.0 * (x * y + z * qw),
                          o[2] + px * 2.0 * (x * z - y * qw))
             else:
+                _, _, axis, point, _ = axes[ai]
                 a = physics.quat_rotate(qo, axis)
                 if point[0] or point[1] or point[2]:
                     d = physics.quat_rotate(qo, point)
                     o = (o[0] + d[0], o[1] + d[1], o[2] + d[2])
-            # axis . (M - o x F): the moment about the joint point o
-            tx = mx - (o[1] * fz - o[2] * fy)
-            ty = my - (o[2] * fx - o[0] * fz)
-            tz = mz - (o[0] * fy - o[1] * fx)
-            tau_c[k] += w * (a[0] * tx + a[1] * ty + a[2] * tz)
-        self._tau_c = tau_c
+            geo[ai] = (a, o)
+
+    def _refresh_geometry(self, links) -> None:
+        """Make sure the geometry cache covers every axis acting on these links; a new cache every
+        geometry_refresh substeps (the joint axes move little in a few ms; the reference measured the
+        contact feedback at 27 us instead of 59 us per substep with a 5 ms refresh)."""
+        if self._geo_age >= self.geometry_refresh:
+            self._geo, self._link_uv, self._geo_age = {}, {}, 0
+        geo = self._geo
+        missing = sorted({ai for li in links for ai in self._link_axes.get(li, ()) if ai not in geo})
+        if missing:
+            self._axis_geometry(missing)
+
+    def _law_contact_term(self, per_link) -> list:
+        """A tau_c (eq. 4's contact term, one value per synergy) without forming tau_c: for a link L with
+        summed force F and moment M (about the world origin), sum over the axes acting on L of
+        A_k w a . (M - o x F) = M . U_L - F . V_L with U_L = sum A_k w a and V_L = sum A_k w (a x o)
+        (a . (o x F) = F . (a x o)); U_L and V_L are cached with the axis geometry."""
+        out = [0.0] * self._n_a
+        if not per_link:
+            return out
+        self._refresh_geometry(per_link)
+        uv_all, geo, coef = self._link_uv, self._geo, self._axis_coef
+        for li, (fx, fy, fz, mx, my, mz) in per_link.items():
+            uv = uv_all.get(li)
+            if uv is None:
+                uv = []
+                for a_ in range(self._n_a):
+                    ux = uy = uz = vx = vy = vz = 0.0
+                    for ai in self._link_axes.get(li, ()):
+                        (ax, ay, az), (ox, oy, oz) = geo[ai]
+                        c = coef[a_][ai]
+                        ux += c * ax
+                        uy += c * ay
+                        uz += c * az
+                        vx += c * (ay * oz - az * oy)
+                        vy += c * (az * ox - ax * oz)
+                        vz += c * (ax * oy - ay * ox)
+                    uv.append((ux, uy, uz, vx, vy, vz))
+                uv_all[li] = uv
+            for a_, (ux, uy, uz, vx, vy, vz) in enumerate(uv):
+                out[a_] += mx * ux + my * uy + mz * uz - (fx * vx + fy * vy + fz * vz)
+        return out
+
+    def _tau_c_from(self, per_link) -> list:
+        """tau_c on the underactuated joints (model.underactuated order) from per-link wrench sums and
+        the geometry cache: tau_c[k] = sum over axes of k of w a . (M - o x F) on the links below."""
+        tau_c = [0.0] * self._n_u
+        if not per_link:
+            return tau_c
+        self._refresh_geometry(per_link)
+        axes, geo = self._axes, self._geo
+        for li, (fx, fy, fz, mx, my, mz) in per_link.items():
+            for ai in self._link_axes.get(li, ()):
+                (ax, ay, az), (ox, oy, oz) = geo[ai]
+                tx = mx - (oy * fz - oz * fy)
+                ty = my - (oz * fx - ox * fz)
+                tz = mz - (ox * fy - oy * fx)
+                tau_c[axes[ai][0]] += axes[ai][4] * (ax * tx + ay * ty + az * tz)
         return tau_c
 
     def _explode(self, why: str) -> None:
@@ -493,11 +559,17 @@ class HandEmulator:
     def contact_torques(self) -> np.ndarray:
         """tau_c on the underactuated joints (model.underactuated order) as the law used it in the last
         substep (from the contacts before that substep's physics step)."""
+        if self._tau_c is None:
+            self._tau_c = self._tau_c_from(self._per_link)
         return np.array(self._tau_c)
 
     def compute_contact_torques(self) -> np.ndarray:
-        """tau_c from the contacts of the current state (after the last physics step)."""
-        return np.array(self._contact_torques())
+        """tau_c from the contacts of the current state (after the last physics step), with freshly read
+        joint axes (the exact value, e.g. to compare with pybullet's Jacobians)."""
+        self._geo_age = self.geometry_refresh
+        per_link = self._link_wrenches()
+        self._tau_c = self._tau_c_from(per_link)
+        return np.array(self._tau_c)
 
     def joint_state(self) -> tuple:
         """(names, q, dq, effort) of every movable joint, the synergy joint included (effort = tendon
