@@ -20,9 +20,10 @@ One attempt, after the 2016 team's machine (reference competition.md):
 - moving: above the box; the object counts as dropped when more than ``drop_distance`` from the palm.
 - releasing: open, then shake along the palm normal so the object falls. verifying: the simulator's
   scene must show the object at rest inside the box: +5.
-- recovering (after a failed grasp): open, back out of the shelf along the approach line; the object is
-  tried again with its next grasp (grasps are remembered in the object frame, so a moved object does not
-  get the same grasp twice) until ``max_attempts``.
+- recovering (after a failed grasp): a raised hand in the shelf first sets the object back down at
+  the grasp; open on a ramp; back out of the shelf along the approach line (once withdrawing, straight
+  on out, never back in); the object is tried again with its next grasp (grasps are remembered in
+  the object frame, so a moved object does not get the same grasp twice) until ``max_attempts``.
 - failed: the simulator reset (its clock went back, or the hand jumped: a reset puts it back at the
   start, farther than the servoed wrist can move between two observations), it stopped advancing,
   or the planner did not answer after bounded retries. Nothing waits without a bound.
@@ -336,6 +337,8 @@ class ShelfTask:
         self._wait_wall: float | None = None
         self._last_palm: Pose | None = None
         self._path_end_t: float | None = None   # sim time the current path's motion clock ended
+        self._open_from = 0.0         # recovering: motion-clock time the opening ramp starts
+        self._recover_sigma = 0.0     # recovering: synergy the ramp starts from
 
     # ---- inputs -----------------------------------------------------------------------------------
     def start(self) -> tuple[bool, str]:
@@ -755,21 +758,44 @@ class ShelfTask:
         return None
 
     def _failed_attempt(self, obs, why):
+        """Open and get out without driving into the shelf again.
+
+        In the shelf (up to lifting) a raised hand first goes back down to the grasp height, so the
+        object is set down instead of dropped and the opening fingers stay clear of the shelf top; then
+        back along the approach line to the pre-grasp and out to the safe pose. Once withdrawing (the
+        hand is on its way out), straight on out: going back to the pre-grasp would push the hand into
+        the shelf and onto the dropped object. The hand opens on a ramp (t_open), never in one step."""
         a = self._attempt
         rec = self.records[a.object_id]
         rec.failures.append(why)
-        self._sigma = self.cfg.sigma_open
-        palm = self._target.position
-        waypoints = [(self._target, self.cfg.t_open)]
-        if palm[0] > self.geometry.safe_x + 1e-3:
-            # back out along the approach line, keeping the height reached, then to the safe pose
-            dz = max(0.0, float(palm[2] - a.grasp.position[2]))
-            waypoints += [(translated(a.pre, (0.0, 0.0, dz)), self.cfg.t_withdraw),
-                          (translated(a.safe, (0.0, 0.0, dz)), self.cfg.t_withdraw)]
+        here = self._target
+        waypoints = []
+        inside = self.state in (State.PARKING, State.ALIGNING, State.APPROACHING, State.GRASPING,
+                                State.LIFTING)
+        if self.state in (State.GRASPING, State.LIFTING):
+            if float(np.linalg.norm(here.position - a.grasp.position)) > 1e-3:
+                waypoints.append((a.grasp, self.cfg.t_lift))
+            here = a.grasp
+        open_leg = len(waypoints)
+        waypoints.append((here, self.cfg.t_open))   # opening: the ramp runs on this leg
+        if here.position[0] > self.geometry.safe_x + 1e-3:
+            if inside:
+                dz = max(0.0, float(here.position[2] - a.grasp.position[2]))
+                waypoints += [(translated(a.pre, (0.0, 0.0, dz)), self.cfg.t_withdraw),
+                              (translated(a.safe, (0.0, 0.0, dz)), self.cfg.t_withdraw)]
+            else:
+                out = here.position.copy()
+                out[0] = self.geometry.safe_x
+                waypoints.append((Pose(out, here.quaternion), self.cfg.t_withdraw))
+        self._recover_sigma = self._sigma if self._sigma is not None else self.cfg.sigma_closed
         self._goto(State.RECOVERING, obs, f'{a.object_id}: {why}', waypoints)
+        segs = self._path.segments if self._path is not None else []
+        self._open_from = sum(seg.duration for seg in segs[:open_leg])
         return None
 
     def _do_recovering(self, obs):
+        s = min(1.0, max(0.0, (self._clock - self._open_from) / self.cfg.t_open))
+        self._sigma = self._recover_sigma + (self.cfg.sigma_open - self._recover_sigma) * min_jerk(s)
         done, _ = self._arrived(obs)
         if done:
             oid = self._attempt.object_id

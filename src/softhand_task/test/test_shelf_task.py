@@ -42,6 +42,7 @@ class World:
         self.no_grasps = set()         # objects the planner has no grasp for
         self.slip = {}                 # object -> number of grasps that fail to lift it
         self.slip_in_move = set()      # objects dropped while moving to the box
+        self.slip_in_withdraw = set()  # objects dropped on the way out of the shelf
         self.stuck = set()             # objects that stay in the open hand
         self.planner_silent = 0        # first n requests never answered
         self.planner_errors = 0        # next n requests answered with an error
@@ -94,9 +95,13 @@ class World:
         if self.held is not None:
             k = self.held
             self.objects[k] = self.palm.position + self.offset
-            if self.sigma < 0.3 and k not in self.stuck or (k in self.slip_in_move and task.state == 'moving'
-                                                            and self.palm.position[1] > 0.3):
+            opened = self.sigma < 0.3 and k not in self.stuck
+            in_move = k in self.slip_in_move and task.state == 'moving' and self.palm.position[1] > 0.3
+            in_withdraw = (k in self.slip_in_withdraw and task.state == 'withdrawing'
+                           and self.palm.position[0] < 0.75)
+            if opened or in_move or in_withdraw:
                 self.slip_in_move.discard(k)
+                self.slip_in_withdraw.discard(k)
                 self.held = None
                 self._fall(k)
         if not self.clock_frozen:
@@ -421,3 +426,48 @@ def test_interpolation_helpers():
     assert slerp(qa, -qb, 0.5) == pytest.approx(q)            # the short way round
     p = interpolate(Pose((0, 0, 0)), Pose((1, 2, 3), qb), 0.25)
     assert p.position == pytest.approx([0.25, 0.5, 0.75])
+
+
+def _recovering_legs(cmds):
+    """The commands of each recovering stretch, with the state before it."""
+    legs, cur, before = [], None, None
+    for s, c in cmds:
+        if s == State.RECOVERING:
+            if cur is None:
+                cur = []
+                legs.append((before, cur))
+            cur.append(c)
+        else:
+            cur, before = None, s
+    return legs
+
+
+def test_a_failed_lift_sets_the_object_down_and_opens_on_a_ramp():
+    task, world = ShelfTask(GEOM), World()
+    world.slip = {'a': 1}
+    legs = _recovering_legs(run(task, world))
+    assert legs and legs[0][0] == State.LIFTING
+    cmds = legs[0][1]
+    grasp_z = 0.56 + 0.0   # the world's grasps of 'a': 0.56 + 0.01 k; the first one is tried first
+    closed = [c for c in cmds if c.synergy > 0.9]
+    assert closed, 'the hand stays closed while it goes back down'
+    assert min(c.palm_target.position[2] for c in closed) == pytest.approx(grasp_z, abs=1e-6)
+    sig = [c.synergy for c in cmds]
+    assert sig[-1] == 0.0
+    assert max(abs(a - b) for a, b in zip(sig, sig[1:])) < 0.1   # a ramp, not a step
+    assert all(x >= y - 1e-9 for x, y in zip(sig, sig[1:]))       # only opening
+
+
+@pytest.mark.parametrize('where', ['withdrawing', 'moving'])
+def test_a_drop_after_leaving_the_grasp_goes_on_out_never_back_into_the_shelf(where):
+    task, world = ShelfTask(GEOM), World()
+    if where == 'withdrawing':
+        world.slip_in_withdraw = {'a'}
+    else:
+        world.slip_in_move = {'a'}
+    legs = _recovering_legs(run(task, world))
+    assert legs and legs[0][0] == State(where)
+    xs = [c.palm_target.position[0] for c in legs[0][1]]
+    assert max(xs) <= xs[0] + 1e-9                     # never back toward the shelf
+    assert xs[-1] <= GEOM.safe_x + 1e-9                 # and out at the safe distance
+    assert task.records['a'].failures and 'dropped' in task.records['a'].failures[0]
