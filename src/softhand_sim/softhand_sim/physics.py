@@ -32,6 +32,12 @@ BASE_OMEGA = 250.0            # rad/s, translation servo bandwidth (stiffness M 
 BASE_OMEGA_ROT = 120.0        # rad/s, rotation servo bandwidth (150/80 dropped 2 of 12 grid grasps)
 BASE_ZETA = 0.9
 BASE_KI = 10.0                # 1/s, integral action (object weight, finger gravity about the palm)
+# Force bounds of the servo's feedback wrench (gravity feed-forward excluded), as a real arm's force
+# limits: without them a blocked palm (a target run ahead into the basket floor) was pushed with kN and
+# crushed the fingers through their limits. Above the peaks of grasp trials with the shake (115 N,
+# 9.2 N m measured), so trials never saturate; the integral stops while saturated (anti-windup).
+BASE_FORCE_LIMIT = 150.0      # N
+BASE_TORQUE_LIMIT = 15.0      # N m
 
 
 class PhysicsError(RuntimeError):
@@ -163,9 +169,14 @@ class HandBody:
     """
 
     def __init__(self, cid: int, model, base_pose: Pose, friction: dict | None = None,
-                 base_servo: str = 'force'):
+                 base_servo: str = 'force', force_limit: float = BASE_FORCE_LIMIT,
+                 torque_limit: float = BASE_TORQUE_LIMIT):
         if base_servo not in ('force', 'constraint'):
             raise ValueError(f"base_servo must be 'force' or 'constraint', got {base_servo!r}")
+        if not (force_limit > 0 and torque_limit > 0):
+            raise ValueError(f'base servo force_limit and torque_limit must be > 0, got {force_limit!r}, '
+                             f'{torque_limit!r}')
+        self.force_limit, self.torque_limit = float(force_limit), float(torque_limit)
         self.cid = cid
         self.model = model
         self.base_servo = base_servo
@@ -289,15 +300,27 @@ class HandBody:
         off = quat_rotate(q_t, self.com_offset)
         it = self._int
         dt = PHYSICS_DT
-        force = [0.0, 0.0, 0.0]
-        torque = [0.0, 0.0, 0.0]
         er = _quat_error(q_t, orn)
-        for i in range(3):
-            e = p_t[i] + off[i] - pos[i]
-            it[i] += e * dt
-            force[i] = self._kp * (e + BASE_KI * it[i]) + self._kd * (self._v_ff[i] - lin[i])
-            it[3 + i] += er[i] * dt
-            torque[i] = self._kpr * (er[i] + BASE_KI * it[3 + i]) + self._kdr * (self._w_ff[i] - ang[i])
+        e = [p_t[i] + off[i] - pos[i] for i in range(3)]
+        # PID with the integral updated first (i_new = i + e dt), bounded below; same numbers unsaturated
+        force = [self._kp * (e[i] + BASE_KI * (it[i] + e[i] * dt)) + self._kd * (self._v_ff[i] - lin[i])
+                 for i in range(3)]
+        torque = [self._kpr * (er[i] + BASE_KI * (it[3 + i] + er[i] * dt))
+                  + self._kdr * (self._w_ff[i] - ang[i]) for i in range(3)]
+        fn = math.sqrt(force[0] * force[0] + force[1] * force[1] + force[2] * force[2])
+        if fn > self.force_limit:            # saturated: scale to the bound, hold the integral
+            s = self.force_limit / fn
+            force = [f * s for f in force]
+        else:
+            for i in range(3):
+                it[i] += e[i] * dt
+        tn = math.sqrt(torque[0] * torque[0] + torque[1] * torque[1] + torque[2] * torque[2])
+        if tn > self.torque_limit:
+            s = self.torque_limit / tn
+            torque = [t * s for t in torque]
+        else:
+            for i in range(3):
+                it[3 + i] += er[i] * dt
         force[2] -= self._mass * GRAVITY
         pb.applyExternalForce(body, -1, force, pos, pb.WORLD_FRAME, physicsClientId=cid)
         pb.applyExternalTorque(body, -1, torque, pb.WORLD_FRAME, physicsClientId=cid)
