@@ -74,7 +74,9 @@ class HandEmulator:
     R_of_q (callable q_u -> R, n_a x n_u: a configuration-dependent transmission, re-evaluated with
     A, B every substep; default the model's constant R), geometry_refresh (substeps, 5: the joint axes
     and points that map contact wrenches to tau_c are re-read every this many substeps and on a new
-    contact link; the contact wrenches themselves are read every substep; 1 = exact every substep).
+    contact link; the contact wrenches themselves are read every substep; 1 = exact every substep),
+    base_force_limit (N) and base_torque_limit (N m): bounds of the palm servo's feedback wrench, as
+    an arm's force limits (default physics.BASE_FORCE_LIMIT / BASE_TORQUE_LIMIT, above what trials use).
     """
 
     physics_dt = physics.PHYSICS_DT
@@ -85,7 +87,8 @@ class HandEmulator:
                  gravity_compensation: bool = True, friction: dict | None = None, synergy_speed: float = 2.0,
                  limit_margin: float = 0.01, limit_stiffness: float = 1.0, tendon_force_max=None,
                  wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5, base_servo: str = 'force',
-                 R_of_q=None, geometry_refresh: int = 5):
+                 R_of_q=None, geometry_refresh: int = 5, base_force_limit: float = physics.BASE_FORCE_LIMIT,
+                 base_torque_limit: float = physics.BASE_TORQUE_LIMIT):
         if not isinstance(model, HandModel):
             model = load_hand_model(model)
         self.model = model
@@ -99,7 +102,8 @@ class HandEmulator:
         # acceleration limits of the online wrist tracker: full speed within about 0.1 s
         self.wrist_accel, self.wrist_angular_accel = 10.0 * self.wrist_speed, 10.0 * self.wrist_angular_speed
         base_pose = base_pose or Pose()
-        self.hand = physics.HandBody(client_id, model, base_pose, friction, base_servo)
+        self.hand = physics.HandBody(client_id, model, base_pose, friction, base_servo,
+                                     force_limit=base_force_limit, torque_limit=base_torque_limit)
         self.body_id = self.hand.body
         h = self.hand
         self._movable = list(h.movable)
@@ -252,6 +256,11 @@ class HandEmulator:
 
     def _current_wrist_target(self):
         return list(self._wrist_target[0]), list(self._wrist_target[1])
+
+    def wrist_target(self) -> Pose:
+        """Where the palm servo is heading this substep: the point of the current path or tracked goal
+        (not the final goal), the pose the palm is pulled toward."""
+        return Pose(*self._current_wrist_target())
 
     def set_base_pose(self, pose: Pose) -> None:
         """Teleport the hand (set-up only, e.g. before a trial): base, constraint target, path cleared."""
