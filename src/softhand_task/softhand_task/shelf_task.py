@@ -16,7 +16,8 @@ One attempt, after the 2016 team's machine (reference competition.md):
 - parking: rotate to the grasp orientation at a safe pose in front of the shelf (x <= safe_x).
 - aligning: straight to the pre-grasp, ``standoff`` behind the grasp along -z of H.
 - approaching: straight line to the grasp. grasping: close. lifting: +``lift`` in world z; the object must
-  have risen with the hand. withdrawing: back along the approach line, out to the safe pose (raised).
+  have risen with the hand, and a sagging object is lifted on (hand up to ``lift_max``) until it clears
+  the shelf's lip. withdrawing: back along the approach line, out to the safe pose (raised).
 - moving: above the box; the object counts as dropped when more than ``drop_distance`` from the palm.
 - releasing: open, then shake along the palm normal so the object falls. verifying: the simulator's
   scene must show the object at rest inside the box: +5.
@@ -42,6 +43,7 @@ from enum import StrEnum
 import numpy as np
 
 from softhand_sim.poses import Pose, rotation_angle
+from softhand_sim.scenes import SHELF_LIP_HEIGHT
 
 POINTS_PER_OBJECT = 5   # competition scoring: +5 per object extracted and placed in the box
 
@@ -145,6 +147,8 @@ class TaskConfig:
     w_max: float = 1.5
     drop_distance: float = 0.2     # object farther than this from the palm: dropped (2016 rule)
     lift_check: float = 0.025      # the object must rise at least this much with the hand
+    lip_clear: float = SHELF_LIP_HEIGHT + 0.025   # rise that carries the object over the shelf's lip;
+    lift_max: float = 0.12         # a sagging object is lifted further, the hand at most this high
     reach_tol: float = 0.03        # palm within this distance (m) and
     reach_angle: float = 0.25      # this angle (rad) of a motion's end counts as arrived
     rest_speed: float = 0.02       # m/s: a released object slower than this is at rest
@@ -675,7 +679,14 @@ class ShelfTask:
             rise = float(self._object_pos(obs, a.object_id)[2] - a.object_start[2])
             if rise < self.cfg.lift_check:
                 return self._failed_attempt(obs, f'not lifted (rose {rise * 100:.1f} cm)')
-            up = (0.0, 0.0, self.cfg.lift)
+            hand_up = float(self._target.position[2] - a.grasp.position[2])
+            if rise < self.cfg.lip_clear and hand_up < self.cfg.lift_max - 1e-6:
+                # the object sags in the compliant hand: lift on until it clears the lip
+                extra = min(self.cfg.lip_clear - rise + 0.005, self.cfg.lift_max - hand_up)
+                self._goto(State.LIFTING, obs, f'rose {rise * 100:.1f} cm: {extra * 100:.1f} cm more',
+                           [(translated(self._target, (0.0, 0.0, extra)), self.cfg.t_lift)])
+                return None
+            up = (0.0, 0.0, hand_up)
             self._goto(State.WITHDRAWING, obs, f'lifted {rise * 100:.1f} cm',
                        [(translated(a.pre, up), self.cfg.t_withdraw),
                         (translated(a.safe, up), self.cfg.t_withdraw)])

@@ -43,6 +43,7 @@ class World:
         self.slip = {}                 # object -> number of grasps that fail to lift it
         self.slip_in_move = set()      # objects dropped while moving to the box
         self.slip_in_withdraw = set()  # objects dropped on the way out of the shelf
+        self.sag = {}                  # object -> fraction of the hand's rise it follows (compliant hold)
         self.stuck = set()             # objects that stay in the open hand
         self.planner_silent = 0        # first n requests never answered
         self.planner_errors = 0        # next n requests answered with an error
@@ -91,10 +92,13 @@ class World:
                             self.slip[k] -= 1
                         else:
                             self.held, self.offset = k, p - self.palm.position
+                            self.grab_z = (self.palm.position[2], p[2])
                         break
         if self.held is not None:
             k = self.held
             self.objects[k] = self.palm.position + self.offset
+            if k in self.sag:
+                self.objects[k][2] = self.grab_z[1] + self.sag[k] * (self.palm.position[2] - self.grab_z[0])
             opened = self.sigma < 0.3 and k not in self.stuck
             in_move = k in self.slip_in_move and task.state == 'moving' and self.palm.position[1] > 0.3
             in_withdraw = (k in self.slip_in_withdraw and task.state == 'withdrawing'
@@ -471,3 +475,20 @@ def test_a_drop_after_leaving_the_grasp_goes_on_out_never_back_into_the_shelf(wh
     assert max(xs) <= xs[0] + 1e-9                     # never back toward the shelf
     assert xs[-1] <= GEOM.safe_x + 1e-9                 # and out at the safe distance
     assert task.records['a'].failures and 'dropped' in task.records['a'].failures[0]
+
+
+def test_a_sagging_object_is_lifted_on_until_it_clears_the_lip():
+    cfg = TaskConfig()
+    task, world = ShelfTask(GEOM, cfg), World()
+    world.sag = {'a': 0.5}            # rises half as much as the hand: 3.5 cm for the 7 cm lift
+    cmds = run(task, world, until=lambda t: t.state == State.WITHDRAWING)
+    grasp_z = 0.56
+    top = max(c.palm_target.position[2] for s, c in cmds if s == State.LIFTING)
+    assert top - grasp_z == pytest.approx(cfg.lift_max, abs=1e-6)   # 0.5 x 0.12 = 6 cm < lip_clear
+    assert any('more' in why for _, frm, to, why in task.transitions if frm == to == 'lifting')
+    task2, world2 = ShelfTask(GEOM, cfg), World()
+    world2.sag = {'a': 0.8}           # 5.6 cm after 7, needs 6.5: about 1.2 cm more
+    cmds = run(task2, world2, until=lambda t: t.state == State.WITHDRAWING)
+    top = max(c.palm_target.position[2] for s, c in cmds if s == State.LIFTING)
+    assert cfg.lift < top - grasp_z < cfg.lift_max
+    assert world2.objects['a'][2] - grasp_z >= cfg.lip_clear - 1e-6
