@@ -68,6 +68,11 @@ def reset_world(cid: int, solver_iterations: int = SOLVER_ITERATIONS, dt: float 
                                  physicsClientId=cid)
 
 
+def set_solver_iterations(cid: int, iterations: int) -> None:
+    """Change the solver's iteration count of a running client (cheap; e.g. more while in contact)."""
+    pb.setPhysicsEngineParameter(numSolverIterations=int(iterations), physicsClientId=cid)
+
+
 def disconnect(cid: int) -> None:
     try:
         pb.disconnect(physicsClientId=cid)
