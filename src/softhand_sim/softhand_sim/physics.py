@@ -20,12 +20,13 @@ from softhand_sim.poses import Pose
 
 PHYSICS_DT = 0.001
 GRAVITY = -9.81
-SOLVER_ITERATIONS = 50
+SOLVER_ITERATIONS = 35       # 30 let a box hold tremble at 0.15 rad/s, 20 at 7 rad/s; 35 holds as 50 does
 SOLVER_RESIDUAL = 1e-4        # the solver stops early once converged: ~8 % faster grasps, same holds
 VELOCITY_CAP = 100.0          # rad/s: pybullet clamps joint speeds here
 GEAR_MAX_FORCE = 50.0         # N m, the rolling-pair coupling (JOINT_GEAR, gearRatio -1, erp 0.2)
 GEAR_ERP = 0.2
 BASE_MAX_FORCE = 200.0        # N, the servoed base constraint (base_servo='constraint')
+HAND_COLLISION_GROUP = 0x100  # collision filter group bit of hand links (masked against itself)
 # base_servo='force' (default): a PID wrench on the free-floating palm, like the 2016 floating-base PD.
 # A JOINT_FIXED constraint cost ~120 us of every 1 ms step in the solver; the wrench costs ~5 us.
 BASE_OMEGA = 250.0            # rad/s, translation servo bandwidth (stiffness M w^2, ~25 kN/m for 0.4 kg)
@@ -215,6 +216,11 @@ class HandBody:
         for link, mu in (friction if friction is not None else model.link_friction).items():
             if link in self.link_index:
                 pb.changeDynamics(self.body, self.link_index[link], lateralFriction=mu, physicsClientId=cid)
+        # hand links in their own collision group, masked against it: pairs of hand links never enter the
+        # broadphase (self-collision is off anyway; sorting and filtering those pairs cost ~7 % of a grasp)
+        for li in self.link_index.values():
+            pb.setCollisionFilterGroupMask(self.body, li, HAND_COLLISION_GROUP, -1 ^ HAND_COLLISION_GROUP,
+                                           physicsClientId=cid)
         if base_servo == 'constraint':
             neg = tuple(-x for x in self.com_offset)
             self.base_constraint = pb.createConstraint(

@@ -111,7 +111,10 @@ def test_contact_torques_match_pybullet_jacobians(client):
     for u in m.underactuated:
         halves = [u] + [mm for mm, uu in m.matched_to.items() if uu == u]
         ref.append(np.mean([tau[col[h.joint_index[j]]] for j in halves]))
-    assert np.abs(mine - np.array(ref)).max() < 1e-4 * max(1.0, np.abs(ref).max())
+    # 1e-3 relative: the reference's Jacobians are taken at the joint angles after the step, the contacts
+    # were solved at the cached frames before it; pressed on this fixed cylinder the palm servo trembles
+    # at ~1-2 cm/s with 35 solver iterations (~3e-4 relative, 2e-5 at 50); a wrong formula is off by 10 %+
+    assert np.abs(mine - np.array(ref)).max() < 1e-3 * max(1.0, np.abs(ref).max())
 
 
 def test_equilibrium_in_contact(client):
@@ -201,3 +204,31 @@ def test_configuration_dependent_transmission_hook(client):
     q, _ = u_state(em)
     ref = np.array([m.free_closure(1.0)[n] for n in m.underactuated])
     assert np.abs(q - 0.5 * ref).max() < 0.02
+
+
+def test_law_contact_term_is_A_tau_c(client):
+    """The law's per-link shortcut M . U_L - F . V_L equals A tau_c formed joint by joint, on the same
+    contacts and joint axes; a 5-substep geometry refresh stays within 2 % of re-reading every substep."""
+    m = load_hand_model('softhand')
+    em = HandEmulator(client, m, TILTED)
+    _static_cylinder(client, em)
+    em.command_synergy(1.0)
+    run(em, 0.3)                                 # still closing: the axes move between refreshes
+    per_link = em._link_wrenches()
+    assert per_link
+    short = em._law_contact_term(per_link)
+    full = np.array(em._A) @ np.array(em._tau_c_from(per_link))
+    assert np.allclose(short, full, rtol=1e-9, atol=1e-12)
+    assert abs(full[0]) > 0.05
+    em._geo_age = em.geometry_refresh             # re-read the axes now, then 4 substeps on that cache
+    em._law_contact_term(per_link)
+    for _ in range(4):
+        em._substep()
+    per_link = em._link_wrenches()
+    stale = em._law_contact_term(per_link)[0]
+    em._geo_age = em.geometry_refresh
+    fresh = em._law_contact_term(per_link)[0]
+    assert stale != fresh                         # the cache was in use
+    assert abs(stale - fresh) <= 0.02 * abs(fresh)
+    with pytest.raises(ValueError, match='geometry_refresh'):
+        HandEmulator(client, m, TILTED, geometry_refresh=0)
