@@ -23,6 +23,18 @@ from softhand_sim.scenes import build_scene
 
 WORLD_FRAME = 'world'
 QUAT_UNIT_TOL = 1e-3     # |q| further than this from 1 is normalised with a warning
+# The wrist target never runs further than this ahead of the measured palm (a teleop target that ran
+# on while the hand was blocked let the servo crush the fingers into the basket: issue 4 follow-up)
+LEASH = 0.03             # m
+LEASH_ANGLE = 0.3        # rad
+# pybullet's hard joint limits are constraints of the same solver as the contacts: at 35-50 iterations
+# a palm pressing fingers onto the basket rim bent them 0.5 rad past their limits (and on to 100 rad/s);
+# at 100 the excess stayed below 0.02 rad. The world steps at the normal count and switches to
+# CONTACT_SOLVER_ITERATIONS while the hand touches a fixture or a joint is past a limit (and BOOST_HOLD
+# steps after), so free motion keeps its speed.
+CONTACT_SOLVER_ITERATIONS = 100
+LIMIT_TOLERANCE = 0.003  # rad past a limit that counts as passing it
+BOOST_HOLD = 30          # control steps
 
 __all__ = ['CommandError', 'SimWorld', 'SimulationExploded', 'Workspace', 'check_pose', 'check_synergy',
            'check_twist', 'WORLD_FRAME']
@@ -149,14 +161,33 @@ class SimWorld:
     hand: a name of softhand_sim.hands; scene: 'table' | 'shelf' | 'basket'; objects: ids (None = the
     scene's default set); seed: object placement; gui: open pybullet's GUI; workspace: a Workspace;
     max_linear_speed / max_angular_speed: limits of twist commands (m/s, rad/s) and the speeds of
-    wrist pose paths.
+    wrist pose paths; leash (m) / leash_angle (rad): how far the wrist target may lead the measured
+    palm (a blocked hand is pressed with the servo's bounded force instead of a target running away);
+    wrist_force_limit (N) / wrist_torque_limit (N m): the palm servo's force bounds (the arm's);
+    solver_iterations / contact_solver_iterations: the solver's iterations normally and while the hand
+    touches a fixture or a joint is past its limit.
     """
 
     def __init__(self, hand: str = 'softhand', scene: str = 'basket', objects=None, seed: int = 0,
                  gui: bool = False, workspace: Workspace | None = None, max_linear_speed: float = 0.5,
-                 max_angular_speed: float = 2.0):
+                 max_angular_speed: float = 2.0, leash: float = LEASH, leash_angle: float = LEASH_ANGLE,
+                 wrist_force_limit: float = physics.BASE_FORCE_LIMIT,
+                 wrist_torque_limit: float = physics.BASE_TORQUE_LIMIT,
+                 solver_iterations: int = physics.SOLVER_ITERATIONS,
+                 contact_solver_iterations: int = CONTACT_SOLVER_ITERATIONS):
         if not (max_linear_speed > 0 and max_angular_speed > 0):
             raise ValueError('max_linear_speed and max_angular_speed must be > 0')
+        if not (leash > 0 and leash_angle > 0 and wrist_force_limit > 0 and wrist_torque_limit > 0):
+            raise ValueError('leash, leash_angle, wrist_force_limit and wrist_torque_limit must be > 0')
+        self.leash, self.leash_angle = float(leash), float(leash_angle)
+        self.wrist_force_limit, self.wrist_torque_limit = float(wrist_force_limit), float(wrist_torque_limit)
+        if not (1 <= int(solver_iterations) <= int(contact_solver_iterations)):
+            raise ValueError(f'need 1 <= solver_iterations <= contact_solver_iterations, got '
+                             f'{solver_iterations}, {contact_solver_iterations}')
+        self.solver_iterations = int(solver_iterations)
+        self.contact_solver_iterations = int(contact_solver_iterations)
+        self.limit_excess_max = 0.0   # rad, the largest joint-limit excess seen (diagnostics)
+        self.boosted_steps = 0        # control steps run at contact_solver_iterations
         self.hand_name = hand
         self.scene_name = scene
         self.object_ids = list(objects) if objects else None
@@ -180,15 +211,26 @@ class SimWorld:
         self.close()
         self.seed = int(seed)
         self.scene = scene
-        self.cid = physics.make_client(self.gui)
+        self.cid = physics.make_client(self.gui, solver_iterations=self.solver_iterations)
+        self._boost_until = -1
         self.bodies = scene.spawn(self.cid)
         start = Pose.from_matrix(scene.hand_start.matrix() @ np.linalg.inv(self.model.T_base_grasp))
         self.start_pose = start
         self.emulator = HandEmulator(self.cid, self.model, start, wrist_speed=self.max_linear_speed,
-                                     wrist_angular_speed=self.max_angular_speed)
+                                     wrist_angular_speed=self.max_angular_speed,
+                                     base_force_limit=self.wrist_force_limit,
+                                     base_torque_limit=self.wrist_torque_limit)
         self._twist = None      # (v, w) in the world frame while a twist is active
         self._target = start    # the wrist target that twists integrate
+        self._goal = None       # the last wrist pose command (tracked by the emulator)
+        self._held = False      # the goal is held back at the leash (the hand is blocked)
         self.body_names = {b: f'fixture:{f.name}' for b, f in zip(self.bodies.fixture_bodies, scene.fixtures)}
+        self._fixture_bodies = frozenset(self.bodies.fixture_bodies)
+        names = self.emulator.joint_state()[0]
+        limited = [(k, self.model.limits[n]) for k, n in enumerate(names) if n not in self.model.actuated]
+        self._lim_index = np.array([k for k, _ in limited], dtype=int)
+        self._lim_lo = np.array([lim[0] for _, lim in limited])
+        self._lim_hi = np.array([lim[1] for _, lim in limited])
         self.body_names.update({b: o.id for b, o in zip(self.bodies.object_bodies, scene.objects)})
 
     def reset(self, seed: int | None = None) -> None:
@@ -218,6 +260,7 @@ class SimWorld:
         """Straight-line servo to pose (minimum-jerk, at the speed limits); cancels a twist."""
         self._twist = None
         self._target = pose
+        self._goal, self._held = pose, False
         self.emulator.command_wrist(pose)
 
     def command_twist(self, linear, angular) -> None:
@@ -228,8 +271,8 @@ class SimWorld:
             self.stop_twist()
             return
         if self._twist is None:
-            # start from where the wrist servo is now (mid-path too); the emulator has no public getter
-            self._target = Pose(*self.emulator._current_wrist_target())
+            self._target = self.emulator.wrist_target()   # from where the servo is now (mid-path too)
+        self._goal, self._held = None, False
         self._twist = (v, w)
 
     @property
@@ -242,16 +285,58 @@ class SimWorld:
             self.emulator.command_wrist(self._target, duration=self.control_dt)
 
     # ---- stepping -------------------------------------------------------------------------------
+    def leashed(self, target: Pose) -> Pose:
+        """target pulled back to within leash / leash_angle of the measured palm (itself if inside)."""
+        palm = self.emulator.base_pose()
+        d = target.position - palm.position
+        dist = float(np.linalg.norm(d))
+        p = palm.position + d * (self.leash / dist) if dist > self.leash else target.position
+        q = target.quaternion
+        rel = (Pose((0, 0, 0), q) * Pose((0, 0, 0), palm.quaternion).inverse()).quaternion
+        rel = rel if rel[3] >= 0.0 else -rel
+        half = math.acos(min(1.0, float(rel[3])))
+        if 2.0 * half > self.leash_angle:   # the rotation from the palm, cut to leash_angle
+            axis = rel[:3] / np.linalg.norm(rel[:3])
+            q = (Pose((0, 0, 0), _rotvec_quat(axis, self.leash_angle)) *
+                 Pose((0, 0, 0), palm.quaternion)).quaternion
+        if p is target.position and q is target.quaternion:
+            return target
+        return Pose(p, q)
+
+    @property
+    def held(self) -> bool:
+        """The wrist target is at the leash: the hand is blocked (pressing with the bounded force)."""
+        return self._held
+
     def step(self) -> None:
-        """One control step (10 x 1 ms). Raises SimulationExploded on a blown-up step."""
+        """One control step (10 x 1 ms). Raises SimulationExploded on a blown-up step.
+
+        Twists integrate the target from its leashed value, so a blocked hand's target stays within the
+        leash; a pose goal whose tracked target runs past the leash is held there until the palm
+        catches up (within half the leash), then tracked again."""
+        em, dt = self.emulator, self.control_dt
         if self._twist is not None:
             v, w = self._twist
-            dt = self.control_dt
-            p = self.workspace.clamp(self._target.position + v * dt)
-            q = Pose((0, 0, 0), _rotvec_quat(w, dt)) * Pose((0, 0, 0), self._target.quaternion)
+            base = self.leashed(self._target)
+            self._held = base is not self._target
+            p = self.workspace.clamp(base.position + v * dt)
+            q = Pose((0, 0, 0), _rotvec_quat(w, dt)) * Pose((0, 0, 0), base.quaternion)
             self._target = Pose(p, q.quaternion)
-            self.emulator.command_wrist(self._target, duration=dt)
-        self.emulator.control_step()
+            em.command_wrist(self._target, duration=dt)
+        elif self._held and self._goal is not None:
+            t = em.wrist_target()
+            palm = em.base_pose()
+            if float(np.linalg.norm(t.position - palm.position)) < 0.5 * self.leash:
+                self._held = False
+                em.command_wrist(self._goal)          # unblocked: track the goal again
+        em.control_step()
+        self._solver_guard()
+        if self._twist is None and self._goal is not None and not self._held:
+            t = em.wrist_target()
+            lt = self.leashed(t)
+            if lt is not t:
+                self._held = True
+                em.command_wrist(lt, duration=dt)
         self.steps += 1
         if self.steps % 10 == 0:
             self.emulator.check_finite()
@@ -263,6 +348,24 @@ class SimWorld:
                 if np.any(np.abs(pose.position) > 100.0):
                     raise SimulationExploded(f'object {self.body_names[body]!r} flew to '
                                              f'{np.round(pose.position, 1).tolist()}')
+
+    def _solver_guard(self) -> None:
+        """Switch to contact_solver_iterations while the hand touches a fixture or a joint is past its
+        limit (and BOOST_HOLD steps after); back to solver_iterations otherwise."""
+        em = self.emulator
+        q = np.asarray(em.joint_state()[1])[self._lim_index]
+        excess = float(max(np.max(self._lim_lo - q), np.max(q - self._lim_hi), 0.0))
+        self.limit_excess_max = max(self.limit_excess_max, excess)
+        touching = any(c.other_body in self._fixture_bodies for c in em.contacts())
+        boosted = self.steps <= self._boost_until
+        if touching or excess > LIMIT_TOLERANCE:
+            if not boosted:
+                physics.set_solver_iterations(self.cid, self.contact_solver_iterations)
+            self._boost_until = self.steps + BOOST_HOLD
+        elif boosted and self.steps == self._boost_until:
+            physics.set_solver_iterations(self.cid, self.solver_iterations)
+        if self.steps <= self._boost_until:
+            self.boosted_steps += 1
 
     # ---- reading --------------------------------------------------------------------------------
     @property
