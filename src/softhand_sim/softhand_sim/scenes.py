@@ -39,9 +39,14 @@ _SHELF_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book
 # within the 0.3 m height, so each object shows the face its feasible grasps need. Long axis along the
 # depth x: the cracker box's 60 mm face toward the hand (a front grasp with the fingers up), the soap
 # bar and the clamp under a top grasp with the fingers along their length; the drill's side toward the
-# hand (its 46 mm body under the shelf top). Objects not listed take any multiple of 90 deg.
+# hand: its +y side, where the database's side grasps of the grip hold (the mirrored side drops it).
+# Objects not listed take any multiple of 90 deg.
 SHELF_YAWS = {'cracker_box': (0.0, math.pi), 'soap_bar': (0.0, math.pi), 'large_clamp': (0.0, math.pi),
-              'power_drill': (0.5 * math.pi, -0.5 * math.pi)}
+              'power_drill': (-0.5 * math.pi,)}
+# Side-wall gaps (m) per object: a top grasp of the small soap bar needs the hand's width (16 cm across
+# the palm) beside it, which a soap bar pushed against a side wall does not leave. (The drill's side
+# grasps want 5 cm too, but then the five objects rarely fit.)
+SHELF_WALL_GAPS = {'soap_bar': 0.06}
 _BASKET_OBJECTS = ('water_bottle', 'hammer', 'mug', 'banana', 'tomato_soup_can', 'tennis_ball',
                    'foam_brick', 'large_marker', 'rubiks_cube', 'tuna_can')
 
@@ -165,25 +170,29 @@ def rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 def place_footprints(footprints, region: Region, rng: np.random.Generator, *, margin: float | None = None,
-                     max_tries: int = 300, restarts: int = 150, names=None, yaws=None) -> list:
+                     max_tries: int = 300, restarts: int = 150, names=None, yaws=None,
+                     wall_gaps=None) -> list:
     """Seeded random collision-free placement (see _place_once); a dead end (an object that finds no
     room after the others took theirs) starts over, continuing the same random stream, up to
     ``restarts`` times, so the result stays a function of the seed. yaws: per footprint None (the
-    region's rule) or a tuple of base yaws to draw from (plus the region's jitter)."""
+    region's rule) or a tuple of base yaws to draw from (plus the region's jitter). wall_gaps: per
+    footprint the extra distance (m) kept from the region's y edges (side walls), 0 for none."""
     margin = region.margin if margin is None else margin
     yaws = list(yaws) if yaws is not None else [None] * len(footprints)
-    if len(yaws) != len(footprints):
-        raise SceneError(f'{len(yaws)} yaw choices given for {len(footprints)} footprints')
+    gaps = [float(g or 0.0) for g in wall_gaps] if wall_gaps is not None else [0.0] * len(footprints)
+    if len(yaws) != len(footprints) or len(gaps) != len(footprints):
+        raise SceneError(f'{len(yaws)} yaw choices and {len(gaps)} wall gaps given for {len(footprints)} '
+                         'footprints')
     for attempt in range(restarts + 1):
         try:
-            return _place_once(footprints, region, rng, margin, max_tries, names, yaws)
+            return _place_once(footprints, region, rng, margin, max_tries, names, yaws, gaps)
         except PlacementError as e:
             if attempt == restarts or e.final:
                 raise
 
 
 def _place_once(footprints, region: Region, rng: np.random.Generator, margin: float, max_tries: int,
-                names, yaws) -> list:
+                names, yaws, gaps) -> list:
     """Seeded random collision-free placement of footprints in a region (competition.md: random x, y
     and yaw inside the region until collision-free). Returns one (x, y, z, yaw) per footprint: the
     rectangle centre and the support height of its layer. With region.stacking, an object that finds
@@ -220,6 +229,9 @@ def _place_once(footprints, region: Region, rng: np.random.Generator, margin: fl
                     yaw = 0.5 * math.pi * int(rng.integers(4)) + rng.uniform(-j, j)
                 corners = _rect_corners(x, y, yaw, fp.half)
                 if not np.all(region.contains_xy(corners, margin)):
+                    continue
+                if gaps[k] and not np.all((corners[:, 1] >= region.y[0] + gaps[k])
+                                          & (corners[:, 1] <= region.y[1] - gaps[k])):
                     continue
                 grown = _rect_corners(x, y, yaw, np.asarray(fp.half) + margin)
                 if any(lay == layer and rectangles_overlap(grown, c) for c, lay in placed):
@@ -345,7 +357,7 @@ def _floor() -> FixtureBox:
     return FixtureBox.from_bounds('floor', (-3.0, -3.0, -0.05), (3.0, 3.0, 0.0), (0.8, 0.8, 0.8, 1.0))
 
 
-def _place(objects, region: Region, seed: int, object_poses, yaws=None):
+def _place(objects, region: Region, seed: int, object_poses, yaws=None, wall_gaps=None):
     if object_poses is not None:
         if len(object_poses) != len(objects):
             raise SceneError(f'{len(object_poses)} object poses given for {len(objects)} objects')
@@ -353,7 +365,8 @@ def _place(objects, region: Region, seed: int, object_poses, yaws=None):
     footprints = [Footprint.of(o) for o in objects]
     rng = np.random.default_rng(seed)
     slots = place_footprints(footprints, region, rng, names=[o.id for o in objects],
-                             yaws=[(yaws or {}).get(o.id) for o in objects])
+                             yaws=[(yaws or {}).get(o.id) for o in objects],
+                             wall_gaps=[(wall_gaps or {}).get(o.id, 0.0) for o in objects])
     return [object_pose_from_placement(o.rest_pose(), fp, *slot)
             for o, fp, slot in zip(objects, footprints, slots)]
 
@@ -397,8 +410,8 @@ def shelf_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
     shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP, margin=0.004, yaw_jitter=0.1)
     regions = {'shelf': shelf, 'box': _open_box_region('box', box_xy, 0.0, BOX_OUTER, True)}
     objs = _resolve_objects(objects, _SHELF_OBJECTS, 5)
-    return Scene('shelf', fixtures, objs, _place(objs, shelf, seed, object_poses, SHELF_YAWS), regions,
-                 Pose((0.0, 0.0, z0 + 0.5 * h), H_FORWARD), seed)
+    poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, SHELF_WALL_GAPS)
+    return Scene('shelf', fixtures, objs, poses, regions, Pose((0.0, 0.0, z0 + 0.5 * h), H_FORWARD), seed)
 
 
 BASKET_OUTER = (0.5, 0.4, 0.15)
