@@ -76,7 +76,9 @@ class HandEmulator:
     and points that map contact wrenches to tau_c are re-read every this many substeps and on a new
     contact link; the contact wrenches themselves are read every substep; 1 = exact every substep),
     base_force_limit (N) and base_torque_limit (N m): bounds of the palm servo's feedback wrench, as
-    an arm's force limits (default physics.BASE_FORCE_LIMIT / BASE_TORQUE_LIMIT, above what trials use).
+    an arm's force limits (default physics.BASE_FORCE_LIMIT / BASE_TORQUE_LIMIT, above what trials use),
+    hand_pair_filter (True: pairs of hand links are masked out of the broadphase, ~7 % faster grasps;
+    self-collision is off either way).
     """
 
     physics_dt = physics.PHYSICS_DT
@@ -88,7 +90,7 @@ class HandEmulator:
                  limit_margin: float = 0.01, limit_stiffness: float = 1.0, tendon_force_max=None,
                  wrist_speed: float = 0.25, wrist_angular_speed: float = 1.5, base_servo: str = 'force',
                  R_of_q=None, geometry_refresh: int = 5, base_force_limit: float = physics.BASE_FORCE_LIMIT,
-                 base_torque_limit: float = physics.BASE_TORQUE_LIMIT):
+                 base_torque_limit: float = physics.BASE_TORQUE_LIMIT, hand_pair_filter: bool = True):
         if not isinstance(model, HandModel):
             model = load_hand_model(model)
         self.model = model
@@ -103,7 +105,8 @@ class HandEmulator:
         self.wrist_accel, self.wrist_angular_accel = 10.0 * self.wrist_speed, 10.0 * self.wrist_angular_speed
         base_pose = base_pose or Pose()
         self.hand = physics.HandBody(client_id, model, base_pose, friction, base_servo,
-                                     force_limit=base_force_limit, torque_limit=base_torque_limit)
+                                     force_limit=base_force_limit, torque_limit=base_torque_limit,
+                                     hand_pair_filter=hand_pair_filter)
         self.body_id = self.hand.body
         h = self.hand
         self._movable = list(h.movable)
@@ -113,6 +116,7 @@ class HandEmulator:
         self._m_pos = [pos[h.joint_index[n]] for n in model.matched]
         self._a_pos = [pos[h.joint_index[n]] for n in model.actuated]
         self._drive_idx = [h.joint_index[n] for n in model.underactuated + model.matched]
+        self._u_idx = self._drive_idx[:len(model.underactuated)]
         self._drive_pos = self._u_pos + self._m_pos
         self._drive_from_u = list(range(len(model.underactuated))) + [int(k) for k in model.m_to_u]
         # synergy law, constant R: plain-Python rows for the per-substep maths (tiny fixed-size arrays)
@@ -594,9 +598,9 @@ class HandEmulator:
         return list(self._names), q, dq, eff
 
     def underactuated_state(self) -> tuple:
-        """(q_u, dq_u) as numpy arrays in model.underactuated order, read now."""
-        _, q, dq, _ = self.joint_state()
-        return np.array([q[i] for i in self._u_pos]), np.array([dq[i] for i in self._u_pos])
+        """(q_u, dq_u) as numpy arrays in model.underactuated order, read now (only those joints)."""
+        q, dq, _, _ = zip(*self.hand.joint_states(self._u_idx))
+        return np.array(q), np.array(dq)
 
     def base_pose(self) -> Pose:
         pos, orn = self.hand.base_pose_raw()

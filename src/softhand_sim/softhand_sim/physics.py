@@ -125,6 +125,11 @@ def body_frame_pose(cid: int, body: int) -> Pose:
     return body_pose(cid, body) * local.inverse()
 
 
+def body_position(cid: int, body: int) -> tuple:
+    """World position of a body's base inertial frame, a plain tuple (for per-step checks)."""
+    return pb.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
+
+
 def body_velocity(cid: int, body: int) -> tuple:
     return pb.getBaseVelocity(body, physicsClientId=cid)
 
@@ -176,7 +181,7 @@ class HandBody:
 
     def __init__(self, cid: int, model, base_pose: Pose, friction: dict | None = None,
                  base_servo: str = 'force', force_limit: float = BASE_FORCE_LIMIT,
-                 torque_limit: float = BASE_TORQUE_LIMIT):
+                 torque_limit: float = BASE_TORQUE_LIMIT, hand_pair_filter: bool = True):
         if base_servo not in ('force', 'constraint'):
             raise ValueError(f"base_servo must be 'force' or 'constraint', got {base_servo!r}")
         if not (force_limit > 0 and torque_limit > 0):
@@ -218,7 +223,7 @@ class HandBody:
                 pb.changeDynamics(self.body, self.link_index[link], lateralFriction=mu, physicsClientId=cid)
         # hand links in their own collision group, masked against it: pairs of hand links never enter the
         # broadphase (self-collision is off anyway; sorting and filtering those pairs cost ~7 % of a grasp)
-        for li in self.link_index.values():
+        for li in (self.link_index.values() if hand_pair_filter else ()):
             pb.setCollisionFilterGroupMask(self.body, li, HAND_COLLISION_GROUP, -1 ^ HAND_COLLISION_GROUP,
                                            physicsClientId=cid)
         if base_servo == 'constraint':

@@ -1,9 +1,12 @@
 """Emulator benchmark: speed (free closure, grasp-and-lift), per-step overhead over bare stepping,
 a grid of grasp trials (cylinder, box, pybullet mug), free-closure error and hold jitter.
 
-    python -m softhand_sim.benchmarks.emulator_bench [--json] [--hand softhand] [--quick]
+    python -m softhand_sim.benchmarks.emulator_bench [--json] [--hand softhand] [--skip-grid]
+        [--skip-compare] [--repeats N]
 
-With --json exactly one JSON object goes to stdout (progress to stderr).
+With --json exactly one JSON object goes to stdout (progress to stderr). Wall-time keys are the issue's
+(rtf_grasp, raw_step_us, ...); each has a cpu_* twin measured with time.process_time. `compare` holds the
+settings side by side (solver iterations, base servo, geometry refresh, hand-pair filter) from one run.
 """
 
 from __future__ import annotations
@@ -121,36 +124,90 @@ def bench_free(hand: str) -> dict:
         em.close()
     finally:
         physics.disconnect(cid)
-    return {'rtf_free': sim / wall, 'rtf_free_cpu': sim / cpu, 'free_closure_error_rad': err}
+    return {'rtf_free': sim / wall, 'cpu_rtf_free': sim / cpu, 'free_closure_error_rad': err}
+
+
+def _held_trial(world, obj, grasp) -> dict:
+    """One trial with a fixed 0.5 s hold: speed (wall and CPU), per-substep cost of bare stepSimulation
+    and of the whole emulated substep (the same states, the same run), hold jitter (RMS joint speed of
+    the hand while it holds the lifted object, the first 0.1 s of the hold left out)."""
+    speeds = []
+
+    def on_step(phase, em):
+        if phase == 'hold':
+            _, dq = em.underactuated_state()
+            speeds.append(dq)
+    world.run(obj, grasp)                     # warm-up: spawn and settle the object, caches
+    st = world.emulator.step_timing
+    before = dict(st)
+    c0 = time.process_time()
+    r = world.run(obj, grasp, on_step=on_step)
+    cpu = time.process_time() - c0
+    n = st['steps'] - before['steps']
+    per = {k: (st[k] - before[k]) / n * 1e6 for k in ('physics_s', 'total_s', 'physics_cpu_s', 'total_cpu_s')}
+    jitter = float(np.sqrt(np.mean(np.square(speeds[10:])))) if len(speeds) > 10 else float('nan')
+    return {'rtf': r.sim_time / r.wall_time, 'cpu_rtf': r.sim_time / cpu, 'success': r.success,
+            'raw_step_us': per['physics_s'], 'emulated_step_us': per['total_s'],
+            'overhead_ratio': per['total_s'] / per['physics_s'], 'cpu_raw_step_us': per['physics_cpu_s'],
+            'cpu_emulated_step_us': per['total_cpu_s'],
+            'cpu_overhead_ratio': per['total_cpu_s'] / per['physics_cpu_s'], 'hold_jitter_rad_s': jitter,
+            'tendon_force': r.tendon_force}
+
+
+def _held_world(hand: str, **kw):
+    from softhand_sim.grasp_trial import GraspTrialWorld, TrialSettings
+    return GraspTrialWorld(hand, settings=TrialSettings(still_time=10.0, hold_time=0.5), **kw)
 
 
 def bench_grasp(hand: str) -> dict:
-    """Grasp-and-lift of the 6 cm cylinder: real-time factor, per-substep cost of bare stepSimulation and
-    of the whole emulated substep (measured on the same states in the same run), hold jitter."""
-    from softhand_sim.grasp_trial import GraspTrialWorld, TrialSettings
-    settings = TrialSettings(still_time=10.0, hold_time=0.5)   # a fixed 0.5 s hold for the jitter
-    with GraspTrialWorld(hand, settings=settings) as world:
-        obj = cylinder()
-        world.run(obj, side_grasp(0.033, 0.0, toward_fingers=0.04))   # warm-up: spawn and settle
-        speeds = []
+    """Grasp-and-lift of the 6 cm cylinder with the default settings; the box hold's jitter beside it
+    (the box is where fewer solver iterations first tremble)."""
+    with _held_world(hand) as world:
+        r = _held_trial(world, cylinder(), side_grasp(0.033, 0.0, toward_fingers=0.04))
+        b = _held_trial(world, box(), side_grasp(0.028, 0.0, toward_fingers=0.04))
+    return {'rtf_grasp': r['rtf'], 'cpu_rtf_grasp': r['cpu_rtf'], 'grasp_success': r['success'],
+            'raw_step_us': r['raw_step_us'], 'emulated_step_us': r['emulated_step_us'],
+            'overhead_ratio': r['overhead_ratio'], 'cpu_raw_step_us': r['cpu_raw_step_us'],
+            'cpu_emulated_step_us': r['cpu_emulated_step_us'], 'cpu_overhead_ratio': r['cpu_overhead_ratio'],
+            'hold_jitter_rad_s': r['hold_jitter_rad_s'], 'hold_jitter_box_rad_s': b['hold_jitter_rad_s'],
+            'grasp_tendon_force': r['tendon_force']}
 
-        def on_step(phase, em):
-            if phase == 'hold':
-                _, dq = em.underactuated_state()
-                speeds.append(dq)
-        st = world.emulator.step_timing
-        before = dict(st)
-        c0 = time.process_time()
-        r = world.run(obj, side_grasp(0.033, 0.0, toward_fingers=0.04), on_step=on_step)
-        cpu = time.process_time() - c0
-        steps = st['steps'] - before['steps']
-        raw = (st['physics_s'] - before['physics_s']) / steps
-        emu = (st['total_s'] - before['total_s']) / steps
-    jitter = float(np.sqrt(np.mean(np.square(speeds[10:])))) if len(speeds) > 10 else float('nan')
-    return {'rtf_grasp': r.sim_time / r.wall_time, 'rtf_grasp_cpu': r.sim_time / cpu,
-            'grasp_success': r.success, 'raw_step_us': raw * 1e6,
-            'emulated_step_us': emu * 1e6, 'overhead_ratio': emu / raw, 'hold_jitter_rad_s': jitter,
-            'grasp_tendon_force': r.tendon_force}
+
+# Settings compared side by side in one run (the same grasps; the first is the default).
+VARIANTS = {
+    'default': {},
+    'solver_iterations_50': {'solver_iterations': 50},
+    'base_constraint': {'base_servo': 'constraint'},
+    'geometry_refresh_1': {'geometry_refresh': 1},
+    'no_hand_pair_filter': {'hand_pair_filter': False},
+}
+
+
+def bench_compare(hand: str, repeats: int = 2) -> dict:
+    """Each variant's cylinder grasp-and-lift and box hold, `repeats` times in turn (medians), so load
+    changes on the shared machine hit every variant alike."""
+    runs = {k: [] for k in VARIANTS}
+    for rep in range(repeats):
+        for name, kw in VARIANTS.items():
+            _log(f'  compare {name} ({rep + 1}/{repeats})')
+            with _held_world(hand, **kw) as world:
+                c = _held_trial(world, cylinder(), side_grasp(0.033, 0.0, toward_fingers=0.04))
+                b = _held_trial(world, box(), side_grasp(0.028, 0.0, toward_fingers=0.04))
+            runs[name].append((c, b))
+    out = {}
+    for name, rs in runs.items():
+        med = {k: float(np.median([c[k] for c, _ in rs])) for k in
+               ('rtf', 'cpu_rtf', 'cpu_raw_step_us', 'cpu_emulated_step_us', 'cpu_overhead_ratio',
+                'hold_jitter_rad_s')}
+        out[name] = {'rtf_grasp': med['rtf'], 'cpu_rtf_grasp': med['cpu_rtf'],
+                     'cpu_raw_step_us': med['cpu_raw_step_us'],
+                     'cpu_emulated_step_us': med['cpu_emulated_step_us'],
+                     'cpu_overhead_ratio': med['cpu_overhead_ratio'],
+                     'hold_jitter_rad_s': med['hold_jitter_rad_s'],
+                     'hold_jitter_box_rad_s': float(np.median([b['hold_jitter_rad_s'] for _, b in rs])),
+                     'box_cpu_rtf': float(np.median([b['cpu_rtf'] for _, b in rs])),
+                     'held': all(c['success'] and b['success'] for c, b in rs), 'settings': VARIANTS[name]}
+    return {'compare': out}
 
 
 def bench_grid(hand: str) -> dict:
@@ -173,12 +230,14 @@ def bench_grid(hand: str) -> dict:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {'lifts': sum(r['success'] for r in rows), 'trials': len(rows),
             'explosions': sum(r['exploded'] for r in rows), 'trials_per_s': len(rows) / wall,
-            'trials_per_cpu_s': len(rows) / cpu,
-            'rtf_trials': sim / wall, 'grid': rows}
+            'cpu_trials_per_s': len(rows) / cpu, 'rtf_trials': sim / wall, 'cpu_rtf_trials': sim / cpu,
+            'grid': rows}
 
 
+# the issue's targets on wall-time figures; the cpu_* twins are what an otherwise idle core would give
 TARGETS = {'rtf_grasp': ('>=', 2.0), 'overhead_ratio': ('<=', 1.25), 'lifts': ('>=', 10),
-           'explosions': ('<=', 0), 'free_closure_error_rad': ('<=', 0.02), 'hold_jitter_rad_s': ('<=', 0.1)}
+           'explosions': ('<=', 0), 'free_closure_error_rad': ('<=', 0.02), 'hold_jitter_rad_s': ('<=', 0.1),
+           'cpu_rtf_grasp': ('>=', 2.0), 'cpu_overhead_ratio': ('<=', 1.25)}
 
 
 def main(argv=None) -> int:
@@ -186,18 +245,26 @@ def main(argv=None) -> int:
     ap.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     ap.add_argument('--hand', default='softhand', help='hand name or URDF path (default softhand)')
     ap.add_argument('--skip-grid', action='store_true', help='skip the 12-placement grid')
+    ap.add_argument('--skip-compare', action='store_true', help='skip the side-by-side settings comparison')
+    ap.add_argument('--repeats', type=int, default=2, help='runs per compared variant (median; default 2)')
     args = ap.parse_args(argv)
+    if args.repeats < 1:
+        ap.error('--repeats must be >= 1')
     out = {'hand': args.hand, 'physics_dt': physics.PHYSICS_DT, 'substeps': 10,
-           'solver_iterations': physics.SOLVER_ITERATIONS, 'contact_feedback': True,
+           'solver_iterations': physics.SOLVER_ITERATIONS, 'contact_feedback': True, 'base_servo': 'force',
            'cpu_count': os.cpu_count(), 'load_average_start': round(os.getloadavg()[0], 2)}
     _log('free closure ...')
     out.update(bench_free(args.hand))
-    _log('grasp and lift of a 6 cm cylinder ...')
+    _log('grasp and lift of a 6 cm cylinder, box hold ...')
     out.update(bench_grasp(args.hand))
     if not args.skip_grid:
         _log('grid of 12 placements ...')
         out.update(bench_grid(args.hand))
-    # *_cpu figures divide by this process's CPU time: what the run gives on an otherwise idle core
+    if not args.skip_compare:
+        _log('settings side by side ...')
+        out.update(bench_compare(args.hand, args.repeats))
+    # wall-time keys are the issue's; cpu_* divide by this process's CPU time (process_time): on this
+    # shared 2-core machine the wall figures drop with other people's load, the CPU ones much less
     out['load_average_end'] = round(os.getloadavg()[0], 2)
     out['targets_met'] = {k: (out[k] >= v if op == '>=' else out[k] <= v)
                           for k, (op, v) in TARGETS.items() if k in out}
@@ -206,12 +273,20 @@ def main(argv=None) -> int:
     else:
         print(f'{"metric":26s} {"value":>12s}  target')
         for k, v in out.items():
-            if k in ('grid', 'targets_met'):
+            if k in ('grid', 'targets_met', 'compare'):
                 continue
             tgt = ' '.join(map(str, TARGETS[k])) if k in TARGETS else ''
             val = f'{v:12.4g}' if isinstance(v, float) else f'{v!s:>12s}'
             ok = '' if k not in out['targets_met'] else ('  ok' if out['targets_met'][k] else '  MISSED')
             print(f'{k:26s} {val}  {tgt}{ok}')
+        if 'compare' in out:
+            cols = ('cpu_rtf_grasp', 'rtf_grasp', 'cpu_raw_step_us', 'cpu_emulated_step_us',
+                    'cpu_overhead_ratio', 'hold_jitter_rad_s', 'hold_jitter_box_rad_s', 'held')
+            print('\nsettings side by side (medians of --repeats runs, cylinder grasp; box hold jitter)')
+            print(f'{"variant":22s} ' + ' '.join(f'{c[:14]:>14s}' for c in cols))
+            for name, row in out['compare'].items():
+                print(f'{name:22s} ' + ' '.join(f'{row[c]:14.4g}' if isinstance(row[c], float)
+                                                 else f'{row[c]!s:>14s}' for c in cols))
     return 0
 
 
