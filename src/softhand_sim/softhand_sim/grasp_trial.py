@@ -188,15 +188,16 @@ class GraspTrialWorld:
                 cs = physics.contact_points(cid, em.body_id, body)
                 for c in cs:
                     acc['pen'] = max(acc['pen'], -c[8])
-                op = physics.body_pose(cid, body).position
-                if not np.all(np.isfinite(op)) or np.abs(op).max() > 100.0:
+                if not all(abs(v) < 100.0 for v in physics.body_position(cid, body)):   # NaN fails too
                     raise SimulationExploded('the object left the world (non-finite or > 100 m)')
                 if stop is not None and stop(cs):
                     return True
             return False
 
-        def palm_coords():
-            return em.base_pose().inverse().transform_points(physics.body_pose(cid, body).position)
+        def palm_coords():       # the object's CoM in the palm frame, R^T (p - o), plain tuples per step
+            o, (x, y, z, w) = em.hand.base_pose_raw()
+            p = physics.body_position(cid, body)
+            return np.array(physics.quat_rotate((-x, -y, -z, w), (p[0] - o[0], p[1] - o[1], p[2] - o[2])))
 
         try:
             steps(st.settle_time, phase='settle')
@@ -217,8 +218,8 @@ class GraspTrialWorld:
             em.command_wrist(lift, st.lift_time)
 
             def lagging(_cs):
-                hand_rise = em.base_pose().position[2] - base.position[2]
-                rise = physics.body_pose(cid, body).position[2] - self._rest_z
+                hand_rise = em.hand.base_pose_raw()[0][2] - base.position[2]
+                rise = physics.body_position(cid, body)[2] - self._rest_z
                 return hand_rise - rise > st.threshold
             if steps(st.lift_time, lagging, 'lift'):
                 return result(False, 'dropped: the object lagged the hand by more than the threshold',
