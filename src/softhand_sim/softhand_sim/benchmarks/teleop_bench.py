@@ -2,10 +2,13 @@
 
 Starts `python -m softhand_sim.sim_node` as a separate process (basket scene, camera off) and a probe
 in this process. Latency = wall time from publishing a command to the first message that reflects it:
-a synergy command -> the first joint_states whose synergy joint moved toward the new value; a wrist
-twist or a wrist pose command -> the first wrist_pose that moved toward it. Measured at
+a synergy command -> the first joint_states whose synergy joint moved toward the new value by
+SYNERGY_MOVED; a wrist twist or a wrist pose command -> the first wrist_pose whose palm moved by
+PALM_MOVED along the commanded direction (the palm's own jitter is below 10 um at rest). Measured at
 real_time_factor 1.0 (what a person feels). Then, side by side in one run, the free-running rate
-(real_time_factor 0) quiet and under a 1 kHz synergy_command flood from a separate process.
+(real_time_factor 0) quiet and under a 1 kHz synergy_command flood from a separate process. CPU
+figures beside the wall figures: the sim_node process's CPU seconds (from /proc) per simulated second
+in each phase, and the load average, since the machine is shared.
 Target: latency_ms_p95 <= 20.
 
     python -m softhand_sim.benchmarks.teleop_bench [--json] [--trials N]
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import pathlib
 import signal
@@ -23,6 +27,9 @@ import sys
 import time
 
 TARGET_P95_MS = 20.0
+SYNERGY_MOVED = 1e-3   # rad of the synergy joint
+PALM_MOVED = 2e-5      # m along the commanded direction (an earlier version scaled this by the command,
+                       # so a pose command counted only after 0.67 mm of motion, ~2 steps late)
 _PKG_ROOT = pathlib.Path(__file__).resolve().parents[2]   # src/softhand_sim
 
 _FLOOD = r'''
@@ -62,6 +69,15 @@ def _start_sim(rtf: float):
            '-p', 'camera_rate:=0.0', '-p', 'scene:=basket']
     return subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             stdin=subprocess.DEVNULL)
+
+
+def _cpu_seconds(proc) -> float:
+    """user + system CPU seconds of a child process so far (Linux /proc; nan elsewhere)."""
+    try:
+        fields = pathlib.Path(f'/proc/{proc.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, ValueError, IndexError):
+        return float('nan')
 
 
 def _stop(proc):
@@ -175,7 +191,7 @@ def _latency(probe, trials, orientation):
         s0 = probe.js[1]
         sign = 1.0 if target > s0 else -1.0
         lat = probe.trial(lambda t=target: probe.synergy_pub.publish(probe.Float64(data=t)), 'js',
-                          lambda v, s0=s0, sign=sign: sign * (v - s0) > 1e-3)
+                          lambda v, s0=s0, sign=sign: sign * (v - s0) > SYNERGY_MOVED)
         probe.spin_for(0.4)
         # twist: +-x at 0.1 m/s, then stop
         v = 0.1 if k % 2 == 0 else -0.1
@@ -184,7 +200,7 @@ def _latency(probe, trials, orientation):
         tw.header.frame_id = 'world'
         tw.twist.linear.x = v
         lat_t = probe.trial(lambda tw=tw: probe.twist_pub.publish(tw), 'wrist',
-                            lambda p, x0=x0, v=v: (p[0] - x0) * v > 2e-5)
+                            lambda p, x0=x0, v=v: (p[0] - x0) * math.copysign(1.0, v) > PALM_MOVED)
         probe.spin_for(0.15)
         probe.twist_pub.publish(probe.TwistStamped())   # stop ('' frame = world)
         probe.spin_for(0.3)
@@ -197,7 +213,7 @@ def _latency(probe, trials, orientation):
         o = ps.pose.orientation
         o.x, o.y, o.z, o.w = orientation   # the palm's own orientation: a pure translation
         lat_p = probe.trial(lambda ps=ps: probe.pose_pub.publish(ps), 'wrist',
-                            lambda p, p0=p0, dy=dy: (p[1] - p0[1]) * dy > 2e-5)
+                            lambda p, p0=p0, dy=dy: (p[1] - p0[1]) * math.copysign(1.0, dy) > PALM_MOVED)
         probe.spin_for(0.4)
         for name, value in (('synergy', lat), ('twist', lat_t), ('pose', lat_p)):
             if value is None:
@@ -208,21 +224,25 @@ def _latency(probe, trials, orientation):
 
 
 
-def _rate(probe, seconds):
+def _rate(probe, seconds, sim=None):
+    """(sim seconds per wall second, sim_node CPU seconds per sim second) over a window."""
     probe.spin_for(0.2)
     s0, w0 = probe.clock_ns, time.monotonic()
+    c0 = _cpu_seconds(sim) if sim is not None else float('nan')
     probe.spin_for(seconds)
-    return (probe.clock_ns - s0) * 1e-9 / (time.monotonic() - w0)
+    sim_s = (probe.clock_ns - s0) * 1e-9
+    cpu = (_cpu_seconds(sim) - c0) / sim_s if sim is not None and sim_s > 0 else float('nan')
+    return sim_s / (time.monotonic() - w0), cpu
 
 
-def _rates_side_by_side(probe, rounds, window):
+def _rates_side_by_side(probe, rounds, window, sim):
     quiet, flooded = [], []
     for _ in range(rounds):
-        quiet.append(_rate(probe, window))
+        quiet.append(_rate(probe, window, sim))
         flood = subprocess.Popen([sys.executable, '-c', _FLOOD, '1000', str(window + 1.5)], env=_env(),
                                  stdout=subprocess.PIPE, text=True)
         probe.spin_for(1.0)
-        flooded.append(_rate(probe, window))
+        flooded.append(_rate(probe, window, sim))
         flood.communicate(timeout=30)
     return quiet, flooded
 
@@ -244,8 +264,13 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
             probe.spin_for(1.0)
             orientation = _wrist_orientation(probe)
             _log(f'latency: {trials} trials of synergy, twist and pose commands at real_time_factor 1.0')
+            result['load_average_latency'] = round(os.getloadavg()[0], 2)
+            c0, s0 = _cpu_seconds(sim), probe.clock_ns
             lat, missed = _latency(probe, trials, orientation)
-            result['paced_rtf'] = round(_rate(probe, window), 4)
+            sim_s = (probe.clock_ns - s0) * 1e-9
+            result['paced_cpu_per_sim_s'] = round((_cpu_seconds(sim) - c0) / sim_s, 4)
+            rtf, _ = _rate(probe, window, sim)
+            result['paced_rtf'] = round(rtf, 4)
         finally:
             _stop(sim)
         all_ms = lat['synergy'] + lat['twist'] + lat['pose']
@@ -263,14 +288,18 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
             probe.spin_for(2.0)
             _log(f'free-running rate, quiet and under a 1 kHz flood, {rounds} x {window} s each')
             result['load_average_before'] = round(os.getloadavg()[0], 2)
-            quiet, flooded = _rates_side_by_side(probe, rounds, window)
+            quiet, flooded = _rates_side_by_side(probe, rounds, window, sim)
             result['load_average_after'] = round(os.getloadavg()[0], 2)
         finally:
             _stop(sim)
-        result['rtf_achieved'] = round(max(quiet), 4)
-        result['rtf_achieved_windows'] = [round(x, 4) for x in quiet]
-        result['rtf_flood_windows'] = [round(x, 4) for x in flooded]
-        result['flood_rate_ratio'] = round(max(flooded) / max(quiet), 4)
+        result['rtf_achieved'] = round(max(r for r, _ in quiet), 4)
+        result['rtf_achieved_windows'] = [round(r, 4) for r, _ in quiet]
+        result['rtf_flood_windows'] = [round(r, 4) for r, _ in flooded]
+        result['flood_rate_ratio'] = round(max(r for r, _ in flooded) / result['rtf_achieved'], 4)
+        # CPU seconds per simulated second: 1 / this is the rate one free core would give
+        result['cpu_per_sim_s_windows'] = [round(c, 4) for _, c in quiet]
+        result['cpu_per_sim_s_flood_windows'] = [round(c, 4) for _, c in flooded]
+        result['rtf_cpu'] = round(1.0 / min(c for _, c in quiet), 4)
         result['p95_ok'] = bool(result['latency_ms_p95'] <= TARGET_P95_MS)
     finally:
         probe.close()
@@ -301,7 +330,8 @@ def main(argv=None) -> int:
     else:
         print(f"{'metric':<28}{'value':>12}")
         for k in ('latency_ms_p50', 'latency_ms_p95', 'latency_ms_max', 'missed', 'paced_rtf',
-                  'rtf_achieved', 'flood_rate_ratio', 'load_average_before', 'p95_ok'):
+                  'paced_cpu_per_sim_s', 'load_average_latency', 'rtf_achieved', 'rtf_cpu',
+                  'flood_rate_ratio', 'load_average_before', 'p95_ok'):
             print(f'{k:<28}{result.get(k)!s:>12}')
         for k, v in result['latency_by_command'].items():
             print(f"{'  ' + k + ' p50/p95 (n)':<28}{v['p50']:>6} / {v['p95']} ({v['n']})")
