@@ -70,7 +70,7 @@ publishers:
     rate: diagnostics_rate (1 Hz of wall time), and at once after an explosion
     frame: ""
     units: ""
-    description: "One status 'sim_node: simulation' with real_time_factor (achieved) and its target, step_time_ms (mean physics time per control step) and its max, sim_time, steps, paused, explosions, last_explosion, scene, seed, rejected_commands, clamped_commands. ERROR for 5 s after an explosion (the world was reset), WARN when the paced rate is under 90 % of its target."
+    description: "One status 'sim_node: simulation' with real_time_factor (achieved) and its target, step_time_ms (mean physics time per control step) and its max, sim_time, steps, paused, explosions, last_explosion, scene, seed, rejected_commands, clamped_commands, wrist_held (the wrist target waits at its 3 cm leash from the palm: the hand is blocked and presses with the servo's bounded force), joint_limit_excess_max_rad (the largest excess of a hand joint past its limit since the node started), contact_solver_steps (control steps run at the contact solver iterations). ERROR for 5 s after an explosion (the world was reset), WARN when the paced rate is under 90 % of its target."
   - name: /camera/image_raw
     type: sensor_msgs/msg/Image
     qos: {reliability: best_effort, durability: volatile, depth: 5}

@@ -564,7 +564,10 @@ class SimNode(Node):
                   'last_explosion': self.last_explosion, 'scene': self.world.scene_name,
                   'seed': str(self.world.seed),
                   'rejected_commands': str(sum(self.rejected.values())),
-                  'clamped_commands': str(sum(self.clamped.values()))}
+                  'clamped_commands': str(sum(self.clamped.values())),
+                  'wrist_held': str(self.world.held).lower(),
+                  'joint_limit_excess_max_rad': f'{self.world.limit_excess_max:.4f}',
+                  'contact_solver_steps': str(self.world.boosted_steps)}
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         arr = DiagnosticArray(status=[st])
         _stamp(arr.header.stamp, self.world.sim_time_ns)
