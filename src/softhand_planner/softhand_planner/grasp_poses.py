@@ -34,7 +34,7 @@ X_STEP = 0.001                   # m, range scan step
 ALPHA_STEP = math.radians(1.0)
 MAX_STANDOFF = 0.03              # m, how far a nominal pose may back off along -z to clear the object
 FINGER_SHIFTS = (0.0, 0.04)      # m, box centre toward the fingers along y_H (0 = the paper's rule)
-ROLL_MAX_LENGTH = 0.12           # m, longest side up to which the hand may also roll by +-90 deg
+ROLL_MAX_LENGTH = 0.30           # m, longest side up to which the hand may also roll by +-90 deg
 
 
 class GraspPoseError(ValueError):
@@ -89,6 +89,34 @@ def box_frames(box: mvbb.Box, centroid, approach, offset: float = 0.005) -> list
         t[:3, 3] = box.center - (ext[k] / 2 + offset) * zz
         frames.append(t)
     return frames
+
+
+def round_box_upright(box: mvbb.Box, points, approach, growth: float = 0.03) -> mvbb.Box:
+    """A box whose cross-section about its longest axis is round (a lying cylinder, the marker) turned
+    about that axis so that one short axis is along the approach: the MVBB of a round section has an
+    arbitrary angle, and at 45 deg every face tilts the palm into the support (the large marker had
+    no candidate). Kept as it is unless the re-fitted short sides grow by less than `growth` (a
+    square prism such as the wood block keeps its true faces) or the approach is along the axis."""
+    lo = box.longest
+    axis = box.axes[:, lo]
+    a = _unit(approach, 'approach')
+    v = a - (a @ axis) * axis
+    if np.linalg.norm(v) < 0.3:
+        return box
+    v /= np.linalg.norm(v)
+    i, j = [k for k in range(3) if k != lo]
+    axes = box.axes.copy()
+    axes[:, i] = v if v @ box.axes[:, i] >= 0 else -v
+    axes[:, j] = np.cross(axes[:, (j + 1) % 3], axes[:, (j + 2) % 3])     # keeps the frame right-handed
+    pts = np.asarray(points, dtype=float)[box.indices] - box.center
+    proj = pts @ axes
+    lo_c, hi_c = proj.min(0), proj.max(0)
+    ext = hi_c - lo_c
+    if np.any(ext[[i, j]] > box.extents[[i, j]] * (1 + growth)) or len(pts) == 0:
+        return box
+    ext[lo] = box.extents[lo]
+    centre = box.center + axes[:, [i, j]] @ (0.5 * (lo_c + hi_c)[[i, j]])
+    return mvbb.Box(centre, axes, ext, box.indices, box.depth)
 
 
 def vary(T0: np.ndarray, box: mvbb.Box, x_t: float, alpha_t: float) -> np.ndarray:
@@ -273,6 +301,7 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
     out: list[Candidate] = []
     draws = free_draws = dropped_support = 0
     for rank, box in enumerate(boxes[:int(n_boxes)]):
+        box = round_box_upright(box, points, approach)
         half = box.extents[box.longest] / 2
         nominal = box_frames(box, centroid, approach, offset)
         faces = [(bool(m), T0) for m, T0 in enumerate(nominal)]
@@ -315,7 +344,7 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
                     bases.append(_Base(T, mirrored, roll, shift, offset + back, face, 1.0, rngs, lift))
         if not bases:
             continue
-        bases = _interleave(bases)
+        bases = _interleave(bases, up)
         found: list[Candidate] = []
         for b in bases:                 # every base pose itself first (x_t = alpha_t = 0), best prior first
             if len(found) < samples_per_box:
@@ -351,15 +380,35 @@ def _lift_clear(ground: SupportCheck, checker: PoseChecker, T: np.ndarray, box: 
     return float(lift), t
 
 
-def _interleave(bases: list) -> list:
+def _interleave(bases: list, up=None) -> list:
     """The base poses in a round-robin over their (roll, finger shift) kind, faces in order within a
     kind, so that the first few candidates of a box already differ in kind (a small trial budget tries
     several); prior = 1 for the first (the paper's nominal pose when it is usable), then 0.98, 0.96 ...
-    (floored at 0.5)."""
+    (floored at 0.5).
+
+    Kind order (up: world up in the object frame): the paper's roll 0 (unshifted, shifted), then a
+    quarter roll whose fingers point up (away from the support, y_H . up > 0.5), then roll pi (both
+    shifts), then the shifted up-roll, then the rest in the order made. The up-roll holds a large
+    upright box from its side (the cracker box: palm on the 60 mm face, fingers along the height
+    hooking the top, thumb round the vertical edge) and is tried within a budget of 6 trials."""
     kinds: dict = {}
     for b in bases:
         kinds.setdefault((b.roll, b.finger_shift), []).append(b)
-    queues = [sorted(v, key=lambda b: b.face) for v in kinds.values()]
+    made = list(kinds)
+
+    def rank(kind):
+        roll, shift = kind
+        first = shift == min(k[1] for k in made)
+        if roll == 0.0:
+            r = 0 if first else 1
+        elif roll == math.pi:
+            r = 3 if first else 4
+        elif up is not None and float(kinds[kind][0].T[:3, 1] @ up) > 0.5:
+            r = 2 if first else 5
+        else:
+            r = 6
+        return (r, made.index(kind))
+    queues = [sorted(kinds[k], key=lambda b: b.face) for k in sorted(kinds, key=rank)]
     out = []
     while any(queues):
         for q in queues:

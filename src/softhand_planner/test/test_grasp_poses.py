@@ -34,11 +34,13 @@ def _unrolled(c, obj):
 def test_candidate_frames_follow_the_rules(hand):
     obj, boxes, cands = _cands('hammer', hand)
     assert 0 < len(cands) <= 80
+    pts = obj.surface_points(3000, seed=0)
+    down = obj.rest_pose().rotation().T @ np.array([0.0, 0.0, -1.0])
     kinds = set()
     for c in cands:
         r = c.pose.rotation()
         assert np.linalg.det(r) == pytest.approx(1.0, abs=1e-9)
-        box = boxes[c.box_index]
+        box = grasp_poses.round_box_upright(boxes[c.box_index], pts, down)   # the box it planned on
         a = box.axes[:, box.longest]
         if c.lift and (c.x_t or c.alpha_t):
             continue                  # lifted then varied: the lift turned with alpha_t
@@ -78,7 +80,9 @@ def test_upright_objects_get_side_grasps_at_mid_height(hand, name):
         if abs(t[2, 2]) < 0.1:                                             # approach horizontal
             side += 1
             if c.x_t == 0.0 and height is not None:
-                assert t[2, 3] >= rest[2, 3] - 0.01      # at the box centre's height or lifted clear
+                # at the box centre's height or lifted clear; with the fingers rolled up, the finger
+                # shift lowers H (the box centre toward the fingers)
+                assert t[2, 3] >= rest[2, 3] - 0.01 - c.finger_shift * max(0.0, t[2, 1])
     assert side >= 1
 
 
@@ -155,3 +159,39 @@ def test_bad_inputs(hand):
         grasp_poses.candidates(obj, hand, n_boxes=0)
     with pytest.raises(grasp_poses.GraspPoseError):
         grasp_poses.candidates(obj, hand, approach=(0, 0, 0))
+
+
+def test_a_round_section_is_turned_so_a_face_looks_up(hand):
+    """The lying marker's MVBB has an arbitrary angle about its axis; at 45 deg every face tilted the
+    palm into the support and the marker had no candidate. A square prism keeps its true faces."""
+    obj, boxes, cands = _cands('large_marker', hand, samples_per_box=10)
+    assert cands
+    pts = obj.surface_points(3000, seed=0)
+    down = obj.rest_pose().rotation().T @ np.array([0.0, 0.0, -1.0])
+    b = grasp_poses.round_box_upright(boxes[0], pts, down)
+    short = [k for k in range(3) if k != b.longest]
+    assert max(abs(b.axes[:, k] @ down) for k in short) == pytest.approx(1.0, abs=1e-6)
+    assert np.linalg.det(b.axes) == pytest.approx(1.0, abs=1e-9)
+    idx = boxes[0].indices
+    local = (pts[idx] - b.center) @ b.axes
+    assert np.all(np.abs(local) <= b.extents / 2 + 1e-9)                 # still bounds its points
+    wood = o.get_object('wood_block')
+    wpts = wood.surface_points(3000, seed=0)
+    wb = mvbb.decompose(wpts)[0]
+    assert grasp_poses.round_box_upright(wb, wpts, down) is wb
+
+
+def test_a_large_upright_box_is_held_from_its_side_with_the_fingers_up(hand):
+    """The cracker box (158 x 60 x 210 mm): palm on the 60 mm face, fingers along the height. It is
+    among the six candidates a default database build tries, and it holds in a real trial."""
+    from softhand_planner.grasp_db_builder import planner_candidates
+    from softhand_sim.grasp_trial import grasp_trial
+
+    obj = o.get_object('cracker_box')
+    rest = obj.rest_pose().matrix()
+    six = planner_candidates(obj, hand, 6, 0)
+    up = [p for p, _, _ in six if (rest @ p.matrix())[2, 1] > 0.9 and abs((rest @ p.matrix())[2, 2]) < 0.1]
+    assert up
+    r = grasp_trial(hand, obj, up[0])
+    assert r.success, r.reason
+    assert r.object_rise > 0.1
