@@ -164,8 +164,9 @@ class HandEmulator:
         self._tau = [0.0] * len(self._drive_idx)
         self._q = [0.0] * len(self._movable)
         self._dq = [0.0] * len(self._movable)
-        # wall (perf_counter) and CPU (process_time) seconds: the machine is shared, CPU time is the
-        # figure that does not depend on other processes
+        # wall (perf_counter) and CPU (process_time) seconds: physics_* around each stepSimulation,
+        # total_* around each control step (the substeps' emulator work, physics and loop); the machine
+        # is shared, CPU time is the figure that depends least on other processes
         self.step_timing = {'steps': 0, 'physics_s': 0.0, 'total_s': 0.0, 'physics_cpu_s': 0.0,
                             'total_cpu_s': 0.0}
         self.reset_state()
@@ -297,11 +298,14 @@ class HandEmulator:
     # ---- stepping ---------------------------------------------------------------------------------
     def control_step(self) -> None:
         """One 10 ms outer step: 10 substeps of 1 ms, the torque law re-evaluated at each."""
+        t0, c0 = time.perf_counter(), time.process_time()
         for _ in range(self.substeps):
             self._substep()
+        st = self.step_timing
+        st['total_s'] += time.perf_counter() - t0
+        st['total_cpu_s'] += time.process_time() - c0
 
     def _substep(self) -> None:
-        t0, c0 = time.perf_counter(), time.process_time()
         h = self.hand
         if self._wrist_path is not None:
             self._advance_wrist()
@@ -368,9 +372,7 @@ class HandEmulator:
         st = self.step_timing
         st['steps'] += 1
         st['physics_s'] += t2 - t1
-        st['total_s'] += t2 - t0
         st['physics_cpu_s'] += c2 - c1
-        st['total_cpu_s'] += c2 - c0
 
     def _advance_wrist(self) -> None:
         t0, dur, p0, p1, q0, q1, half = self._wrist_path
@@ -503,7 +505,12 @@ class HandEmulator:
         out = [0.0] * self._n_a
         if not per_link:
             return out
-        self._refresh_geometry(per_link)
+        if self._geo_age >= self.geometry_refresh:
+            self._refresh_geometry(per_link)
+        else:
+            new = [li for li in per_link if li not in self._link_uv]
+            if new:                          # links touched since the last refresh
+                self._refresh_geometry(new)
         uv_all, geo, coef = self._link_uv, self._geo, self._axis_coef
         for li, (fx, fy, fz, mx, my, mz) in per_link.items():
             uv = uv_all.get(li)
