@@ -184,11 +184,12 @@ VARIANTS = {
 
 
 def bench_compare(hand: str, repeats: int = 2) -> dict:
-    """Each variant's cylinder grasp-and-lift and box hold, `repeats` times in turn (medians), so load
-    changes on the shared machine hit every variant alike."""
+    """Each variant's cylinder grasp-and-lift and box hold, `repeats` rounds (medians); the order is
+    reversed every other round, so a load that drifts on the shared machine hits every variant alike."""
     runs = {k: [] for k in VARIANTS}
     for rep in range(repeats):
-        for name, kw in VARIANTS.items():
+        order = list(VARIANTS.items())
+        for name, kw in (order if rep % 2 == 0 else order[::-1]):
             _log(f'  compare {name} ({rep + 1}/{repeats})')
             with _held_world(hand, **kw) as world:
                 c = _held_trial(world, cylinder(), side_grasp(0.033, 0.0, toward_fingers=0.04))
