@@ -22,7 +22,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseArray, PoseStamped, TwistStamped
 from geometry_msgs.msg import Pose as PoseMsg
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -31,6 +30,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
+from softhand_sim.node_common import run_node
 from softhand_sim.poses import Pose
 from softhand_sim.sim_world import (
     WORLD_FRAME,
@@ -598,18 +598,7 @@ def take_latest(sub):
 
 def main(args=None):
     sys.setswitchinterval(0.001)   # the executor thread gets the GIL within 1 ms of a message
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(SimNode, args, close=SimNode.close)
 
 
 if __name__ == '__main__':

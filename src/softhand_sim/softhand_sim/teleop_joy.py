@@ -3,14 +3,13 @@ so any joystick driver (joy_linux, a web gamepad bridge, a recorded bag) can dri
 
 from __future__ import annotations
 
-import rclpy
 from geometry_msgs.msg import TwistStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Joy
 from std_msgs.msg import Float64
 
+from softhand_sim.node_common import run_node
 from softhand_sim.teleop_keyboard import fill_twist
 from softhand_sim.teleop_mapping import JoyConfig, JoyTeleop
 
@@ -94,17 +93,7 @@ class TeleopJoy(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TeleopJoy()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(TeleopJoy, args)
 
 
 if __name__ == '__main__':
