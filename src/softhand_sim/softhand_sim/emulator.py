@@ -70,11 +70,13 @@ class HandEmulator:
     (N m/rad, 1.0: the soft joint-limit spring beyond that), tendon_force_max (default the model's
     cap; None in the model = no cap), wrist_speed (m/s, 0.25) and wrist_angular_speed (rad/s, 1.5) for
     paths without an explicit duration, base_servo ('force': a PID wrench on the floating palm, the
-    default; 'constraint': a JOINT_FIXED constraint moved every substep, ~13 % slower grasps here),
+    default; 'constraint': a JOINT_FIXED constraint moved every substep along the path, 8-12 % slower
+    grasps here and a trembling box hold at 35 solver iterations: docs/hand_model.md),
     R_of_q (callable q_u -> R, n_a x n_u: a configuration-dependent transmission, re-evaluated with
     A, B every substep; default the model's constant R), geometry_refresh (substeps, 5: the joint axes
     and points that map contact wrenches to tau_c are re-read every this many substeps and on a new
-    contact link; the contact wrenches themselves are read every substep; 1 = exact every substep),
+    contact link, and the gravity torques G(q) every this many substeps; the contact wrenches, the
+    joint state and the rest of the law are evaluated every substep; 1 = everything every substep),
     base_force_limit (N) and base_torque_limit (N m): bounds of the palm servo's feedback wrench, as
     an arm's force limits (default physics.BASE_FORCE_LIMIT / BASE_TORQUE_LIMIT, above what trials use),
     hand_pair_filter (True: pairs of hand links are masked out of the broadphase, ~7 % faster grasps;
@@ -160,6 +162,7 @@ class HandEmulator:
         self._wrist_target = (base_pose.position.tolist(), base_pose.quaternion.tolist())
         self._last_contacts = ()
         self._per_link, self._tau_c = {}, None
+        self._g, self._g_age = None, 0
         self._f = [0.0] * self._n_a
         self._tau = [0.0] * len(self._drive_idx)
         self._q = [0.0] * len(self._movable)
@@ -292,6 +295,7 @@ class HandEmulator:
         self.hand.move_base(*self._wrist_target)
         self._per_link, self._tau_c = {}, None
         self._geo, self._link_uv, self._geo_age = {}, {}, self.geometry_refresh   # fresh axes next substep
+        self._g, self._g_age = None, 0                                           # fresh G(q) next substep
         self._f = [0.0] * self._n_a
         self._last_contacts = ()
 
@@ -358,7 +362,12 @@ class HandEmulator:
                 t += k_lim * (lo - qk)
             tau_u.append(t)
         if self.gravity_compensation:   # the palm's commanded orientation: the servo holds it to ~1 mrad
-            g = h.gravity_torques(q, tuple(self._wrist_target[1]))
+            g = self._g
+            if g is None or self._g_age >= self.geometry_refresh:
+                # G(q) on the geometry schedule: it moves ~1e-4 N m in 5 ms of finger motion
+                g = self._g = h.gravity_torques(q, tuple(self._wrist_target[1]))
+                self._g_age = 0
+            self._g_age += 1
             tau = [tau_u[k] + g[p] for k, p in zip(self._drive_from_u, self._drive_pos)]
         else:
             tau = [tau_u[k] for k in self._drive_from_u]

@@ -28,7 +28,9 @@ GEAR_ERP = 0.2
 BASE_MAX_FORCE = 200.0        # N, the servoed base constraint (base_servo='constraint')
 HAND_COLLISION_GROUP = 0x100  # collision filter group bit of hand links (masked against itself)
 # base_servo='force' (default): a PID wrench on the free-floating palm, like the 2016 floating-base PD.
-# A JOINT_FIXED constraint cost ~120 us of every 1 ms step in the solver; the wrench costs ~5 us.
+# A JOINT_FIXED constraint adds 6 solver rows to every step (re-measured: +40-50 us on a free-hand step,
+# ~+55 us and 8-12 % slower on a grasp, and the box hold trembles at 0.27 rad/s with it at 35 solver
+# iterations); the wrench costs ~6-8 us of Python and no rows (docs/hand_model.md).
 BASE_OMEGA = 250.0            # rad/s, translation servo bandwidth (stiffness M w^2, ~25 kN/m for 0.4 kg)
 BASE_OMEGA_ROT = 120.0        # rad/s, rotation servo bandwidth (150/80 dropped 2 of 12 grid grasps)
 BASE_ZETA = 0.9
