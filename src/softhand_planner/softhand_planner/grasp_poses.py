@@ -96,8 +96,11 @@ def round_box_upright(box: mvbb.Box, points, approach, growth: float = 0.03) -> 
     about that axis so that one short axis is along the approach: the MVBB of a round section has an
     arbitrary angle, and at 45 deg every face tilts the palm into the support (the large marker had
     no candidate). Kept as it is unless the re-fitted short sides grow by less than `growth` (a
-    square prism such as the wood block keeps its true faces) or the approach is along the axis."""
+    square prism such as the wood block keeps its true faces), the approach is along the axis, or the
+    box is not elongated (longest side below ``1.5`` x the others: a ball's box has no axis)."""
     lo = box.longest
+    if box.extents[lo] < 1.5 * max(box.extents[k] for k in range(3) if k != lo):
+        return box
     axis = box.axes[:, lo]
     a = _unit(approach, 'approach')
     v = a - (a @ axis) * axis
