@@ -43,10 +43,11 @@ _SHELF_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book
 # Objects not listed take any multiple of 90 deg.
 SHELF_YAWS = {'cracker_box': (0.0, math.pi), 'soap_bar': (0.0, math.pi), 'large_clamp': (0.0, math.pi),
               'power_drill': (-0.5 * math.pi,)}
-# Side-wall gaps (m) per object: a top grasp of the small soap bar needs the hand's width (16 cm across
-# the palm) beside it, which a soap bar pushed against a side wall does not leave. (The drill's side
-# grasps want 5 cm too, but then the five objects rarely fit.)
-SHELF_WALL_GAPS = {'soap_bar': 0.06}
+# Side-wall gaps (m) per object: a top grasp of the small soap bar, and a front grasp of the cracker box
+# with the fingers up, need the hand's width (16 cm across the palm) beside them, which an object
+# pushed against a side wall does not leave. (The drill's side grasps want 5 cm too, but then the five
+# objects rarely fit.) A seed whose objects do not fit with the gaps is placed without them.
+SHELF_WALL_GAPS = {'soap_bar': 0.06, 'cracker_box': 0.03}
 _BASKET_OBJECTS = ('water_bottle', 'hammer', 'mug', 'banana', 'tomato_soup_can', 'tennis_ball',
                    'foam_brick', 'large_marker', 'rubiks_cube', 'tuna_can')
 
@@ -410,7 +411,10 @@ def shelf_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
     shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP, margin=0.004, yaw_jitter=0.1)
     regions = {'shelf': shelf, 'box': _open_box_region('box', box_xy, 0.0, BOX_OUTER, True)}
     objs = _resolve_objects(objects, _SHELF_OBJECTS, 5)
-    poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, SHELF_WALL_GAPS)
+    try:
+        poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, SHELF_WALL_GAPS)
+    except PlacementError:   # the gaps leave too little room for this seed: the same seed, no gaps
+        poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS)
     return Scene('shelf', fixtures, objs, poses, regions, Pose((0.0, 0.0, z0 + 0.5 * h), H_FORWARD), seed)
 
 
