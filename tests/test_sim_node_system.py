@@ -24,6 +24,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 
 from harness import Probe
+from softhand_sim.benchmarks.teleop_bench import FLOOD_SCRIPT
 from softhand_sim.hand_model import load_hand_model
 from softhand_sim.hands import hand_urdf_path
 from softhand_sim.poses import Pose
@@ -315,26 +316,6 @@ def _diag(msg: DiagnosticArray) -> dict:
     return {kv.key: kv.value for kv in msg.status[0].values}
 
 
-FLOOD = r'''
-import sys, time
-import rclpy
-from std_msgs.msg import Float64
-rate, duration = float(sys.argv[1]), float(sys.argv[2])
-rclpy.init()
-node = rclpy.create_node('flood')
-pub = node.create_publisher(Float64, '/synergy_command', 10)
-end = time.monotonic() + 10
-while pub.get_subscription_count() == 0 and time.monotonic() < end:
-    time.sleep(0.05)
-t0, k = time.monotonic(), 0
-while time.monotonic() - t0 < duration:
-    pub.publish(Float64(data=0.3))   # the same command: the physics does the same work
-    k += 1
-    delay = t0 + k / rate - time.monotonic()
-    if delay > 0:
-        time.sleep(delay)
-print(k, time.monotonic() - t0)
-'''
 
 
 def _thread_cpu(pid: int) -> dict:
@@ -364,7 +345,7 @@ def flood_windows(probe, clock, pid, rounds, window=2.5):
     pairs = []
     for _ in range(rounds):
         quiet = _window(probe, clock, pid, window)
-        flood = subprocess.Popen([sys.executable, '-c', FLOOD, '1000', str(window + 1.5)], env=_env(),
+        flood = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, '1000', str(window + 1.5)], env=_env(),
                                  stdout=subprocess.PIPE, text=True)
         probe.spin_for(1.0)
         flooded = _window(probe, clock, pid, window)
@@ -391,7 +372,8 @@ def test_command_flood_does_not_slow_the_simulation(probe, rtf):
         clock = Recorder(probe, Clock, '/clock', BEST_EFFORT)
         probe.wait_for(lambda: len(clock) > 20 and _ns(clock.last.clock) > 3e9, 60, '3 s of sim time')
         # the flood repeats synergy 0.3: command it first, so quiet and flooded windows simulate alike
-        pre = subprocess.Popen([sys.executable, '-c', FLOOD, '50', '0.5'], env=_env(), stdout=subprocess.PIPE)
+        pre = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, '50', '0.5'], env=_env(),
+                               stdout=subprocess.PIPE)
         pre.communicate(timeout=20)
         probe.spin_for(1.0)
         busy = os.getloadavg()[0]

@@ -32,7 +32,8 @@ PALM_MOVED = 2e-5      # m along the commanded direction (an earlier version sca
                        # so a pose command counted only after 0.67 mm of motion, ~2 steps late)
 _PKG_ROOT = pathlib.Path(__file__).resolve().parents[2]   # src/softhand_sim
 
-_FLOOD = r'''
+# A 1 kHz (argv[1] Hz for argv[2] s) synergy-command flood from its own process; prints 'sent seconds'.
+FLOOD_SCRIPT = r'''
 import sys, time
 import rclpy
 from std_msgs.msg import Float64
@@ -45,12 +46,12 @@ while pub.get_subscription_count() == 0 and time.monotonic() < end:
     time.sleep(0.05)
 t0, k = time.monotonic(), 0
 while time.monotonic() - t0 < duration:
-    pub.publish(Float64(data=0.3))
+    pub.publish(Float64(data=0.3))   # the same command: the physics does the same work
     k += 1
     delay = t0 + k / rate - time.monotonic()
     if delay > 0:
         time.sleep(delay)
-print(k / (time.monotonic() - t0))
+print(k, time.monotonic() - t0)
 '''
 
 
@@ -239,7 +240,7 @@ def _rates_side_by_side(probe, rounds, window, sim):
     quiet, flooded = [], []
     for _ in range(rounds):
         quiet.append(_rate(probe, window, sim))
-        flood = subprocess.Popen([sys.executable, '-c', _FLOOD, '1000', str(window + 1.5)], env=_env(),
+        flood = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, '1000', str(window + 1.5)], env=_env(),
                                  stdout=subprocess.PIPE, text=True)
         probe.spin_for(1.0)
         flooded.append(_rate(probe, window, sim))
