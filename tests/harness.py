@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import signal
 import subprocess
 import tempfile
 import time
@@ -20,6 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from softhand_sim.interface_spec import LiveNode
+from softhand_sim.testing import stop_process
 from softhand_task.launcher import find_executable
 
 
@@ -51,14 +51,7 @@ class NodeProcess:
             return f.read().decode(errors='replace')
 
     def stop(self, timeout=8.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        return self.proc.returncode
+        return stop_process(self.proc, timeout)
 
     def kill(self):
         if self.proc.poll() is None:

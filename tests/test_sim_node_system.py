@@ -6,7 +6,6 @@ import contextlib
 import math
 import os
 import pathlib
-import signal
 import subprocess
 import sys
 import tempfile
@@ -29,6 +28,7 @@ from softhand_sim.hand_model import load_hand_model
 from softhand_sim.hands import hand_urdf_path
 from softhand_sim.poses import Pose
 from softhand_sim.scenes import build_scene
+from softhand_sim.testing import stop_process
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 BEST_EFFORT = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -66,13 +66,7 @@ def sim_process(**params):
         yield proc
         ok = True
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
+        stop_process(proc)
         if not ok:
             print(f'--- sim_node output ---\n{output()[-6000:]}')
 

@@ -3,7 +3,6 @@ checked over DDS."""
 
 import os
 import pathlib
-import signal
 import subprocess
 import sys
 import time
@@ -13,6 +12,8 @@ import rclpy
 from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import Joy
 from std_msgs.msg import Float64
+
+from softhand_sim.testing import stop_process
 
 PKG = pathlib.Path(__file__).resolve().parents[1]
 
@@ -26,16 +27,6 @@ def _start(module, *params, stdin=subprocess.DEVNULL):
     if params:
         cmd += ['--ros-args'] + [a for p in params for a in ('-p', p)]
     return subprocess.Popen(cmd, env=env, stdin=stdin, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
 
 
 @pytest.fixture
@@ -90,7 +81,7 @@ def test_keyboard_node_publishes_twists_and_synergy(ros):
         time.sleep(0.5)
         assert proc.poll() is None
     finally:
-        _stop(proc)
+        stop_process(proc)
 
 
 def test_joy_node_maps_configured_axes(ros):
@@ -121,5 +112,5 @@ def test_joy_node_maps_configured_axes(ros):
         time.sleep(0.3)
         assert proc.poll() is None
     finally:
-        _stop(proc)
+        stop_process(proc)
     assert b'bad Joy message' in proc.stderr.read()

@@ -21,10 +21,11 @@ import json
 import math
 import os
 import pathlib
-import signal
 import subprocess
 import sys
 import time
+
+from softhand_sim.testing import stop_process
 
 TARGET_P95_MS = 20.0
 SYNERGY_MOVED = 1e-3   # rad of the synergy joint
@@ -79,16 +80,6 @@ def _cpu_seconds(proc) -> float:
         return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
     except (OSError, ValueError, IndexError):
         return float('nan')
-
-
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
 
 
 def _percentile(values, q):
@@ -273,7 +264,7 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
             rtf, _ = _rate(probe, window, sim)
             result['paced_rtf'] = round(rtf, 4)
         finally:
-            _stop(sim)
+            stop_process(sim)
         all_ms = lat['synergy'] + lat['twist'] + lat['pose']
         result['latency_ms_p50'] = round(_percentile(all_ms, 0.5), 2)
         result['latency_ms_p95'] = round(_percentile(all_ms, 0.95), 2)
@@ -292,7 +283,7 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
             quiet, flooded = _rates_side_by_side(probe, rounds, window, sim)
             result['load_average_after'] = round(os.getloadavg()[0], 2)
         finally:
-            _stop(sim)
+            stop_process(sim)
         result['rtf_achieved'] = round(max(r for r, _ in quiet), 4)
         result['rtf_achieved_windows'] = [round(r, 4) for r, _ in quiet]
         result['rtf_flood_windows'] = [round(r, 4) for r, _ in flooded]
