@@ -29,7 +29,17 @@ publishers:
     description: >-
       One status "planner_node: plan_grasps" (OK, or ERROR with the reason as message) with values
       object, candidates, seconds.
-subscriptions: []
+subscriptions:
+  - name: /scene
+    type: visualization_msgs/msg/MarkerArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: expected 10 Hz of sim time (sim_node scene_rate)
+    frame: world
+    units: m, quaternion (x, y, z, w)
+    description: >-
+      sim_node's scene; markers of namespace "objects" give each object's id (text) and world pose. With
+      avoid_objects, filter_grasps checks the hand against the MVBB boxes of every object of the last
+      message other than the requested one.
 services:
   - name: /plan_grasps
     type: nav_msgs/srv/GetPlan
@@ -199,3 +209,20 @@ parameters:
       filter_grasps grows every fixture box by this much on each side; a negative value tolerates that much
       contact (the grasp trial accepts the open hand 2 mm into the support plane, so a grasp of an object
       lying on a shelf board needs about -0.003 there).
+  - name: avoid_objects
+    type: bool
+    default: true
+    read_only: false
+    units: ""
+    description: >-
+      filter_grasps also drops grasps whose hand (open, closed, or along the approach) meets another object
+      of the scene topic (its MVBB boxes grown by object_clearance); false = fixtures only, as the paper.
+  - name: object_clearance
+    type: double
+    default: -0.01
+    range: [-0.05, 0.05, 0.0]
+    read_only: false
+    units: m
+    description: >-
+      filter_grasps grows the neighbours' boxes by this much on each side (on top of clearance); the
+      default -0.01 lets the compliant hand press 1 cm into a light neighbour, which gives way.

@@ -79,7 +79,7 @@ parameters:
     range: [0, 2147483647, 1]
     read_only: true
     units: ""
-    description: The scene seed, recorded in the summary (the simulator places the objects from it).
+    description: The scene seed, recorded in the summary (the simulator places the objects from it); a rehearsal builds the scene's object set from it.
   - name: autostart
     type: bool
     default: false
@@ -137,6 +137,25 @@ parameters:
     read_only: true
     units: s (wall time)
     description: Time without sim time advancing, or after start without a scene and wrist pose, before the task fails.
+  - name: scene
+    type: string
+    default: shelf
+    read_only: true
+    units: ""
+    description: The simulator's scene (fixtures and object set) that a rehearsal copies.
+  - name: rehearse
+    type: integer
+    default: 4
+    range: [0, 20, 1]
+    read_only: true
+    units: ""
+    description: >-
+      Before an attempt, the planner's best grasps (up to this many, best first) are played one by one in
+      a private copy of the world (softhand_task.rehearsal: sim_node's SimWorld with every object where the
+      scene shows it and the hand where it is, lock-step with the same state machine); the first that
+      places the object in the box is the one tried, none = no feasible grasp for that object now. 0 = off
+      (the planner's ranking as it is). Each rehearsal runs at most 30 s of sim time, and the planner
+      timeout grows by that much per rehearsal. Outcomes go to the log and the summary's "rehearsals".
   - name: summary_path
     type: string
     default: ""

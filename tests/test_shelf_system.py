@@ -12,10 +12,11 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from harness import Probe, running
+from softhand_sim.node_common import objects_from_scene
 from softhand_sim.scenes import build_scene
 from softhand_task.demo import DEMO_DB
 from softhand_task.shelf_task import TaskGeometry
-from softhand_task.task_node import LATCHED, SCENE_QOS, objects_from_scene
+from softhand_task.task_node import LATCHED, SCENE_QOS
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

@@ -23,7 +23,8 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from softhand_planner import grasp_poses, mvbb
-from softhand_sim.node_common import run_node
+from softhand_planner.scene_filter import OBJECT_CLEARANCE, object_obstacles
+from softhand_sim.node_common import objects_from_scene, run_node
 from softhand_sim.poses import Pose, rotation_angle
 
 
@@ -44,7 +45,8 @@ class PlannerNode(Node):
 
     Services: ``filter_grasps`` (nav_msgs/srv/GetPlan, issue 6): the same request; returns the object's
     successful database grasps (``grasp_db``) whose hand is collision-free in ``scene`` (open and closed at
-    ``closed_sigma``, along ``approach_distance``), world frame, best first (quality, rotation distance).
+    ``closed_sigma``, along ``approach_distance``) and, with ``avoid_objects``, clear of the other objects
+    of the last ``scene`` message; world frame, best first (quality, rotation distance).
     ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
     a mesh/URDF path), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
     (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
@@ -53,7 +55,10 @@ class PlannerNode(Node):
     candidate palm frames of the last request; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
     Parameters: hand (read-only), t, area_gain (0 = off), min_volume (0 = off), min_points, lookahead,
     box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
-    world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma, clearance.
+    world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma, clearance, avoid_objects,
+    object_clearance.
+    Subscriptions: ``scene`` (visualization_msgs/MarkerArray, sim_node's): the objects' poses, whose
+    other objects filter_grasps treats as obstacles (their MVBB boxes) with ``avoid_objects``.
     """
 
     def __init__(self, **kwargs):
@@ -98,6 +103,13 @@ class PlannerNode(Node):
         self.declare_parameter('clearance', 0.0, fdesc(
             'filter_grasps: fixture boxes grown by this (m; negative tolerates that much contact)',
             -0.01, 0.05))
+        # the other objects of the scene are obstacles too (their MVBB boxes at the poses sim_node's
+        # scene topic shows): a grasp whose hand lands on a neighbour is not offered
+        self.declare_parameter('avoid_objects', True, ParameterDescriptor(
+            description='filter_grasps: also check the hand against the other objects of the scene topic'))
+        self.declare_parameter('object_clearance', OBJECT_CLEARANCE, fdesc(
+            'filter_grasps: neighbours\' boxes grown by this (m; negative lets the hand press into a light '
+            'neighbour that much)', -0.05, 0.05))
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         from softhand_sim.hand_model import load_hand_model
@@ -108,9 +120,18 @@ class PlannerNode(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._markers = self.create_publisher(MarkerArray, 'planner_markers', latched)
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._scene_objects: dict = {}
+        self.create_subscription(MarkerArray, 'scene', self._on_scene,
+                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(GetPlan, 'plan_grasps', self._on_plan_grasps)
         self.create_service(GetPlan, 'filter_grasps', self._on_filter_grasps)
         self.get_logger().info(f'planner_node ready (hand {self._hand.name})')
+
+    def _on_scene(self, msg: MarkerArray) -> None:
+        objs = objects_from_scene(msg)
+        if objs:
+            with self._lock:
+                self._scene_objects = objs
 
     # ---- parameters ----
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -210,7 +231,15 @@ class PlannerNode(Node):
                 stored = db.grasps(object_id, self._hand.name, mesh_hash=get_object(object_id).mesh_hash,
                                    hand_hash=self._hand.params_hash)
             scene = build_scene(self.get_parameter('scene').value, objects=[])
-            flt = SceneFilter(self._hand, scene.fixture_boxes(),
+            fixtures = scene.fixture_boxes()
+            neighbours = 0
+            if self.get_parameter('avoid_objects').value:
+                with self._lock:
+                    others = {k: p for k, p in self._scene_objects.items() if k != object_id}
+                obstacles = object_obstacles(others, clearance=self.get_parameter('object_clearance').value)
+                fixtures += obstacles
+                neighbours = len(others)
+            flt = SceneFilter(self._hand, fixtures,
                               approach_distance=self.get_parameter('approach_distance').value,
                               closed_sigma=self.get_parameter('closed_sigma').value,
                               clearance=self.get_parameter('clearance').value,
@@ -221,7 +250,8 @@ class PlannerNode(Node):
                 ps.pose = pose_to_msg(g.pose)
                 response.plan.poses.append(ps)
             status.level = DiagnosticStatus.OK
-            status.message = f'{len(kept)} of {len(stored)} successful grasps are free in the scene'
+            status.message = (f'{len(kept)} of {len(stored)} successful grasps are free in the scene '
+                              f'({neighbours} other objects)')
         except Exception as exc:  # noqa: BLE001 -- every bad request is an error reply, never a crash
             self.get_logger().error(f'filter_grasps({object_id!r}) failed: {exc}')
             response.plan.poses = []

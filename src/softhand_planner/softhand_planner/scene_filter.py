@@ -23,6 +23,7 @@ tested against, and the fallback for hands with non-box shapes.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -374,6 +375,35 @@ def _compose(r, c) -> np.ndarray:
     t[:3, :3] = r
     t[:3, 3] = c
     return t
+
+
+OBJECT_CLEARANCE = -0.01   # m: the hand may press this far into a neighbour's boxes (it gives way)
+_MIN_OBSTACLE_SIDE = 0.02  # m: a neighbour's box is never shrunk below this
+
+
+@functools.lru_cache(maxsize=64)
+def _object_boxes(object_id: str, n_points: int, seed: int) -> tuple:
+    from softhand_planner import mvbb
+    from softhand_sim.objects import get_object
+
+    points = get_object(object_id).surface_points(n_points, seed=seed)
+    return tuple((b.extents.copy(), b.matrix()) for b in mvbb.decompose(points))
+
+
+def object_obstacles(objects: dict, exclude: str | None = None, *, clearance: float = OBJECT_CLEARANCE,
+                     n_points: int = 3000, seed: int = 0) -> list:
+    """The other objects of a scene as obstacle boxes (size, 4x4 world pose) for SceneFilter: each
+    object's MVBB decomposition (Sect. 6, the same boxes its grasps come from, tighter than one bounding
+    box for a clamp or a drill) at its world pose, grown by clearance on every side (negative: the hand
+    may push into a light neighbour that much; SceneFilter's own clearance applies on top). objects:
+    id -> world Pose; exclude: the target. Unknown ids raise softhand_sim.objects.ObjectError."""
+    out = []
+    for oid, pose in sorted(objects.items()):
+        if oid == exclude:
+            continue
+        for size, t in _object_boxes(oid, int(n_points), int(seed)):
+            out.append((np.maximum(size + 2.0 * clearance, _MIN_OBSTACLE_SIDE), pose.matrix() @ t))
+    return out
 
 
 def filter_grasps(db, scene_or_fixtures, object_id: str, object_pose: Pose, hand_model,

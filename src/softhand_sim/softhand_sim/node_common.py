@@ -1,4 +1,5 @@
-"""What every softhand node's main() shares: init, spin, a clean stop on Ctrl-C or an external shutdown.
+"""What every softhand node's main() shares: init, spin, a clean stop on Ctrl-C or an external shutdown;
+and the message conversions more than one node needs.
 
 Jazzy's rclpy.init() returns None (no context manager), so the pattern is written out once here.
 """
@@ -7,6 +8,28 @@ from __future__ import annotations
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+
+from softhand_sim.poses import Pose, PoseError
+
+
+def pose_from_msg(p) -> Pose:
+    """geometry_msgs/Pose -> Pose (raises PoseError for NaN or a zero quaternion)."""
+    return Pose((p.position.x, p.position.y, p.position.z),
+                (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w))
+
+
+def objects_from_scene(msg, namespace: str = 'objects') -> dict:
+    """Object id -> world pose from sim_node's scene markers (visualization_msgs/MarkerArray; namespace
+    ``namespace``, the id is the marker's text). Markers with bad poses are skipped."""
+    out = {}
+    for m in msg.markers:
+        if m.ns != namespace or not m.text:
+            continue
+        try:
+            out[m.text] = pose_from_msg(m.pose)
+        except PoseError:
+            continue
+    return out
 
 
 def run_node(node_factory, args=None, close=None) -> int:

@@ -42,7 +42,7 @@ _SHELF_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book
 # hand: its +y side, where the database's side grasps of the grip hold (the mirrored side drops it).
 # Objects not listed take any multiple of 90 deg.
 SHELF_YAWS = {'cracker_box': (0.0, math.pi), 'soap_bar': (0.0, math.pi), 'large_clamp': (0.0, math.pi),
-              'power_drill': (-0.5 * math.pi,)}
+              'power_drill': (-0.5 * math.pi,), 'book': (0.0, math.pi)}
 # Side-wall gaps (m) per object: a top grasp of the small soap bar, and a front grasp of the cracker box
 # with the fingers up, need the hand's width (16 cm across the palm) beside them, which an object
 # pushed against a side wall does not leave. (The drill's side grasps want 5 cm too, but then the five

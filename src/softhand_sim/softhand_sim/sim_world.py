@@ -165,7 +165,9 @@ class SimWorld:
     palm (a blocked hand is pressed with the servo's bounded force instead of a target running away);
     wrist_force_limit (N) / wrist_torque_limit (N m): the palm servo's force bounds (the arm's);
     solver_iterations / contact_solver_iterations: the solver's iterations normally and while the hand
-    touches a fixture or a joint is past its limit.
+    touches a fixture or a joint is past its limit. object_poses: the objects' world poses in the scene's
+    order instead of the seeded placement; hand_start: the grasp frame H's world pose at the start
+    instead of the scene's (both for a copy of a running world, e.g. a rehearsal).
     """
 
     def __init__(self, hand: str = 'softhand', scene: str = 'basket', objects=None, seed: int = 0,
@@ -174,7 +176,8 @@ class SimWorld:
                  wrist_force_limit: float = physics.BASE_FORCE_LIMIT,
                  wrist_torque_limit: float = physics.BASE_TORQUE_LIMIT,
                  solver_iterations: int = physics.SOLVER_ITERATIONS,
-                 contact_solver_iterations: int = CONTACT_SOLVER_ITERATIONS):
+                 contact_solver_iterations: int = CONTACT_SOLVER_ITERATIONS,
+                 object_poses=None, hand_start: Pose | None = None):
         if not (max_linear_speed > 0 and max_angular_speed > 0):
             raise ValueError('max_linear_speed and max_angular_speed must be > 0')
         if not (leash > 0 and leash_angle > 0 and wrist_force_limit > 0 and wrist_torque_limit > 0):
@@ -191,6 +194,8 @@ class SimWorld:
         self.hand_name = hand
         self.scene_name = scene
         self.object_ids = list(objects) if objects else None
+        self.object_poses_override = list(object_poses) if object_poses is not None else None
+        self.hand_start = hand_start
         self.gui = bool(gui)
         self.workspace = workspace or Workspace()
         self.max_linear_speed = float(max_linear_speed)
@@ -207,14 +212,15 @@ class SimWorld:
     # ---- life cycle -----------------------------------------------------------------------------
     def build(self, seed: int) -> None:
         """(Re)create the whole world from scratch: the same seed gives the same world, bit for bit."""
-        scene = build_scene(self.scene_name, self.object_ids, seed)
+        scene = build_scene(self.scene_name, self.object_ids, seed, self.object_poses_override)
         self.close()
         self.seed = int(seed)
         self.scene = scene
         self.cid = physics.make_client(self.gui, solver_iterations=self.solver_iterations)
         self._boost_until = -1
         self.bodies = scene.spawn(self.cid)
-        start = Pose.from_matrix(scene.hand_start.matrix() @ np.linalg.inv(self.model.T_base_grasp))
+        h_start = self.hand_start if self.hand_start is not None else scene.hand_start
+        start = Pose.from_matrix(h_start.matrix() @ np.linalg.inv(self.model.T_base_grasp))
         self.start_pose = start
         self.emulator = HandEmulator(self.cid, self.model, start, wrist_speed=self.max_linear_speed,
                                      wrist_angular_speed=self.max_angular_speed,

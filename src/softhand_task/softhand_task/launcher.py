@@ -54,7 +54,7 @@ PROFILES = {
         NodeProcess('softhand_planner', 'planner_node', 'planner', {**_SIM_TIME, 'clearance': '-0.003'},
                     accepts=frozenset({'seed', 'hand', 'grasp_db'})),
         NodeProcess('softhand_task', 'task_node', 'task', dict(_SIM_TIME),
-                    accepts=frozenset({'seed', 'autostart', 'max_attempts'}), ends_profile=True),
+                    accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse'}), ends_profile=True),
     ],
     # Hand-in-hand: a person drives the hand in the basket scene with the keyboard (issue 4).
     'teleop': [

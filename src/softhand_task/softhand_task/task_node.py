@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import pathlib
+import queue
 import sys
+import threading
 import time
 
 import rclpy
@@ -19,8 +21,10 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from softhand_sim.node_common import objects_from_scene, pose_from_msg
 from softhand_sim.poses import Pose, PoseError
 from softhand_sim.scenes import build_scene
+from softhand_task.rehearsal import REHEARSAL_SIM_LIMIT, rehearse
 from softhand_task.shelf_task import (
     FINAL_STATES,
     Observation,
@@ -37,30 +41,10 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 SCENE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)   # as sim_node publishes it
 
 
-def pose_from_msg(p) -> Pose:
-    """geometry_msgs/Pose -> Pose (raises PoseError for NaN or a zero quaternion)."""
-    return Pose((p.position.x, p.position.y, p.position.z),
-                (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w))
-
-
 def pose_to_msg(pose: Pose, msg) -> None:
     """Fill a geometry_msgs/Pose from a Pose."""
     (msg.position.x, msg.position.y, msg.position.z) = map(float, pose.position)
     (msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w) = map(float, pose.quaternion)
-
-
-def objects_from_scene(msg: MarkerArray, namespace: str = 'objects') -> dict:
-    """Object id -> world pose from the simulator's scene markers (namespace ``namespace``; the id is
-    the marker's text). Markers with bad poses are skipped."""
-    out = {}
-    for m in msg.markers:
-        if m.ns != namespace or not m.text:
-            continue
-        try:
-            out[m.text] = pose_from_msg(m.pose)
-        except PoseError:
-            continue
-    return out
 
 
 def _desc(text, *, read_only=False, lo=None, hi=None, step=None, integer=False) -> ParameterDescriptor:
@@ -80,9 +64,13 @@ class TaskNode(Node):
     Observes the simulator (sim time, the wrist pose, the objects in its scene), asks the planner for
     ranked grasps, steers the wrist along the state machine's targets and commands the synergy.
 
-    Parameters: seed (recorded in the summary; the simulator places the objects), autostart,
-    max_attempts, hand, tick_rate, planner_service, planner_timeout, planner_retries, sim_timeout,
-    summary_path, exit_on_finish.
+    With ``rehearse`` > 0 the planner's best grasps are first played, one by one, in a private copy of
+    the world (softhand_task.rehearsal, on a worker thread) and only the first one the copy placed in
+    the box is offered to the state machine.
+
+    Parameters: seed (the scene seed: recorded in the summary, and the rehearsal's object set), scene,
+    autostart, max_attempts, hand, tick_rate, planner_service, planner_timeout, planner_retries,
+    sim_timeout, rehearse, summary_path, exit_on_finish.
     Publishers: state (std_msgs/String, latched), /diagnostics (diagnostic_msgs/DiagnosticArray),
     wrist_pose_command (geometry_msgs/PoseStamped), synergy_command (std_msgs/Float64).
     Subscriptions: wrist_pose (geometry_msgs/PoseStamped), scene (visualization_msgs/MarkerArray).
@@ -115,6 +103,12 @@ class TaskNode(Node):
         self.declare_parameter('sim_timeout', 15.0, _desc(
             'wall seconds without sim time advancing (or without a first scene) before the task fails',
             read_only=True, lo=1.0, hi=600.0))
+        self.declare_parameter('scene', 'shelf', _desc(
+            'the simulator\'s scene (its fixtures and object set), which a rehearsal copies', read_only=True))
+        self.declare_parameter('rehearse', 4, _desc(
+            'planner grasps played in a copy of the world before an attempt, best first, until one '
+            'places the object (0 = off: the planner\'s ranking as it is)', read_only=True, lo=0, hi=20,
+            integer=True))
         self.declare_parameter('summary_path', '', _desc(
             'write the JSON summary of the run here when the task ends ("" = do not)', read_only=True))
         self.declare_parameter('exit_on_finish', True, _desc(
@@ -125,8 +119,14 @@ class TaskNode(Node):
         self.autostart = bool(gp('autostart').value)
         self.summary_path = str(gp('summary_path').value)
         self.exit_on_finish = bool(gp('exit_on_finish').value)
+        self.scene_name = str(gp('scene').value)
+        self.rehearse = int(gp('rehearse').value)
+        self.hand = str(gp('hand').value)
+        # a reply waits for its rehearsals too: each is bounded by REHEARSAL_SIM_LIMIT of sim time, which
+        # a copy of the world runs faster than real time
         cfg = TaskConfig(max_attempts=int(gp('max_attempts').value),
-                         planner_timeout=float(gp('planner_timeout').value),
+                         planner_timeout=float(gp('planner_timeout').value)
+                         + self.rehearse * REHEARSAL_SIM_LIMIT,
                          planner_retries=int(gp('planner_retries').value),
                          sim_timeout=float(gp('sim_timeout').value))
         self.T_base_grasp = self._grasp_frame(str(gp('hand').value))
@@ -152,6 +152,8 @@ class TaskNode(Node):
         self._sigma = 0.0
         self.snapshots = []   # at every state change: sim time, state, wrist pose, synergy, object poses
         self._summary_written = False
+        self.rehearsals = []  # every rehearsal: object, grasp rank, outcome, sim and wall seconds
+        self._replies = queue.Queue()   # (request id, grasps, labels) from the rehearsal worker
         self._publish_state()
         self.create_timer(1.0 / float(gp('tick_rate').value), self._tick, clock=self._wall_clock())
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall_clock())
@@ -191,6 +193,9 @@ class TaskNode(Node):
     def _tick(self):
         if self.exit_status is not None:
             return
+        while not self._replies.empty():
+            rid, grasps, labels = self._replies.get()
+            self.task.on_plan(rid, grasps, labels=labels)
         if self.autostart and self.task.state == State.WAIT and not self.task.started:
             self.task.start()
             self.wall0 = time.monotonic()
@@ -251,9 +256,37 @@ class TaskNode(Node):
                     continue
                 fid = ps.header.frame_id
                 labels.append(fid if fid and fid != WORLD else '')
-            self.task.on_plan(rid, grasps, labels=labels)
+            if self.rehearse and grasps:
+                objects = dict(self.objects)
+                threading.Thread(target=self._rehearse, args=(req, objects, grasps, labels),
+                                 name='rehearsal', daemon=True).start()
+            else:
+                self.task.on_plan(rid, grasps, labels=labels)
 
         future.add_done_callback(done)
+
+    def _rehearse(self, req, objects, grasps, labels):
+        """Worker thread: rehearse the best grasps in turn; hand the first that placed the object (or
+        none) to the state machine through the reply queue."""
+        chosen, chosen_labels = [], []
+        for rank, g in enumerate(grasps[:self.rehearse]):
+            label = labels[rank] or f'#{rank + 1}'
+            try:
+                r = rehearse(self.scene_name, self.seed, objects, req.palm, req.object_id, g,
+                             self.task.cfg, hand=self.hand)
+            except Exception as e:  # noqa: BLE001 -- a broken rehearsal must not stop the task
+                self.get_logger().error(f'rehearsal of {req.object_id} {label} failed: {e}')
+                continue
+            outcome = 'placed' if r.ok else (r.reason if not r.disturbed else
+                                             f'{r.reason}; knocked {", ".join(r.disturbed)} off the shelf')
+            self.rehearsals.append({'object': req.object_id, 'grasp': label, 'outcome': outcome,
+                                    'sim_s': round(r.sim_time, 2), 'wall_s': round(r.wall_time, 2)})
+            self.get_logger().info(f'rehearsal {req.object_id} {label}: {outcome} '
+                                   f'({r.sim_time:.1f} s sim in {r.wall_time:.1f} s)')
+            if r.ok:
+                chosen, chosen_labels = [g], [f'{label} rehearsed']
+                break
+        self._replies.put((req.request_id, chosen, chosen_labels))
 
     # ---- outputs ----------------------------------------------------------------------------------
     def _snapshot(self, t: float):
@@ -296,7 +329,8 @@ class TaskNode(Node):
                 'placed': len(task.placed()), 'placed_objects': task.placed(), 'objects': task.summary(),
                 'seed': self.seed, 'sim_time': round(self._elapsed_sim(), 3),
                 'task_wall_s': round(time.monotonic() - self.wall0, 3),
-                'transitions': [list(x) for x in task.transitions], 'snapshots': self.snapshots}
+                'transitions': [list(x) for x in task.transitions], 'rehearsals': list(self.rehearsals),
+                'snapshots': self.snapshots}
 
     def _on_finished(self):
         self._finished_at = time.monotonic()

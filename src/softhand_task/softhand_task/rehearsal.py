@@ -1,0 +1,121 @@
+"""Rehearsal: an attempt of the shelf task played first in a private copy of the world (no rclpy).
+
+The competition allowed full knowledge of the objects' states (reference competition.md), so before the
+hand tries a grasp the task can play that attempt in its own model of the world: the simulator's
+SimWorld (the same emulator, scene and settings as sim_node) built with every object where the scene
+shows it now and the hand where it is, stepped in lock-step with a ShelfTask that knows only the target
+object and is offered only that grasp. The outcome (placed in the box, or why not) ranks the planner's
+grasps before the real attempt: a grasp whose hand lands on a neighbour, pushes the object away, or
+lets it slip on the way out is dropped without costing a real attempt. Nothing here touches the real
+world; the grasp still has to hold there by contact and friction alone.
+
+``drive`` is the lock-step loop (one task update per control step, sim time for the task's clocks), so
+a rehearsal is a function of its inputs: the same scene, poses and grasp give the same result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+from softhand_sim.poses import Pose
+from softhand_sim.scenes import build_scene
+from softhand_sim.sim_world import SimulationExploded, SimWorld
+from softhand_task.shelf_task import Observation, ShelfTask, State, TaskConfig, TaskGeometry
+
+REHEARSAL_SIM_LIMIT = 30.0   # s of sim time one rehearsal may run (an attempt takes 10-15 s)
+
+
+@dataclass(frozen=True)
+class Rehearsal:
+    """The outcome of one rehearsed attempt."""
+
+    object_id: str
+    placed: bool
+    reason: str              # 'placed', or the attempt's failure ('not lifted (rose 1.3 cm)', ...)
+    disturbed: tuple         # other objects the attempt knocked out of the shelf (not into the box)
+    sim_time: float          # s simulated
+    wall_time: float         # s
+
+    @property
+    def ok(self) -> bool:
+        return self.placed and not self.disturbed
+
+
+def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visible=None, until=None) -> float:
+    """Step world and task in lock-step until the task ends, ``until(task)`` is true, or max_sim_time
+    (s) has passed. plan(request, poses) -> (grasps, labels) answers the task's planner requests
+    (poses: every object's world pose); visible: the object ids the task observes (None = all).
+    Returns the sim time driven."""
+    T_bg = Pose.from_matrix(world.model.T_base_grasp)
+    T_gb = T_bg.inverse()
+    ids = [o.id for o in world.scene.objects]
+    t0 = world.sim_time_ns
+    t = 0.0
+    while not task.finished and t <= max_sim_time:
+        t = (world.sim_time_ns - t0) * 1e-9
+        poses = dict(zip(ids, world.object_poses()))
+        seen = poses if visible is None else {k: poses[k] for k in visible if k in poses}
+        cmd = task.update(Observation(t, t, world.emulator.base_pose() * T_bg, seen))
+        if cmd.request is not None:
+            grasps, labels = plan(cmd.request, poses)
+            task.on_plan(cmd.request.request_id, grasps, labels=labels)
+        if cmd.palm_target is not None:
+            world.command_wrist_pose(cmd.palm_target * T_gb)
+        if cmd.synergy is not None:
+            world.command_synergy(cmd.synergy)
+        if until is not None and until(task):
+            break
+        world.step()
+    return t
+
+
+def rehearse(scene: str, seed: int, objects: dict, palm: Pose, object_id: str, grasp: Pose,
+             config: TaskConfig | None = None, *, hand: str = 'softhand',
+             max_sim_time: float = REHEARSAL_SIM_LIMIT) -> Rehearsal:
+    """Play one attempt of ``grasp`` (H in the world) on ``object_id`` in a copy of the world.
+
+    scene, seed: the simulator's scene (its fixtures and object set); objects: object id -> world pose
+    as the scene shows them now (every object of the scene's set); palm: H's world pose now (the hand
+    is open there at the start). The attempt runs from parking to the check in the box, or to its first
+    failure."""
+    wall0 = time.perf_counter()
+    ids = [o.id for o in build_scene(scene, seed=seed).objects]     # the scene's object order
+    missing = [k for k in ids if k not in objects]
+    if object_id not in objects or missing:
+        raise ValueError(f'rehearse needs every object of the scene: missing {missing or [object_id]}')
+    world = SimWorld(hand, scene, seed=seed, object_poses=[objects[k] for k in ids], hand_start=palm)
+    cfg = dataclasses.replace(config or TaskConfig(), max_attempts=1)
+    geometry = TaskGeometry.from_scene(world.scene)
+    task = ShelfTask(geometry, cfg)
+    task.start()
+
+    def plan(request, _poses):
+        return ([grasp], ['rehearsal']) if request.object_id == object_id else ([], [])
+
+    def attempt_over(t):
+        return t.state == State.RECOVERING or (t.state == State.SELECT and t.records[object_id].attempts)
+
+    try:
+        sim_time = drive(world, task, plan, max_sim_time=max_sim_time, visible=[object_id],
+                         until=attempt_over)
+        rec = task.records[object_id]
+        final = dict(zip(ids, world.object_poses()))
+    except SimulationExploded as e:
+        world.close()
+        return Rehearsal(object_id, False, f'the rehearsal exploded: {e}', (), 0.0,
+                         time.perf_counter() - wall0)
+    world.close()
+    placed = rec.result == 'placed' or geometry.in_box(final[object_id].position)
+    disturbed = tuple(k for k in ids if k != object_id and not geometry.in_shelf(final[k].position)
+                      and not geometry.in_box(final[k].position) and geometry.in_shelf(objects[k].position))
+    if placed:
+        reason = 'placed'
+    elif rec.failures:
+        reason = rec.failures[-1]
+    elif sim_time > max_sim_time:
+        reason = f'not done in {max_sim_time:.0f} s of sim time'
+    else:
+        reason = task.reason or rec.result
+    return Rehearsal(object_id, bool(placed), reason, disturbed, float(sim_time), time.perf_counter() - wall0)
