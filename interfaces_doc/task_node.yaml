@@ -79,7 +79,7 @@ parameters:
     range: [0, 2147483647, 1]
     read_only: true
     units: ""
-    description: The scene seed, recorded in the summary (the simulator places the objects from it); a rehearsal builds the scene's object set from it.
+    description: The scene seed, recorded in the summary (the simulator places the objects from it).
   - name: autostart
     type: bool
     default: false
@@ -142,7 +142,7 @@ parameters:
     default: shelf
     read_only: true
     units: ""
-    description: The simulator's scene (fixtures and object set) that a rehearsal copies.
+    description: The simulator's scene whose fixtures a rehearsal copies (its objects are the ones the scene topic shows).
   - name: rehearse
     type: integer
     default: 4

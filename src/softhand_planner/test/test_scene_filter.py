@@ -145,3 +145,20 @@ def test_closed_hand_checked_in_the_stored_configuration(hand, shelf):
     assert [g.candidate_index for g in kept] == [0]
     fcl = SceneFilter(hand, shelf.fixture_boxes(), approach_distance=0.0, backend='fcl')
     assert [g.candidate_index for g in fcl.filter([g_with, g_without], OBJECT)] == [0]
+
+
+def test_a_neighbour_blocks_the_grasp_it_stands_in(hand, shelf):
+    from softhand_planner.scene_filter import object_obstacles
+    # a cracker box standing 8 cm to the left of the free grasp, where the open hand's side reaches
+    box_pose = Pose((0.95, 0.08, 0.5 + 0.105 + 0.002))
+    grasps = [stored(2, FREE, 0.5)]
+    assert SceneFilter(hand, shelf.fixture_boxes()).filter(grasps, OBJECT)
+    obstacles = object_obstacles({'cracker_box': box_pose, 'box': OBJECT}, exclude='box')
+    assert len(obstacles) >= 1
+    assert not SceneFilter(hand, shelf.fixture_boxes() + obstacles).filter(grasps, OBJECT)
+    # far away (the other end of the shelf) it is no obstacle
+    far = object_obstacles({'cracker_box': Pose((1.05, -0.2, 0.607))})
+    assert SceneFilter(hand, shelf.fixture_boxes() + far).filter(grasps, OBJECT)
+    # pressing into a neighbour is allowed as far as the clearance says
+    grown = object_obstacles({'cracker_box': box_pose}, clearance=0.02)
+    assert all(np.all(s >= 0.02) for s, _ in grown)

@@ -20,7 +20,6 @@ import time
 from dataclasses import dataclass
 
 from softhand_sim.poses import Pose
-from softhand_sim.scenes import build_scene
 from softhand_sim.sim_world import SimulationExploded, SimWorld
 from softhand_task.shelf_task import Observation, ShelfTask, State, TaskConfig, TaskGeometry
 
@@ -71,21 +70,19 @@ def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visibl
     return t
 
 
-def rehearse(scene: str, seed: int, objects: dict, palm: Pose, object_id: str, grasp: Pose,
+def rehearse(scene: str, objects: dict, palm: Pose, object_id: str, grasp: Pose,
              config: TaskConfig | None = None, *, hand: str = 'softhand',
              max_sim_time: float = REHEARSAL_SIM_LIMIT) -> Rehearsal:
     """Play one attempt of ``grasp`` (H in the world) on ``object_id`` in a copy of the world.
 
-    scene, seed: the simulator's scene (its fixtures and object set); objects: object id -> world pose
-    as the scene shows them now (every object of the scene's set); palm: H's world pose now (the hand
-    is open there at the start). The attempt runs from parking to the check in the box, or to its first
-    failure."""
+    scene: the simulator's scene (its fixtures); objects: object id -> world pose of every object the
+    scene shows now; palm: H's world pose now (the hand is open there at the start). The attempt runs
+    from parking to the check in the box, or to its first failure."""
     wall0 = time.perf_counter()
-    ids = [o.id for o in build_scene(scene, seed=seed).objects]     # the scene's object order
-    missing = [k for k in ids if k not in objects]
-    if object_id not in objects or missing:
-        raise ValueError(f'rehearse needs every object of the scene: missing {missing or [object_id]}')
-    world = SimWorld(hand, scene, seed=seed, object_poses=[objects[k] for k in ids], hand_start=palm)
+    if object_id not in objects:
+        raise ValueError(f'rehearse: {object_id!r} is not among the scene\'s objects {sorted(objects)}')
+    ids = sorted(objects)
+    world = SimWorld(hand, scene, objects=ids, object_poses=[objects[k] for k in ids], hand_start=palm)
     cfg = dataclasses.replace(config or TaskConfig(), max_attempts=1)
     geometry = TaskGeometry.from_scene(world.scene)
     task = ShelfTask(geometry, cfg)

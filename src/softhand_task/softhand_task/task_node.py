@@ -68,7 +68,7 @@ class TaskNode(Node):
     the world (softhand_task.rehearsal, on a worker thread) and only the first one the copy placed in
     the box is offered to the state machine.
 
-    Parameters: seed (the scene seed: recorded in the summary, and the rehearsal's object set), scene,
+    Parameters: seed (the scene seed, recorded in the summary), scene,
     autostart, max_attempts, hand, tick_rate, planner_service, planner_timeout, planner_retries,
     sim_timeout, rehearse, summary_path, exit_on_finish.
     Publishers: state (std_msgs/String, latched), /diagnostics (diagnostic_msgs/DiagnosticArray),
@@ -272,7 +272,7 @@ class TaskNode(Node):
         for rank, g in enumerate(grasps[:self.rehearse]):
             label = labels[rank] or f'#{rank + 1}'
             try:
-                r = rehearse(self.scene_name, self.seed, objects, req.palm, req.object_id, g,
+                r = rehearse(self.scene_name, objects, req.palm, req.object_id, g,
                              self.task.cfg, hand=self.hand)
             except Exception as e:  # noqa: BLE001 -- a broken rehearsal must not stop the task
                 self.get_logger().error(f'rehearsal of {req.object_id} {label} failed: {e}')

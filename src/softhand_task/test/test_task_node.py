@@ -100,6 +100,8 @@ class FakeSimAndPlanner:
 
 
 def _task_node(tmp_path, **params):
+    # the fake world is no physical scene: nothing to rehearse in (rehearsal has its own tests)
+    params.setdefault('rehearse', 0)
     args = [sys.executable, '-m', 'softhand_task.task_node', '--ros-args', '-p', 'use_sim_time:=true',
             '-p', f'summary_path:={tmp_path / "summary.json"}']
     for k, v in params.items():

@@ -1,0 +1,54 @@
+"""Rehearsal: an attempt played in a copy of the world predicts the real outcome, the same inputs give
+the same result, and a grasp that closes on air is rejected with the reason the task would give."""
+
+import pytest
+
+from softhand_planner.grasp_db import GraspDB
+from softhand_planner.scene_filter import SceneFilter
+from softhand_sim.hand_model import load_hand_model
+from softhand_sim.objects import get_object
+from softhand_sim.poses import Pose
+from softhand_sim.scenes import build_scene
+from softhand_task.demo import DEMO_DB
+from softhand_task.rehearsal import rehearse
+
+
+@pytest.fixture(scope='module')
+def soap():
+    scene = build_scene('shelf', objects=['soap_bar'], seed=1)
+    pose = scene.object_poses[0]
+    with GraspDB(DEMO_DB, readonly=True) as db:
+        stored = db.grasps('soap_bar', 'softhand', mesh_hash=get_object('soap_bar').mesh_hash)
+    # as the shelf profile's planner serves them: free of the shelf, best first
+    free = SceneFilter(load_hand_model('softhand'), build_scene('shelf', objects=[]).fixture_boxes(),
+                       clearance=-0.003).filter(stored, pose)
+    assert free
+    return {'soap_bar': pose}, [g.pose for g in free[:4]], scene.hand_start
+
+
+def test_a_good_grasp_places_the_object_and_is_deterministic(soap):
+    objects, grasps, palm = soap
+    results = []
+    for g in grasps:            # the task node's loop: the first that places the object is the one
+        results.append(rehearse('shelf', objects, palm, 'soap_bar', g))
+        if results[-1].ok:
+            break
+    a = results[-1]
+    assert a.placed and a.ok and a.reason == 'placed', results
+    b = rehearse('shelf', objects, palm, 'soap_bar', grasps[len(results) - 1])
+    assert (b.placed, b.reason, b.sim_time) == (a.placed, a.reason, a.sim_time)
+
+
+def test_a_grasp_on_air_is_rejected_with_the_tasks_reason(soap):
+    objects, grasps, palm = soap
+    grasp = grasps[0]
+    high = Pose(grasp.position + [0.0, 0.0, 0.12], grasp.quaternion)   # 12 cm above the soap bar
+    r = rehearse('shelf', objects, palm, 'soap_bar', high)
+    assert not r.placed and not r.ok
+    assert 'not lifted' in r.reason or 'dropped' in r.reason, r.reason
+
+
+def test_bad_input_is_a_clear_error(soap):
+    objects, grasps, palm = soap
+    with pytest.raises(ValueError, match='not among'):
+        rehearse('shelf', objects, palm, 'book', grasps[0])
