@@ -154,8 +154,9 @@ parameters:
       a private copy of the world (softhand_task.rehearsal: sim_node's SimWorld with every object where the
       scene shows it and the hand where it is, lock-step with the same state machine); the first that
       places the object in the box is the one tried, none = no feasible grasp for that object now. 0 = off
-      (the planner's ranking as it is). Each rehearsal runs at most 30 s of sim time, and the planner
-      timeout grows by that much per rehearsal. Outcomes go to the log and the summary's "rehearsals".
+      (the planner's ranking as it is). Each rehearsal runs at most 30 s of sim time; once the planner
+      has answered, the wait for the reply grows by that much per rehearsal (a dead planner still times out
+      after planner_timeout). Outcomes go to the log and the summary's "rehearsals".
   - name: summary_path
     type: string
     default: ""

@@ -357,6 +357,14 @@ class ShelfTask:
         or error = why the call failed (service missing, call failed). labels name the grasps."""
         self._replies.append((request_id, list(grasps or []), error, list(labels or [])))
 
+    def extend_plan_wait(self, request_id: int, seconds: float) -> None:
+        """The planner answered request_id, but the reply needs up to ``seconds`` (wall) more before it
+        comes to on_plan (the node rehearses its grasps): the wait for it ends that much after now
+        instead of planner_timeout after the request. A dead planner still times out as before."""
+        if (self._pending is not None and self._pending.request_id == request_id and self._obs is not None
+                and math.isfinite(seconds) and seconds > 0.0):
+            self._pending_wall = self._obs.wall + float(seconds) - self.cfg.planner_timeout
+
     # ---- the step ---------------------------------------------------------------------------------
     def update(self, obs: Observation) -> Command:
         if not isinstance(obs, Observation) or not math.isfinite(obs.t) or not math.isfinite(obs.wall):

@@ -122,11 +122,8 @@ class TaskNode(Node):
         self.scene_name = str(gp('scene').value)
         self.rehearse = int(gp('rehearse').value)
         self.hand = str(gp('hand').value)
-        # a reply waits for its rehearsals too: each is bounded by REHEARSAL_SIM_LIMIT of sim time, which
-        # a copy of the world runs faster than real time
         cfg = TaskConfig(max_attempts=int(gp('max_attempts').value),
-                         planner_timeout=float(gp('planner_timeout').value)
-                         + self.rehearse * REHEARSAL_SIM_LIMIT,
+                         planner_timeout=float(gp('planner_timeout').value),
                          planner_retries=int(gp('planner_retries').value),
                          sim_timeout=float(gp('sim_timeout').value))
         self.T_base_grasp = self._grasp_frame(str(gp('hand').value))
@@ -257,6 +254,10 @@ class TaskNode(Node):
                 fid = ps.header.frame_id
                 labels.append(fid if fid and fid != WORLD else '')
             if self.rehearse and grasps:
+                # the reply waits for its rehearsals: each is bounded by REHEARSAL_SIM_LIMIT of sim time,
+                # which a copy of the world runs faster than real time
+                n = min(self.rehearse, len(grasps))
+                self.task.extend_plan_wait(rid, n * REHEARSAL_SIM_LIMIT + self.task.cfg.planner_timeout)
                 objects = dict(self.objects)
                 threading.Thread(target=self._rehearse, args=(req, objects, grasps, labels),
                                  name='rehearsal', daemon=True).start()

@@ -314,6 +314,23 @@ def test_late_reply_to_an_abandoned_request_is_ignored():
     assert len(world.requests) == cfg.planner_retries + 1
 
 
+def test_a_reply_held_back_by_rehearsal_waits_its_extension_only():
+    cfg = TaskConfig(planner_timeout=1.0)
+    task, world = ShelfTask(GEOM, cfg), World()
+    world.planner_delay = 3.0                # the reply comes 3 s after the request ...
+    run(task, world, until=lambda t: t._pending is not None)
+    task.extend_plan_wait(task._pending.request_id, 5.0)   # ... announced as held back (rehearsing)
+    task.extend_plan_wait(task._pending.request_id + 7, 99.0)   # another request id: ignored
+    run(task, world, start=False, until=lambda t: t.state != State.SELECT)
+    assert task.state == State.PARKING
+    assert len(world.requests) == 1                               # never timed out and asked again
+    # without the extension the same slow reply is given up after planner_timeout
+    task2, world2 = ShelfTask(GEOM, cfg), World()
+    world2.planner_delay = 3.0
+    run(task2, world2, until=lambda t: len(world2.requests) > 1)
+    assert len(world2.requests) == 2
+
+
 def test_planner_never_answers_fails_within_a_bound():
     cfg = TaskConfig(planner_timeout=3.0, planner_retries=2)
     task, world = ShelfTask(GEOM, cfg), World()
