@@ -134,10 +134,14 @@ def run_shelf(seed: int, out_dir: pathlib.Path, timeout: float, max_attempts: in
 
 
 def table(summary: dict) -> str:
-    rows = [('object', 'grasp used', 'attempts', 'result', 'time (s)')]
+    rows = [('object', 'grasp used', 'rehearsed', 'attempts', 'result', 'time (s)')]
+    rehearsals = summary.get('rehearsals', [])
     for r in summary['objects']:
-        rows.append((r['object'], r['grasp'] or '-', str(r['attempts']), r['result'], f'{r["time"]:.1f}'))
-    widths = [max(len(row[k]) for row in rows) for k in range(5)]
+        mine = [x for x in rehearsals if x['object'] == r['object']]
+        ok = sum(x['outcome'] == 'placed' for x in mine)
+        rows.append((r['object'], r['grasp'] or '-', f'{ok}/{len(mine)} placed' if mine else '-',
+                     str(r['attempts']), r['result'], f'{r["time"]:.1f}'))
+    widths = [max(len(row[k]) for row in rows) for k in range(len(rows[0]))]
     lines = ['  '.join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
     lines.insert(1, '  '.join('-' * w for w in widths))
     return '\n'.join(lines)
