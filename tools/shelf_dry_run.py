@@ -1,0 +1,91 @@
+"""The whole shelf task in one process, lock-step, without ROS: a development tool for sweeps.
+
+The same parts as `./softhand demo` (SimWorld, the demo grasp database filtered as planner_node's
+filter_grasps does it with the shelf profile's settings, ShelfTask, rehearsal) stepped together in one
+process, so a run is a function of its seed and sweeps are quick to compare. The demo over ROS is the
+reference; this is for trying settings. Usage (inside `eval "$(./softhand env)"`):
+
+    python tools/shelf_dry_run.py --seeds 1-10 [--rehearse 4] [--object-clearance -0.01]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from softhand_planner.grasp_db import GraspDB
+from softhand_planner.scene_filter import OBJECT_CLEARANCE, SceneFilter, object_obstacles
+from softhand_sim.objects import get_object
+from softhand_sim.scenes import build_scene
+from softhand_sim.sim_world import SimWorld
+from softhand_task.demo import DEMO_DB
+from softhand_task.rehearsal import drive, rehearse
+from softhand_task.shelf_task import ShelfTask, TaskConfig, TaskGeometry
+
+SHELF_CLEARANCE = -0.003   # the shelf profile's planner clearance
+ROTATION_WEIGHT = 0.1      # planner_node's default
+
+
+def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: float = 400.0) -> dict:
+    world = SimWorld('softhand', 'shelf', seed=seed)
+    ids = [o.id for o in world.scene.objects]
+    with GraspDB(db_path, readonly=True) as db:
+        stored = {k: db.grasps(k, 'softhand', mesh_hash=get_object(k).mesh_hash,
+                               hand_hash=world.model.params_hash) for k in ids}
+    fixtures = build_scene('shelf', objects=[]).fixture_boxes()
+    cfg = TaskConfig()
+    task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg)
+    task.start()
+    log = []
+
+    def plan(request, poses):
+        others = {k: p for k, p in poses.items() if k != request.object_id}
+        flt = SceneFilter(world.model, fixtures + object_obstacles(others, clearance=object_clearance),
+                          clearance=SHELF_CLEARANCE, rotation_weight=ROTATION_WEIGHT)
+        grasps = [g.pose for g in flt.filter(stored[request.object_id], request.object_pose, request.palm)]
+        if not n_rehearse:
+            return grasps, []
+        for rank, g in enumerate(grasps[:n_rehearse]):
+            r = rehearse('shelf', poses, request.palm, request.object_id, g, cfg)
+            log.append({'object': request.object_id, 'rank': rank + 1, 'outcome': r.reason,
+                        'wall_s': round(r.wall_time, 1)})
+            if r.ok:
+                return [g], [f'#{rank + 1} rehearsed']
+        return [], []
+
+    wall0 = time.perf_counter()
+    sim = drive(world, task, plan, max_sim_time=max_sim)
+    world.close()
+    return {'seed': seed, 'score': task.score, 'placed': len(task.placed()), 'objects': task.summary(),
+            'rehearsals': log, 'sim_s': round(sim, 1), 'wall_s': round(time.perf_counter() - wall0, 1)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--seeds', default='1-10', help='a range a-b or a comma list')
+    ap.add_argument('--db', default=str(DEMO_DB))
+    ap.add_argument('--rehearse', type=int, default=4)
+    ap.add_argument('--object-clearance', type=float, default=OBJECT_CLEARANCE)
+    args = ap.parse_args()
+    if '-' in args.seeds:
+        a, b = map(int, args.seeds.split('-'))
+        seeds = list(range(a, b + 1))
+    else:
+        seeds = [int(s) for s in args.seeds.split(',')]
+    placed = total = 0
+    for seed in seeds:
+        r = run(seed, args.db, args.rehearse, args.object_clearance)
+        placed += r['placed']
+        total += len(r['objects'])
+        print(json.dumps({k: r[k] for k in ('seed', 'score', 'placed', 'sim_s', 'wall_s')}), flush=True)
+        for o in r['objects']:
+            print(f"    {o['object']:12s} {o['result']:9s} attempts {o['attempts']} {o['failures']}",
+                  flush=True)
+    print(json.dumps({'seeds': len(seeds), 'placed': placed, 'objects': total,
+                      'placed_fraction': round(placed / max(1, total), 3)}))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
