@@ -38,8 +38,8 @@ subscriptions:
     units: m, quaternion (x, y, z, w)
     description: >-
       sim_node's scene; markers of namespace "objects" give each object's id (text) and world pose. With
-      avoid_objects, filter_grasps checks the hand against the MVBB boxes of every object of the last
-      message other than the requested one.
+      avoid_objects, filter_grasps ranks first the grasps clear of the MVBB boxes of every object of the
+      last message other than the requested one.
 services:
   - name: /plan_grasps
     type: nav_msgs/srv/GetPlan
@@ -215,8 +215,10 @@ parameters:
     read_only: false
     units: ""
     description: >-
-      filter_grasps also drops grasps whose hand (open, closed, or along the approach) meets another object
-      of the scene topic (its MVBB boxes grown by object_clearance); false = fixtures only, as the paper.
+      filter_grasps ranks first the grasps whose hand (open, closed, and along the approach) is also clear
+      of the other objects of the scene topic (their MVBB boxes grown by object_clearance), then the ones
+      free of the fixtures only (the hand may push a neighbour aside; the task's rehearsal tells); false =
+      fixtures only, as the paper.
   - name: object_clearance
     type: double
     default: -0.01

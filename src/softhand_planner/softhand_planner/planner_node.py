@@ -45,8 +45,8 @@ class PlannerNode(Node):
 
     Services: ``filter_grasps`` (nav_msgs/srv/GetPlan, issue 6): the same request; returns the object's
     successful database grasps (``grasp_db``) whose hand is collision-free in ``scene`` (open and closed at
-    ``closed_sigma``, along ``approach_distance``) and, with ``avoid_objects``, clear of the other objects
-    of the last ``scene`` message; world frame, best first (quality, rotation distance).
+    ``closed_sigma``, along ``approach_distance``), world frame, best first (quality, rotation distance);
+    with ``avoid_objects`` those also clear of the other objects of the last ``scene`` message first.
     ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
     a mesh/URDF path), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
     (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
@@ -232,26 +232,31 @@ class PlannerNode(Node):
                                    hand_hash=self._hand.params_hash)
             scene = build_scene(self.get_parameter('scene').value, objects=[])
             fixtures = scene.fixture_boxes()
-            neighbours = 0
+            options = dict(approach_distance=self.get_parameter('approach_distance').value,
+                           closed_sigma=self.get_parameter('closed_sigma').value,
+                           clearance=self.get_parameter('clearance').value,
+                           rotation_weight=self.get_parameter('rotation_weight').value)
+            kept = SceneFilter(self._hand, fixtures, **options).filter(stored, T_wo, start,
+                                                                       object_id=object_id)
+            clear = kept
+            others = {}
             if self.get_parameter('avoid_objects').value:
                 with self._lock:
                     others = {k: p for k, p in self._scene_objects.items() if k != object_id}
                 obstacles = object_obstacles(others, clearance=self.get_parameter('object_clearance').value)
-                fixtures += obstacles
-                neighbours = len(others)
-            flt = SceneFilter(self._hand, fixtures,
-                              approach_distance=self.get_parameter('approach_distance').value,
-                              closed_sigma=self.get_parameter('closed_sigma').value,
-                              clearance=self.get_parameter('clearance').value,
-                              rotation_weight=self.get_parameter('rotation_weight').value)
-            kept = flt.filter(stored, T_wo, start, object_id=object_id)
+                clear = SceneFilter(self._hand, fixtures + obstacles, **options).filter(
+                    stored, T_wo, start, object_id=object_id)
+                # grasps clear of the neighbours first, then those free of the shelf only (the hand may
+                # push a neighbour aside: a rehearsal tells)
+                first = {g.candidate_index for g in clear}
+                kept = clear + [g for g in kept if g.candidate_index not in first]
             for g in kept:
                 ps = PoseStamped(header=response.plan.header)
                 ps.pose = pose_to_msg(g.pose)
                 response.plan.poses.append(ps)
             status.level = DiagnosticStatus.OK
-            status.message = (f'{len(kept)} of {len(stored)} successful grasps are free in the scene '
-                              f'({neighbours} other objects)')
+            status.message = (f'{len(kept)} of {len(stored)} successful grasps are free of the scene\'s '
+                              f'fixtures, {len(clear)} of them also of {len(others)} other objects (first)')
         except Exception as exc:  # noqa: BLE001 -- every bad request is an error reply, never a crash
             self.get_logger().error(f'filter_grasps({object_id!r}) failed: {exc}')
             response.plan.poses = []
