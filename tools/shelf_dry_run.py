@@ -15,7 +15,7 @@ import json
 import time
 
 from softhand_planner.grasp_db import GraspDB
-from softhand_planner.scene_filter import OBJECT_CLEARANCE, SceneFilter, object_obstacles
+from softhand_planner.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
 from softhand_sim.objects import get_object
 from softhand_sim.scenes import build_scene
 from softhand_sim.sim_world import SimWorld
@@ -41,9 +41,11 @@ def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: f
 
     def plan(request, poses):
         others = {k: p for k, p in poses.items() if k != request.object_id}
-        flt = SceneFilter(world.model, fixtures + object_obstacles(others, clearance=object_clearance),
-                          clearance=SHELF_CLEARANCE, rotation_weight=ROTATION_WEIGHT)
-        grasps = [g.pose for g in flt.filter(stored[request.object_id], request.object_pose, request.palm)]
+        kept, _ = filter_neighbours_first(world.model, fixtures, stored[request.object_id],
+                                          request.object_pose, request.palm, neighbours=others,
+                                          object_clearance=object_clearance, clearance=SHELF_CLEARANCE,
+                                          rotation_weight=ROTATION_WEIGHT)
+        grasps = [g.pose for g in kept]
         if not n_rehearse:
             return grasps, []
         for rank, g in enumerate(grasps[:n_rehearse]):

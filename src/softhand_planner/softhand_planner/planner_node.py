@@ -14,7 +14,6 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseStamped
-from geometry_msgs.msg import Pose as PoseMsg
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -23,21 +22,27 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from softhand_planner import grasp_poses, mvbb
-from softhand_planner.scene_filter import OBJECT_CLEARANCE, object_obstacles
-from softhand_sim.node_common import objects_from_scene, run_node
+from softhand_planner.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
+from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg, run_node
 from softhand_sim.poses import Pose, rotation_angle
 
 
-def pose_to_msg(p: Pose) -> PoseMsg:
-    m = PoseMsg()
-    m.position.x, m.position.y, m.position.z = map(float, p.position)
-    m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w = map(float, p.quaternion)
-    return m
+def _goal(request: GetPlan.Request, object_id: str, what: str):
+    """(object pose, palm pose or None) of a GetPlan request; an unset start (zero quaternion) is None:
+    the ranking then has no rotation term. Raises ValueError for a missing object id or a bad goal."""
+    if not object_id:
+        raise ValueError(f'goal.header.frame_id must name the object ({what})')
+    T_wo = pose_from_msg(request.goal.pose)
+    try:
+        start = pose_from_msg(request.start.pose)
+    except ValueError:
+        start = None
+    return T_wo, start
 
 
-def msg_to_pose(m: PoseMsg) -> Pose:
-    q = m.orientation
-    return Pose((m.position.x, m.position.y, m.position.z), (q.x, q.y, q.z, q.w))
+def _fill_plan(response: GetPlan.Response, poses) -> None:
+    for pose in poses:
+        response.plan.poses.append(PoseStamped(header=response.plan.header, pose=pose_to_msg(pose)))
 
 
 class PlannerNode(Node):
@@ -178,24 +183,14 @@ class PlannerNode(Node):
         object_id = request.goal.header.frame_id.strip()
         t0 = time.perf_counter()
         try:
-            if not object_id:
-                raise ValueError('goal.header.frame_id must name the object (a library id or a mesh path)')
-            T_wo = msg_to_pose(request.goal.pose)
-            try:
-                start = msg_to_pose(request.start.pose)
-            except ValueError:
-                start = None            # an unset start (zero quaternion): rank by score alone
+            T_wo, start = _goal(request, object_id, 'a library id or a mesh path')
             s = self._settings()
             boxes, cands = self.plan(object_id, s)
             world_poses = [T_wo * c.pose for c in cands]
             keys = [c.score - (s['rotation_weight'] * rotation_angle(p.quaternion, start.quaternion) / math.pi
                                if start is not None else 0.0) for c, p in zip(cands, world_poses)]
             order = np.argsort(-np.asarray(keys), kind='stable')
-            for i in order:
-                ps = PoseStamped()
-                ps.header = response.plan.header
-                ps.pose = pose_to_msg(world_poses[i])
-                response.plan.poses.append(ps)
+            _fill_plan(response, [world_poses[i] for i in order])
             drawn = [world_poses[i] for i in order][:s['max_markers']]
             self._publish_markers(T_wo, boxes[:s['n_boxes']], drawn)
             self._report(DiagnosticStatus.OK, object_id, f'{len(cands)} candidates on {len(boxes)} boxes',
@@ -210,7 +205,6 @@ class PlannerNode(Node):
     def _on_filter_grasps(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
         """Database grasps of goal's object that are collision-free in the scene (scene_filter)."""
         from softhand_planner.grasp_db import GraspDB
-        from softhand_planner.scene_filter import SceneFilter
         from softhand_sim.objects import get_object
         from softhand_sim.scenes import build_scene
 
@@ -220,43 +214,26 @@ class PlannerNode(Node):
         t0 = time.perf_counter()
         status = DiagnosticStatus(name='planner_node: filter_grasps', hardware_id=self._hand.name)
         try:
-            if not object_id:
-                raise ValueError('goal.header.frame_id must name the object (a library id)')
-            T_wo = msg_to_pose(request.goal.pose)
-            try:
-                start = msg_to_pose(request.start.pose)
-            except ValueError:
-                start = None            # an unset start (zero quaternion): rank by quality alone
+            T_wo, start = _goal(request, object_id, 'a library id')
             with GraspDB(self.get_parameter('grasp_db').value or None, readonly=True) as db:
                 stored = db.grasps(object_id, self._hand.name, mesh_hash=get_object(object_id).mesh_hash,
                                    hand_hash=self._hand.params_hash)
             scene = build_scene(self.get_parameter('scene').value, objects=[])
-            fixtures = scene.fixture_boxes()
-            options = dict(approach_distance=self.get_parameter('approach_distance').value,
-                           closed_sigma=self.get_parameter('closed_sigma').value,
-                           clearance=self.get_parameter('clearance').value,
-                           rotation_weight=self.get_parameter('rotation_weight').value)
-            kept = SceneFilter(self._hand, fixtures, **options).filter(stored, T_wo, start,
-                                                                       object_id=object_id)
-            clear = kept
             others = {}
             if self.get_parameter('avoid_objects').value:
                 with self._lock:
                     others = {k: p for k, p in self._scene_objects.items() if k != object_id}
-                obstacles = object_obstacles(others, clearance=self.get_parameter('object_clearance').value)
-                clear = SceneFilter(self._hand, fixtures + obstacles, **options).filter(
-                    stored, T_wo, start, object_id=object_id)
-                # grasps clear of the neighbours first, then those free of the shelf only (the hand may
-                # push a neighbour aside: a rehearsal tells)
-                first = {g.candidate_index for g in clear}
-                kept = clear + [g for g in kept if g.candidate_index not in first]
-            for g in kept:
-                ps = PoseStamped(header=response.plan.header)
-                ps.pose = pose_to_msg(g.pose)
-                response.plan.poses.append(ps)
+            kept, clear = filter_neighbours_first(
+                self._hand, scene.fixture_boxes(), stored, T_wo, start, neighbours=others,
+                object_clearance=self.get_parameter('object_clearance').value, object_id=object_id,
+                approach_distance=self.get_parameter('approach_distance').value,
+                closed_sigma=self.get_parameter('closed_sigma').value,
+                clearance=self.get_parameter('clearance').value,
+                rotation_weight=self.get_parameter('rotation_weight').value)
+            _fill_plan(response, [g.pose for g in kept])
             status.level = DiagnosticStatus.OK
             status.message = (f'{len(kept)} of {len(stored)} successful grasps are free of the scene\'s '
-                              f'fixtures, {len(clear)} of them also of {len(others)} other objects (first)')
+                              f'fixtures, {clear} of them also of {len(others)} other objects (first)')
         except Exception as exc:  # noqa: BLE001 -- every bad request is an error reply, never a crash
             self.get_logger().error(f'filter_grasps({object_id!r}) failed: {exc}')
             response.plan.poses = []

@@ -406,6 +406,23 @@ def object_obstacles(objects: dict, exclude: str | None = None, *, clearance: fl
     return out
 
 
+def filter_neighbours_first(hand_model, fixtures, grasps, object_pose: Pose, palm_pose: Pose | None = None, *,
+                            neighbours: dict | None = None, object_clearance: float = OBJECT_CLEARANCE,
+                            object_id: str | None = None, **options) -> tuple[list, int]:
+    """The grasps free of the fixtures (SceneFilter.filter), those also clear of the neighbours (id ->
+    world Pose, as object_obstacles) first, then the rest (the hand may push a neighbour aside).
+    Returns (grasps, how many of the first ones are clear of the neighbours)."""
+    kept = SceneFilter(hand_model, fixtures, **options).filter(grasps, object_pose, palm_pose,
+                                                               object_id=object_id)
+    if not neighbours:
+        return kept, len(kept)
+    obstacles = object_obstacles(neighbours, clearance=object_clearance)
+    clear = SceneFilter(hand_model, list(fixtures) + obstacles, **options).filter(
+        grasps, object_pose, palm_pose, object_id=object_id)
+    first = {g.candidate_index for g in clear}
+    return clear + [g for g in kept if g.candidate_index not in first], len(clear)
+
+
 def filter_grasps(db, scene_or_fixtures, object_id: str, object_pose: Pose, hand_model,
                   palm_pose: Pose | None = None, *, mesh_hash: str | None = None, max_results=None,
                   **options) -> list:

@@ -1,18 +1,15 @@
 """planner_node over real DDS: an executor thread spins the node, a client node calls the service."""
 
-import threading
 import time
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from nav_msgs.srv import GetPlan  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from planner_graph import call_get_plan, planner_graph  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from softhand_planner.planner_node import PlannerNode, msg_to_pose  # noqa: E402
+from softhand_sim.node_common import pose_from_msg  # noqa: E402
 from softhand_sim.poses import Pose  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -20,39 +17,12 @@ pytestmark = pytest.mark.ros
 
 @pytest.fixture(scope='module')
 def graph():
-    rclpy.init()
-    node = PlannerNode()
-    client_node = rclpy.create_node('planner_test_client')
-    ex = MultiThreadedExecutor(num_threads=2)
-    ex.add_node(node)
-    ex.add_node(client_node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    yield node, client_node
-    ex.shutdown(timeout_sec=2.0)
-    node.destroy_node()
-    client_node.destroy_node()
-    rclpy.try_shutdown()
-    th.join(timeout=5.0)
+    with planner_graph('planner_test_client') as g:
+        yield g
 
 
 def _call(client_node, object_id, pose: Pose, timeout=60.0):
-    cli = client_node.create_client(GetPlan, 'plan_grasps')
-    assert cli.wait_for_service(timeout_sec=10.0), 'plan_grasps did not appear'
-    req = GetPlan.Request()
-    req.goal = PoseStamped()
-    req.goal.header.frame_id = object_id
-    req.goal.pose.position.x, req.goal.pose.position.y, req.goal.pose.position.z = map(float, pose.position)
-    q = pose.quaternion
-    o = req.goal.pose.orientation
-    o.x, o.y, o.z, o.w = map(float, q)
-    fut = cli.call_async(req)
-    t_end = time.monotonic() + timeout
-    while not fut.done() and time.monotonic() < t_end:
-        time.sleep(0.02)
-    assert fut.done(), 'plan_grasps timed out'
-    client_node.destroy_client(cli)
-    return fut.result()
+    return call_get_plan(client_node, 'plan_grasps', object_id, pose, timeout)
 
 
 def test_plan_grasps_returns_world_candidates_and_markers(graph):
@@ -66,7 +36,7 @@ def test_plan_grasps_returns_world_candidates_and_markers(graph):
     assert 1 <= len(res.plan.poses) <= 200
     # the same candidates as the pure core, moved into the world frame
     _, cands = node.plan('soap_bar', node._settings())
-    first = msg_to_pose(res.plan.poses[0].pose)
+    first = pose_from_msg(res.plan.poses[0].pose)
     expect = [T_wo * c.pose for c in cands]
     assert min(np.linalg.norm(first.position - e.position) for e in expect) < 1e-9
     t_end = time.monotonic() + 5.0

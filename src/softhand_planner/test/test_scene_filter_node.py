@@ -1,20 +1,16 @@
 """planner_node's filter_grasps over real DDS: database grasps of an object on the shelf, filtered."""
 
-import threading
-import time
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-from geometry_msgs.msg import PoseStamped  # noqa: E402
-from nav_msgs.srv import GetPlan  # noqa: E402
-from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from planner_graph import call_get_plan, planner_graph  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from test_scene_filter import FREE, LIP, OBJECT, WALL  # noqa: E402
 
 from softhand_planner.grasp_db_builder import TrialConfig, build  # noqa: E402
-from softhand_planner.planner_node import PlannerNode, msg_to_pose, pose_to_msg  # noqa: E402
+from softhand_sim.node_common import pose_from_msg  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -37,36 +33,13 @@ def graph(tmp_path_factory):
     db = tmp_path_factory.mktemp('db') / 'grasps.sqlite'
     build(db, ['soap_bar'], config=TrialConfig('softhand'), workers=0, factory=HeldFactory(),
           candidates_fn=shelf_candidates, progress=False)
-    rclpy.init()
-    node = PlannerNode(parameter_overrides=[Parameter('grasp_db', value=str(db))])
-    client_node = rclpy.create_node('filter_test_client')
-    ex = MultiThreadedExecutor(num_threads=2)
-    ex.add_node(node)
-    ex.add_node(client_node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
-    yield node, client_node
-    ex.shutdown(timeout_sec=2.0)
-    node.destroy_node()
-    client_node.destroy_node()
-    rclpy.try_shutdown()
-    th.join(timeout=5.0)
+    with planner_graph('filter_test_client',
+                       parameter_overrides=[Parameter('grasp_db', value=str(db))]) as g:
+        yield g
 
 
 def _call(client_node, object_id, pose, timeout=30.0):
-    cli = client_node.create_client(GetPlan, 'filter_grasps')
-    assert cli.wait_for_service(timeout_sec=10.0), 'filter_grasps did not appear'
-    req = GetPlan.Request()
-    req.goal = PoseStamped()
-    req.goal.header.frame_id = object_id
-    req.goal.pose = pose_to_msg(pose)
-    fut = cli.call_async(req)
-    t_end = time.monotonic() + timeout
-    while not fut.done() and time.monotonic() < t_end:
-        time.sleep(0.02)
-    assert fut.done(), 'filter_grasps timed out'
-    client_node.destroy_client(cli)
-    return fut.result()
+    return call_get_plan(client_node, 'filter_grasps', object_id, pose, timeout)
 
 
 def test_filter_grasps_keeps_the_free_grasp_in_world_frame(graph):
@@ -74,7 +47,7 @@ def test_filter_grasps_keeps_the_free_grasp_in_world_frame(graph):
     res = _call(client_node, 'soap_bar', OBJECT)
     assert res.plan.header.frame_id == 'world'
     assert len(res.plan.poses) == 1
-    got = msg_to_pose(res.plan.poses[0].pose)
+    got = pose_from_msg(res.plan.poses[0].pose)
     np.testing.assert_allclose(got.matrix(), FREE.matrix(), atol=1e-9)
 
 

@@ -18,6 +18,18 @@ def pose_from_msg(p) -> Pose:
                 (p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w))
 
 
+def pose_to_msg(pose: Pose, out=None):
+    """Pose -> geometry_msgs/Pose: fills ``out`` (e.g. a stamped message's .pose) or a new message,
+    and returns it."""
+    if out is None:
+        from geometry_msgs.msg import Pose as PoseMsg
+        out = PoseMsg()
+    out.position.x, out.position.y, out.position.z = (float(x) for x in pose.position)
+    out.orientation.x, out.orientation.y, out.orientation.z, out.orientation.w = (
+        float(x) for x in pose.quaternion)
+    return out
+
+
 def objects_from_scene(msg, namespace: str = 'objects') -> dict:
     """Object id -> world pose from sim_node's scene markers (visualization_msgs/MarkerArray; namespace
     ``namespace``, the id is the marker's text). Markers with bad poses are skipped."""

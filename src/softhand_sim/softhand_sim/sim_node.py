@@ -20,7 +20,6 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PoseArray, PoseStamped, TwistStamped
-from geometry_msgs.msg import Pose as PoseMsg
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -30,8 +29,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from softhand_sim.node_common import run_node
-from softhand_sim.poses import Pose
+from softhand_sim.node_common import pose_to_msg, run_node
 from softhand_sim.sim_world import (
     WORLD_FRAME,
     CommandError,
@@ -60,13 +58,6 @@ def _frange(lo, hi):
 def _stamp(msg, ns: int):
     msg.sec, msg.nanosec = divmod(int(ns), 1_000_000_000)
     return msg
-
-
-def _pose_msg(pose: Pose, out: PoseMsg | None = None) -> PoseMsg:
-    m = out or PoseMsg()
-    m.position.x, m.position.y, m.position.z = (float(x) for x in pose.position)
-    m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w = (float(x) for x in pose.quaternion)
-    return m
 
 
 def gui_wanted(value) -> bool:
@@ -451,7 +442,7 @@ class SimNode(Node):
             m = PoseStamped()
             _stamp(m.header.stamp, ns)
             m.header.frame_id = WORLD_FRAME
-            _pose_msg(pose, m.pose)
+            pose_to_msg(pose, m.pose)
             pub.publish(m)
         k = w.steps
         ev = self._every
@@ -459,7 +450,7 @@ class SimNode(Node):
             pa = PoseArray()
             _stamp(pa.header.stamp, ns)
             pa.header.frame_id = WORLD_FRAME
-            pa.poses = [_pose_msg(p) for p in w.object_poses()]
+            pa.poses = [pose_to_msg(p) for p in w.object_poses()]
             self.objects_pub.publish(pa)
         if ev['scene_rate'] and k % ev['scene_rate'] == 0:
             self._publish_scene()
@@ -478,7 +469,7 @@ class SimNode(Node):
         for k, fx in enumerate(w.scene.fixtures):
             m = Marker(ns='fixtures', id=k, type=Marker.CUBE, action=Marker.ADD, text=fx.name)
             m.header.frame_id = WORLD_FRAME
-            _pose_msg(fx.pose, m.pose)
+            pose_to_msg(fx.pose, m.pose)
             m.scale.x, m.scale.y, m.scale.z = (float(s) for s in fx.size)
             m.color.r, m.color.g, m.color.b, m.color.a = (float(c) for c in fx.color)
             arr.markers.append(m)
@@ -500,7 +491,7 @@ class SimNode(Node):
         for m in arr.markers[1:]:
             _stamp(m.header.stamp, ns)
         for m, pose in zip(self._scene_cache[2], self.world.object_poses()):
-            _pose_msg(pose, m.pose)
+            pose_to_msg(pose, m.pose)
         self.scene_pub.publish(arr)
 
     def _publish_contacts(self) -> None:

@@ -21,7 +21,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from softhand_sim.node_common import objects_from_scene, pose_from_msg
+from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg
 from softhand_sim.poses import Pose, PoseError
 from softhand_sim.scenes import build_scene
 from softhand_task.rehearsal import REHEARSAL_SIM_LIMIT, rehearse
@@ -39,12 +39,6 @@ WORLD = 'world'
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SCENE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)   # as sim_node publishes it
-
-
-def pose_to_msg(pose: Pose, msg) -> None:
-    """Fill a geometry_msgs/Pose from a Pose."""
-    (msg.position.x, msg.position.y, msg.position.z) = map(float, pose.position)
-    (msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w) = map(float, pose.quaternion)
 
 
 def _desc(text, *, read_only=False, lo=None, hi=None, step=None, integer=False) -> ParameterDescriptor:
