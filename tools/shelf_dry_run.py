@@ -27,7 +27,8 @@ SHELF_CLEARANCE = -0.003   # the shelf profile's planner clearance
 ROTATION_WEIGHT = 0.1      # planner_node's default
 
 
-def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: float = 400.0) -> dict:
+def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: float = 400.0,
+        verbose: bool = False) -> dict:
     world = SimWorld('softhand', 'shelf', seed=seed)
     ids = [o.id for o in world.scene.objects]
     with GraspDB(db_path, readonly=True) as db:
@@ -52,6 +53,9 @@ def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: f
             r = rehearse('shelf', poses, request.palm, request.object_id, g, cfg)
             log.append({'object': request.object_id, 'rank': rank + 1, 'outcome': r.reason,
                         'wall_s': round(r.wall_time, 1)})
+            if verbose:
+                print(f'      rehearsal {request.object_id} #{rank + 1} of {len(grasps)}: {r.reason}'
+                      f'{" (knocked " + ", ".join(r.disturbed) + " off)" if r.disturbed else ""}', flush=True)
             if r.ok:
                 return [g], [f'#{rank + 1} rehearsed']
         return [], []
@@ -69,6 +73,7 @@ def main() -> int:
     ap.add_argument('--db', default=str(DEMO_DB))
     ap.add_argument('--rehearse', type=int, default=4)
     ap.add_argument('--object-clearance', type=float, default=OBJECT_CLEARANCE)
+    ap.add_argument('--verbose', action='store_true', help='print every rehearsal')
     args = ap.parse_args()
     if '-' in args.seeds:
         a, b = map(int, args.seeds.split('-'))
@@ -77,7 +82,7 @@ def main() -> int:
         seeds = [int(s) for s in args.seeds.split(',')]
     placed = total = 0
     for seed in seeds:
-        r = run(seed, args.db, args.rehearse, args.object_clearance)
+        r = run(seed, args.db, args.rehearse, args.object_clearance, verbose=args.verbose)
         placed += r['placed']
         total += len(r['objects'])
         print(json.dumps({k: r[k] for k in ('seed', 'score', 'placed', 'sim_s', 'wall_s')}), flush=True)
