@@ -31,6 +31,10 @@ from softhand_sim import physics
 from softhand_sim.hand_model import HandModel, load_hand_model
 from softhand_sim.poses import Pose
 
+# substeps (1 ms) a joint may stay at pybullet's speed clamp before the state counts as blown up: 50 ms
+# (in the shelf a pinched fingertip hit the clamp for a few substeps and recovered; a blow-up stays)
+SATURATED_SUBSTEPS = 50
+
 
 class SimulationExploded(RuntimeError):
     """The physics blew up: non-finite state or joint speeds at pybullet's cap."""
@@ -167,6 +171,7 @@ class HandEmulator:
         self._tau = [0.0] * len(self._drive_idx)
         self._q = [0.0] * len(self._movable)
         self._dq = [0.0] * len(self._movable)
+        self._saturated = 0           # consecutive substeps with a joint at pybullet's speed clamp
         # wall (perf_counter) and CPU (process_time) seconds: physics_* around each stepSimulation,
         # total_* around each control step (the substeps' emulator work, physics and loop); the machine
         # is shared, CPU time is the figure that depends least on other processes
@@ -286,6 +291,7 @@ class HandEmulator:
         q.update({mm: q[u] for mm, u in m.matched_to.items()})
         q.update({a: 0.0 for a in m.actuated})
         self.hand.reset_joints(q)
+        self._saturated = 0
         self._sigma_cmd = [0.0] * self._n_a
         self.command_synergy(0.0)
         pos, orn = self.hand.base_pose_raw()
@@ -320,7 +326,15 @@ class HandEmulator:
         cap = 0.99 * physics.VELOCITY_CAP
         if not (max(dq) < cap and min(dq) > -cap and sum(dq) == sum(dq)):   # the sum catches NaN
             v = next(v for v in dq if not abs(v) < cap)
-            self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP})')
+            self._saturated += 1
+            # a speed past pybullet's own clamp, or NaN, is garbage at once; a joint held at the clamp is
+            # a contact spike (a phalanx pinched between the object and a shelf board: pybullet clamps
+            # it and the solver settles it within a few substeps), garbage only when it lasts
+            if not abs(v) <= 1.01 * physics.VELOCITY_CAP or self._saturated > SATURATED_SUBSTEPS:
+                self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP}) '
+                              f'for {self._saturated} substep(s)')
+        else:
+            self._saturated = 0
         q_u = [q[i] for i in self._u_pos]
         if self._R_of_q is not None:     # R(q): the paper's small-displacement assumption per substep
             mats = self._syn.matrices(q_u)
