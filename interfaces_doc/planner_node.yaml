@@ -59,9 +59,11 @@ services:
       goal.header.frame_id must be a library object id stored in the grasp database (grasp_db). Response:
       plan.poses = the object's successful database grasps (current provenance; a database built for
       another mesh or hand is refused as stale) moved to world_frame by goal.pose, keeping only those
-      whose hand does not touch the fixture boxes of `scene`, open and closed (free closure at
-      closed_sigma) at the grasp and open along the straight approach (1 cm steps back along H's z up to
-      approach_distance). Best first by quality - rotation_weight x rotation distance to start.pose / pi
+      whose hand does not touch the fixture boxes of `scene`, open and closed (the configuration the trial
+      stored, else the free closure at closed_sigma) at the grasp, closed and raised by the scene's lift
+      (the shelf: 6.5 cm, over its lip), and open along the approach the task flies (softhand_sim.approach:
+      1 cm steps back along H's z up to approach_distance; in the shelf also level in from in front of it,
+      and a grasp from above slid in under the shelf's top, 3 cm above it, then down). Best first by quality - rotation_weight x rotation distance to start.pose / pi
       (interfaces_doc/grasp_quality.md). Empty when nothing is free, the object is not in the database or
       the database is missing, foreign or damaged (reason in /diagnostics as "planner_node:
       filter_grasps" and in the log).
@@ -189,7 +191,9 @@ parameters:
     range: [0.0, 0.5, 0.0]
     read_only: false
     units: m
-    description: Length of the straight approach filter_grasps checks in 1 cm steps (0 = the grasp only).
+    description: >-
+      Length of the straight approach along H's z filter_grasps checks in 1 cm steps (0 = the grasp
+      only); in a scene with a slide (the shelf) the entry leg and slid top grasps are checked as well.
   - name: closed_sigma
     type: double
     default: 1.0
@@ -217,8 +221,8 @@ parameters:
     description: >-
       filter_grasps ranks first the grasps whose hand (open, closed, and along the approach) is also clear
       of the other objects of the scene topic (their MVBB boxes grown by object_clearance), then the ones
-      free of the fixtures only (the hand may push a neighbour aside; the task's rehearsal tells); false =
-      fixtures only, as the paper.
+      that only push a neighbour aside (its boxes shrunk by 3 cm: never through it; the task's rehearsal
+      tells); false = fixtures only, as the paper.
   - name: object_clearance
     type: double
     default: -0.01

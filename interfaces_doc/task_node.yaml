@@ -6,8 +6,10 @@ description: >-
   around the plain-Python state machine softhand_task.shelf_task: it observes the simulator (sim time,
   the wrist pose, the objects of its scene), asks the planner for ranked grasps of the front-most object
   that has one, steers the wrist along straight min-jerk paths (park and turn in front of the shelf,
-  align, approach, close, lift 7 cm and on until the object clears the shelf's lip, withdraw, move over
-  the box, open and shake) and checks with the
+  align, approach: level into the shelf and along the palm normal, or for a grasp from above slid in
+  under the shelf's top and down; close, lift 7 cm and on until the object clears the shelf's lip (a
+  grasp from above no closer than 4 cm to the shelf's top), withdraw, move over the box, open and
+  shake) and checks with the
   simulator's scene that each object landed in the box (+5 each). Failed grasps are retried with the
   next grasp; when no remaining object has a feasible grasp it stops and says why. A silent or
   restarting planner is retried with bounded waits; a simulator reset (its clock going back) or a

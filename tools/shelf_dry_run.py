@@ -16,6 +16,7 @@ import time
 
 from softhand_planner.grasp_db import GraspDB
 from softhand_planner.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
+from softhand_sim.approach import ApproachRule
 from softhand_sim.objects import get_object
 from softhand_sim.scenes import build_scene
 from softhand_sim.sim_world import SimWorld
@@ -34,7 +35,9 @@ def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: f
     with GraspDB(db_path, readonly=True) as db:
         stored = {k: db.grasps(k, 'softhand', mesh_hash=get_object(k).mesh_hash,
                                hand_hash=world.model.params_hash) for k in ids}
-    fixtures = build_scene('shelf', objects=[]).fixture_boxes()
+    empty = build_scene('shelf', objects=[])
+    fixtures = empty.fixture_boxes()
+    approach = ApproachRule.for_scene(empty)
     cfg = TaskConfig()
     task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg)
     task.start()
@@ -45,7 +48,8 @@ def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: f
         kept, _ = filter_neighbours_first(world.model, fixtures, stored[request.object_id],
                                           request.object_pose, request.palm, neighbours=others,
                                           object_clearance=object_clearance, clearance=SHELF_CLEARANCE,
-                                          rotation_weight=ROTATION_WEIGHT)
+                                          rotation_weight=ROTATION_WEIGHT, approach=approach,
+                                          lift=empty.lift)
         grasps = [g.pose for g in kept]
         if not n_rehearse:
             return grasps, []

@@ -37,6 +37,9 @@ from softhand_sim.poses import Pose
 _TRIAL_MODULES = ('softhand_sim.grasp_trial', 'softhand_sim.emulator', 'softhand_sim.physics',
                   'softhand_sim.synergy', 'softhand_sim.objects')
 DEFAULT_MAX_CANDIDATES = 40   # per object; the paper's 5 boxes x 40 variations = 200 is the full set
+# variations per box: above the paper's 40, since the added rolls, finger shifts and faces make up to 60
+# base poses of one box, and the paper's x_t / alpha_t variations of them need room too
+SAMPLES_PER_BOX = 80
 WORKER_START_TIMEOUT = 120.0  # s for every pool worker to build its world
 
 
@@ -218,14 +221,14 @@ def _dask_run(factory, config, spec: TrialSpec):
 def planner_candidates(obj, hand_model, max_candidates: int, seed: int) -> list:
     """The planner's candidates (softhand_planner.grasp_poses) as (pose, box index, score) triples.
 
-    The paper's first 5 boxes x up to 40 variations (Sect. 6.3), taken round-robin over the boxes so
+    The paper's first 5 boxes x up to SAMPLES_PER_BOX variations (Sect. 6.3: 40), taken round-robin over the boxes so
     that a small max_candidates still spreads over every box (each box's list stays best first).
     Candidates whose open hand cuts the support plane at the object's rest pose are left out: the
     trial would reject them at t = 0 (``hand_in_ground``), and they would only use up the budget."""
     from softhand_planner import grasp_poses
     from softhand_planner.scene_filter import SceneFilter
 
-    cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=40, seed=seed)
+    cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=SAMPLES_PER_BOX, seed=seed)
     if cands:
         plane = SceneFilter(hand_model, [((4.0, 4.0, 1.0), Pose((0.0, 0.0, -0.5)))], approach_distance=0.0,
                             closed_sigma=0.0)

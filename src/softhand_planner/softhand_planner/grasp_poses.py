@@ -14,8 +14,11 @@ at the rest pose (no pose whose open hand cuts it: a side pose of a short object
 H stays below the box's top; a lost face is replaced by the third axis's faces),
 a standoff that backs a pose off along -z until the open hand clears the object (the SoftHand's thumb
 stands 15 mm proud of the palm, so at 5 mm every face wider than the thumb collided and only poses
-slid off the box's end, into the ground, were left), rolls of the hand about its approach axis, and a
-finger shift that puts the box centre between the fingers and the thumb.
+slid off the box's end, into the ground, were left), rolls of the hand about its approach axis, a
+finger shift that puts the box centre between the fingers and the thumb (or, at 6.5 cm, a thin side
+under the finger roots: the pinch), and the pinch face: when the approach runs along a box's longest
+side (a tall box from above) the paper's x_H cannot lie across it and its frames are the box's sides
+only, so a frame with z_H onto the end face and x_H along the second side is added (``pinch_frame``).
 """
 
 from __future__ import annotations
@@ -33,7 +36,12 @@ ALPHA_MAX = math.radians(40.0)   # the 2015 tools' rotation range
 X_STEP = 0.001                   # m, range scan step
 ALPHA_STEP = math.radians(1.0)
 MAX_STANDOFF = 0.03              # m, how far a nominal pose may back off along -z to clear the object
-FINGER_SHIFTS = (0.0, 0.04)      # m, box centre toward the fingers along y_H (0 = the paper's rule)
+# m, box centre toward the fingers along y_H (0 = the paper's rule). 0.065 puts a thin side just under
+# the finger roots (5-6 cm from H): the pinch, fingers over one side and the thumb on the other; free
+# trials of the cracker box and the book from above held with the centre 6-7 cm toward the fingers.
+FINGER_SHIFTS = (0.0, 0.04, 0.065)
+PINCH_ALIGN = math.cos(math.radians(30.0))   # approach this close to a box's longest side: add the pinch
+FACE_PINCH = 4                   # Candidate.face of the pinch across the approach face (see candidates)
 ROLL_MAX_LENGTH = 0.30           # m, longest side up to which the hand may also roll by +-90 deg
 
 
@@ -54,7 +62,8 @@ class Candidate:
     roll: float = 0.0            # rad about H's z from the paper's frame (0, pi, +-pi/2)
     finger_shift: float = 0.0    # m, box centre toward the fingers along y_H (0 = the paper's rule)
     standoff: float = 0.005      # m, H outside the face (the paper's 5 mm, more when backed off)
-    face: int = 0                # 0 nominal, 1 mirrored, 2-3 the third axis's faces (support lost one)
+    face: int = 0                # 0 nominal, 1 mirrored, 2-3 the third axis's faces (support lost one),
+    #                              4 the pinch across the approach face (x_H along the second side)
     lift: float = 0.0            # m along world up at rest, to clear the support (a short object's side)
 
 
@@ -91,6 +100,25 @@ def box_frames(box: mvbb.Box, centroid, approach, offset: float = 0.005) -> list
     return frames
 
 
+def pinch_frame(box: mvbb.Box, approach, offset: float = 0.005):
+    """(T_O_H, axis) of the pinch across the face the approach meets, or None when the approach is not
+    within 30 deg of the box's longest side. There the paper's x_H (along the longest side) cannot lie
+    across the approach and its frames are side faces only (a tall box from above had no top grasp):
+    this frame has z_H along the approach onto the end face, x_H along the box's second side (axis, the
+    one its variation runs along) and so the fingers across the thinnest side."""
+    a = _unit(approach, 'approach')
+    lo = box.longest
+    c = float(box.axes[:, lo] @ a)
+    if abs(c) < PINCH_ALIGN:
+        return None
+    z = box.axes[:, lo] * (1.0 if c >= 0 else -1.0)
+    second = max((k for k in range(3) if k != lo), key=lambda k: (box.extents[k], -k))
+    t = np.eye(4)
+    t[:3, 0], t[:3, 1], t[:3, 2] = box.axes[:, second], np.cross(z, box.axes[:, second]), z
+    t[:3, 3] = box.center - (box.extents[lo] / 2 + offset) * z
+    return t, second
+
+
 def round_box_upright(box: mvbb.Box, points, approach, growth: float = 0.03) -> mvbb.Box:
     """A box whose cross-section about its longest axis is round (a lying cylinder, the marker) turned
     about that axis so that one short axis is along the approach: the MVBB of a round section has an
@@ -122,9 +150,10 @@ def round_box_upright(box: mvbb.Box, points, approach, growth: float = 0.03) -> 
     return mvbb.Box(centre, axes, ext, box.indices, box.depth)
 
 
-def vary(T0: np.ndarray, box: mvbb.Box, x_t: float, alpha_t: float) -> np.ndarray:
-    """T0 translated by x_t along and rotated by alpha_t about the box's longest axis (through its centre)."""
-    a = box.axes[:, box.longest]
+def vary(T0: np.ndarray, box: mvbb.Box, x_t: float, alpha_t: float, axis: int | None = None) -> np.ndarray:
+    """T0 translated by x_t along and rotated by alpha_t about a box axis through its centre: the one
+    x_H was laid along (the longest, or the second for the pinch)."""
+    a = box.axes[:, box.longest if axis is None else axis]
     c, s = math.cos(alpha_t), math.sin(alpha_t)
     k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
     r = np.eye(3) + s * k + (1 - c) * (k @ k)       # Rodrigues
@@ -148,11 +177,13 @@ class PoseChecker:
         return not self.collider.collides(T_O_H @ self.T_grasp_base, self.target)
 
 
-def free_range(checker: PoseChecker, T0, box: mvbb.Box, support=None):
+def free_range(checker: PoseChecker, T0, box: mvbb.Box, support=None, axis: int | None = None):
     """((x_lo, x_hi), (a_lo, a_hi)): the collision-free interval of x_t and of alpha_t around 0, scanned
     outward from the base pose in 1 mm and 1 deg steps (a free stretch beyond a collision, where the hand
-    has slid off the box's end, is not part of the range). support: a SupportCheck the poses must pass."""
-    half = box.extents[box.longest] / 2
+    has slid off the box's end, is not part of the range). support: a SupportCheck the poses must pass;
+    axis: the box axis of the variation (default the longest)."""
+    axis = box.longest if axis is None else axis
+    half = box.extents[axis] / 2
 
     def ok(T):
         return checker.free(T) and (support is None or support.ok(T))
@@ -165,10 +196,10 @@ def free_range(checker: PoseChecker, T0, box: mvbb.Box, support=None):
             last = k * step
         return last
 
-    xr = (-reach(X_STEP, half, lambda v: vary(T0, box, -v, 0.0)),
-          reach(X_STEP, half, lambda v: vary(T0, box, v, 0.0)))
-    ar = (-reach(ALPHA_STEP, ALPHA_MAX, lambda v: vary(T0, box, 0.0, -v)),
-          reach(ALPHA_STEP, ALPHA_MAX, lambda v: vary(T0, box, 0.0, v)))
+    xr = (-reach(X_STEP, half, lambda v: vary(T0, box, -v, 0.0, axis)),
+          reach(X_STEP, half, lambda v: vary(T0, box, v, 0.0, axis)))
+    ar = (-reach(ALPHA_STEP, ALPHA_MAX, lambda v: vary(T0, box, 0.0, -v, axis)),
+          reach(ALPHA_STEP, ALPHA_MAX, lambda v: vary(T0, box, 0.0, v, axis)))
     return xr, ar
 
 
@@ -242,6 +273,7 @@ class _Base:
     prior: float
     ranges: tuple
     lift: float = 0.0
+    axis: int | None = None      # the box axis of the x_t / alpha_t variation (None: the longest)
 
 
 def _back_off(checker: PoseChecker, T: np.ndarray, max_back: float):
@@ -276,7 +308,9 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
     flipped: thumb on the other side) and, for boxes whose longest side is at most ``roll_max_length``,
     by +-pi/2 (the fingers along the long side instead of across it); ``finger_shifts``: H moved back
     along -y so the box centre sits that far toward the fingers (the SoftHand closes its fingers on
-    objects at 4-5 cm from the palm centre). Every base pose is then varied by x_t and alpha_t.
+    objects at 4-5 cm from the palm centre); the pinch face (``pinch_frame``, face FACE_PINCH) when the
+    approach is within 30 deg of the box's longest side, first within its kind. Every base pose is then
+    varied by x_t and alpha_t (along and about x_H's box axis: the longest, the second for the pinch).
     """
     if int(n_boxes) < 1 or int(samples_per_box) < 1:
         raise GraspPoseError('n_boxes and samples_per_box must be >= 1')
@@ -305,27 +339,29 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
     draws = free_draws = dropped_support = 0
     for rank, box in enumerate(boxes[:int(n_boxes)]):
         box = round_box_upright(box, points, approach)
-        half = box.extents[box.longest] / 2
         nominal = box_frames(box, centroid, approach, offset)
-        faces = [(bool(m), T0) for m, T0 in enumerate(nominal)]
-        if ground is not None and not all(ground.ok(T0) for _, T0 in faces):
+        faces = [(m, bool(m), T0, None) for m, T0 in enumerate(nominal)]     # (face, mirrored, T, axis)
+        if ground is not None and not all(ground.ok(T0) for _, _, T0, _ in faces):
             # a nominal face under the support (e.g. the mirrored top grasp): add the third axis's faces
             x = nominal[0][:3, 0]
             k = int(np.argmax(np.abs(box.axes.T @ nominal[0][:3, 2])))
             j = 3 - box.longest - k
-            for sgn in (1.0, -1.0):
+            for face, sgn in ((2, 1.0), (3, -1.0)):
                 z = sgn * box.axes[:, j]
                 t = np.eye(4)
                 t[:3, 0], t[:3, 1], t[:3, 2] = x, np.cross(z, x), z
                 t[:3, 3] = box.center - (box.extents[j] / 2 + offset) * z
-                faces.append((False, t))
+                faces.append((face, False, t, None))
+        pinch = pinch_frame(box, approach, offset)
+        if pinch is not None:
+            faces.append((FACE_PINCH, False) + pinch)
         roll_set = [0.0]
         if rolls:
             roll_set.append(math.pi)
             if box.extents[box.longest] <= roll_max_length:
                 roll_set += [math.pi / 2, -math.pi / 2]
         bases: list[_Base] = []
-        for face, (mirrored, T_face) in enumerate(faces):
+        for face, mirrored, T_face, axis in faces:
             for roll in roll_set:
                 for shift in shifts:
                     T = _shift(_rot_z(T_face, roll), along_y=shift)
@@ -343,15 +379,15 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
                         lift, T = lifted
                     else:
                         lift = 0.0
-                    rngs = free_range(checker, T, box, ground)
-                    bases.append(_Base(T, mirrored, roll, shift, offset + back, face, 1.0, rngs, lift))
+                    rngs = free_range(checker, T, box, ground, axis)
+                    bases.append(_Base(T, mirrored, roll, shift, offset + back, face, 1.0, rngs, lift, axis))
         if not bases:
             continue
         bases = _interleave(bases, up)
         found: list[Candidate] = []
         for b in bases:                 # every base pose itself first (x_t = alpha_t = 0), best prior first
             if len(found) < samples_per_box:
-                found.append(_candidate(b, b.T, rank, 0.0, 0.0, half))
+                found.append(_candidate(b, b.T, rank, 0.0, 0.0, _half(box, b)))
         attempts = 0
         while len(found) < samples_per_box and attempts < max_attempts_factor * samples_per_box:
             attempts += 1
@@ -359,10 +395,10 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
             (xr, ar) = b.ranges
             x_t, a_t = float(rng.uniform(*xr)), float(rng.uniform(*ar))
             draws += 1
-            T = vary(b.T, box, x_t, a_t)
+            T = vary(b.T, box, x_t, a_t, b.axis)
             if checker.free(T) and (ground is None or ground.ok(T)):
                 free_draws += 1
-                found.append(_candidate(b, T, rank, x_t, a_t, half))
+                found.append(_candidate(b, T, rank, x_t, a_t, _half(box, b)))
         out.extend(found)
     if stats is not None:
         stats.update(draws=draws, free_draws=free_draws, checks=checker.checks, boxes=len(boxes),
@@ -411,14 +447,20 @@ def _interleave(bases: list, up=None) -> list:
         else:
             r = 6
         return (r, made.index(kind))
-    queues = [sorted(kinds[k], key=lambda b: b.face) for k in sorted(kinds, key=rank)]
+    # within a kind the pinch first: where it exists (a tall box from above) it is the top grasp, the
+    # paper's faces are then the box's sides
+    queues = [sorted(kinds[k], key=lambda b: (b.face != FACE_PINCH, b.face)) for k in sorted(kinds, key=rank)]
     out = []
     while any(queues):
         for q in queues:
             if q:
                 out.append(q.pop(0))
     return [_Base(b.T, b.mirrored, b.roll, b.finger_shift, b.standoff, b.face, max(0.5, 1.0 - 0.02 * i),
-                  b.ranges, b.lift) for i, b in enumerate(out)]
+                  b.ranges, b.lift, b.axis) for i, b in enumerate(out)]
+
+
+def _half(box: mvbb.Box, b: _Base) -> float:
+    return float(box.extents[box.longest if b.axis is None else b.axis]) / 2
 
 
 def _candidate(b: _Base, T: np.ndarray, rank: int, x_t: float, a_t: float, half: float) -> Candidate:

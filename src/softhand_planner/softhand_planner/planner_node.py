@@ -23,6 +23,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from softhand_planner import grasp_poses, mvbb
 from softhand_planner.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
+from softhand_sim.approach import ApproachRule
 from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg, run_node
 from softhand_sim.poses import Pose, rotation_angle
 
@@ -50,7 +51,8 @@ class PlannerNode(Node):
 
     Services: ``filter_grasps`` (nav_msgs/srv/GetPlan, issue 6): the same request; returns the object's
     successful database grasps (``grasp_db``) whose hand is collision-free in ``scene`` (open and closed at
-    ``closed_sigma``, along ``approach_distance``), world frame, best first (quality, rotation distance);
+    ``closed_sigma``, closed and raised by the scene's lift, along the approach the task flies:
+    softhand_sim.approach with ``approach_distance``), world frame, best first (quality, rotation distance);
     with ``avoid_objects`` those also clear of the other objects of the last ``scene`` message first.
     ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
     a mesh/URDF path), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
@@ -226,7 +228,8 @@ class PlannerNode(Node):
             kept, clear = filter_neighbours_first(
                 self._hand, scene.fixture_boxes(), stored, T_wo, start, neighbours=others,
                 object_clearance=self.get_parameter('object_clearance').value, object_id=object_id,
-                approach_distance=self.get_parameter('approach_distance').value,
+                approach=ApproachRule.for_scene(scene, self.get_parameter('approach_distance').value),
+                lift=scene.lift,
                 closed_sigma=self.get_parameter('closed_sigma').value,
                 clearance=self.get_parameter('clearance').value,
                 rotation_weight=self.get_parameter('rotation_weight').value)

@@ -6,9 +6,11 @@ the object frame), keep the grasps whose hand does not collide with the environm
 
 - at the grasp, open (q_rest) and closed: in the joint configuration the trial reached once the hand
   had closed on the object (``StoredGrasp.closed_q``; the object stopped the fingers), or, for a grasp
-  without a stored configuration, the free closure at ``closed_sigma``, and
-- along the straight approach path: the open hand translated back along H's z (the approach direction)
-  by 1 cm steps up to ``approach_distance``;
+  without a stored configuration, the free closure at ``closed_sigma``; the closed hand also raised by
+  ``lift`` (under a shelf's top a grasp whose hand cannot rise over the lip is no grasp), and
+- along the approach path: the open hand translated back along H's z (the approach direction) by 1 cm
+  steps up to ``approach_distance``, or, for a top grasp in a scene with a ceiling, along the slid
+  approach (softhand_sim.approach: the rule the task flies);
 
 only hand vs environment, never hand vs object (the grasp touches the object by design). The survivors
 are returned in the world frame, ranked by ``rank_score = quality - rotation_weight * angle / pi``, with
@@ -29,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from softhand_sim.approach import ApproachRule
 from softhand_sim.poses import Pose
 
 APPROACH_DISTANCE = 0.10   # m, length of the checked straight approach
@@ -176,28 +179,30 @@ class SceneFilter:
 
     clearance (m) grows every fixture box by that much on each side (a negative value tolerates that
     much penetration). approach_distance / approach_step define the straight approach checked before
-    the grasp (approach_distance 0 checks the grasp only)."""
+    the grasp (approach_distance 0 checks the grasp only); approach: an ApproachRule instead (its
+    distance wins), e.g. the shelf's slid top grasps. lift (m): the closed hand is also checked raised
+    by that much (the lift that carries the object over the shelf's lip; 0: not checked)."""
 
     def __init__(self, hand_model, fixtures, *, approach_distance: float = APPROACH_DISTANCE,
                  approach_step: float = APPROACH_STEP, clearance: float = 0.0, closed_sigma: float = 1.0,
-                 rotation_weight: float = ROTATION_WEIGHT, backend: str = 'numpy'):
+                 rotation_weight: float = ROTATION_WEIGHT, backend: str = 'numpy',
+                 approach: ApproachRule | None = None, lift: float = 0.0):
         for name, v in (('approach_distance', approach_distance), ('approach_step', approach_step),
-                        ('clearance', clearance), ('rotation_weight', rotation_weight)):
+                        ('clearance', clearance), ('rotation_weight', rotation_weight), ('lift', lift)):
             if not math.isfinite(float(v)):
                 raise SceneFilterError(f'{name} must be finite, got {v!r}')
         if approach_distance < 0 or approach_step <= 0:
             raise SceneFilterError('approach_distance must be >= 0 and approach_step > 0 (m)')
+        if not 0.0 <= lift <= 0.5:
+            raise SceneFilterError(f'lift must be in [0, 0.5] m, got {lift!r}')
+        self.lift = float(lift)
         if backend not in ('numpy', 'fcl'):
             raise SceneFilterError(f"backend must be 'numpy' or 'fcl', got {backend!r}")
         self.model = hand_model
         self.backend = backend
         self.rotation_weight = float(rotation_weight)
-        n = int(math.floor(approach_distance / approach_step + 1e-9))
-        # offsets of H along its own -z: the grasp (0), then every step back to approach_distance
-        steps = [k * approach_step for k in range(1, n + 1)]
-        if approach_distance - n * approach_step > 1e-9:
-            steps.append(approach_distance)
-        self.offsets = np.array(steps)
+        self.approach = approach if approach is not None else ApproachRule(distance=float(approach_distance))
+        self.approach_step = float(approach_step)
         self.T_base_grasp = np.asarray(hand_model.T_base_grasp, dtype=float)
         self.T_grasp_base = np.linalg.inv(self.T_base_grasp)
         self.open_shapes = hand_model.collision_geometry(None)
@@ -222,14 +227,17 @@ class SceneFilter:
             self._closed_fcl = collision.HandCollider(self.closed_shapes)
 
     # -- collision -----------------------------------------------------------------------------------
-    def _near(self, T_world_h: np.ndarray, aabb, sweep: float = 0.0) -> np.ndarray:
+    def _near(self, T_world_h: np.ndarray, aabb, disp=None) -> np.ndarray:
         """(N, F) bool cull: the hand's axis-aligned bounds (aabb = centre, half extents in H), swept
-        back along H's z by sweep, overlap fixture F's bounds (necessary for any collision)."""
+        over the world displacements disp (N, K, 3) of its approach, overlap fixture F's bounds
+        (necessary for any collision)."""
         ch, hh = aabb
         r = T_world_h[:, :3, :3]
-        z = r[:, :, 2]
-        c = r @ ch + T_world_h[:, :3, 3] - 0.5 * sweep * z
-        h = np.abs(r) @ hh + 0.5 * sweep * np.abs(z)
+        c = r @ ch + T_world_h[:, :3, 3]
+        h = np.abs(r) @ hh
+        if disp is not None and disp.shape[1]:
+            lo, hi = np.minimum(0.0, disp.min(axis=1)), np.maximum(0.0, disp.max(axis=1))
+            c, h = c + 0.5 * (lo + hi), h + 0.5 * (hi - lo)
         return np.all(np.abs(c[:, None, :] - self._fc[None]) <= h[:, None, :] + self._f_aabb[None], axis=-1)
 
     def _collides(self, T_world_h: np.ndarray, boxes, near: np.ndarray) -> np.ndarray:
@@ -260,6 +268,15 @@ class SceneFilter:
         return np.array([collider.collides(t @ self.T_grasp_base, self._target) for t in T_world_h],
                         dtype=bool)
 
+    def _closed_poses(self, T_world_h: np.ndarray) -> list:
+        """Where the closed hand is checked: at the grasp, and raised by ``lift`` in world z."""
+        out = [T_world_h]
+        if self.lift > 0:
+            up = T_world_h.copy()
+            up[:, 2, 3] += self.lift
+            out.append(up)
+        return out
+
     def free_mask(self, T_world_h: np.ndarray, closed_q=None) -> np.ndarray:
         """(N,) bool for grasp poses T_world_h (N, 4, 4) of H in the world: True where the open and the
         closed hand at the grasp and the open hand along the approach are collision-free. closed_q: per
@@ -275,50 +292,53 @@ class SceneFilter:
         if self.backend == 'fcl':
             free = ~self._collides_fcl(T_world_h, self._open_fcl)
             own = set(stored)
-            idx = np.array([k for k in np.nonzero(free)[0] if k not in own], dtype=int)
-            if len(idx):
-                free[idx[self._collides_fcl(T_world_h[idx], self._closed_fcl)]] = False
             from softhand_planner import collision
-            for k in stored:
-                if free[k]:
-                    hand = collision.HandCollider(self.model.collision_geometry(closed_q[k]))
-                    free[k] = not hand.collides(T_world_h[k] @ self.T_grasp_base, self._target)
-            for d in self.offsets:
+            for T_c in self._closed_poses(T_world_h):
+                idx = np.array([k for k in np.nonzero(free)[0] if k not in own], dtype=int)
+                if len(idx):
+                    free[idx[self._collides_fcl(T_c[idx], self._closed_fcl)]] = False
+                for k in stored:
+                    if free[k]:
+                        hand = collision.HandCollider(self.model.collision_geometry(closed_q[k]))
+                        free[k] = not hand.collides(T_c[k] @ self.T_grasp_base, self._target)
+            disp = self.approach.offsets(T_world_h, self.approach_step)
+            for k in range(disp.shape[1]):
                 idx = np.nonzero(free)[0]
                 back = T_world_h[idx].copy()
-                back[:, :3, 3] -= d * back[:, :3, 2]
+                back[:, :3, 3] += disp[idx, k]
                 free[idx[self._collides_fcl(back, self._open_fcl)]] = False
             return free
-        # one cull for the whole approach (the open hand swept back along z), one for the closed hand
-        sweep = float(self.offsets[-1]) if len(self.offsets) else 0.0
-        near_open = self._near(T_world_h, self._open[2], sweep)
-        near_closed = self._near(T_world_h, self._closed[2])
+        # one cull for the whole approach (the open hand swept along it), one for the closed hand
+        disp = self.approach.offsets(T_world_h, self.approach_step)
+        near_open = self._near(T_world_h, self._open[2], disp)
         free = ~self._collides(T_world_h, self._open, near_open)
         use_free = np.ones(n, dtype=bool)
         use_free[stored] = False
-        idx = np.nonzero(free & use_free)[0]
-        free[idx[self._collides(T_world_h[idx], self._closed, near_closed[idx])]] = False
-        idx = np.array([k for k in stored if free[k]], dtype=int)
-        if len(idx):   # the closed hand as the trial left it on the object, batched forward kinematics
-            if self._batched is None:
-                self._batched = _BatchedHandBoxes(self.model, self.T_grasp_base)
-            bt = self._batched
-            tb = bt.poses(bt.angles([closed_q[k] for k in idx]))
-            hb = bt.half
-            ext = (np.abs(tb[:, :, :3, :3]) @ hb[None, :, :, None])[..., 0]
-            lo = (tb[:, :, :3, 3] - ext).min(axis=1)
-            hi = (tb[:, :, :3, 3] + ext).max(axis=1)
-            r = T_world_h[idx, :3, :3]                      # per-grasp bounds cull, as in _near
-            c = np.einsum('nij,nj->ni', r, 0.5 * (lo + hi)) + T_world_h[idx, :3, 3]
-            h = np.einsum('nij,nj->ni', np.abs(r), 0.5 * (hi - lo))
-            near = np.all(np.abs(c[:, None] - self._fc[None]) <= h[:, None] + self._f_aabb[None], axis=-1)
-            free[idx[self._collides(T_world_h[idx], (tb, hb, None), near)]] = False
-        for d in self.offsets:   # walk back along the approach; only the still-free grasps near a fixture
+        for T_c in self._closed_poses(T_world_h):     # the closed hand at the grasp, and lifted
+            near_closed = self._near(T_c, self._closed[2])
+            idx = np.nonzero(free & use_free)[0]
+            free[idx[self._collides(T_c[idx], self._closed, near_closed[idx])]] = False
+            idx = np.array([k for k in stored if free[k]], dtype=int)
+            if len(idx):   # the closed hand as the trial left it on the object, batched forward kinematics
+                if self._batched is None:
+                    self._batched = _BatchedHandBoxes(self.model, self.T_grasp_base)
+                bt = self._batched
+                tb = bt.poses(bt.angles([closed_q[k] for k in idx]))
+                hb = bt.half
+                ext = (np.abs(tb[:, :, :3, :3]) @ hb[None, :, :, None])[..., 0]
+                lo = (tb[:, :, :3, 3] - ext).min(axis=1)
+                hi = (tb[:, :, :3, 3] + ext).max(axis=1)
+                r = T_c[idx, :3, :3]                            # per-grasp bounds cull, as in _near
+                c = np.einsum('nij,nj->ni', r, 0.5 * (lo + hi)) + T_c[idx, :3, 3]
+                h = np.einsum('nij,nj->ni', np.abs(r), 0.5 * (hi - lo))
+                near = np.all(np.abs(c[:, None] - self._fc[None]) <= h[:, None] + self._f_aabb[None], axis=-1)
+                free[idx[self._collides(T_c[idx], (tb, hb, None), near)]] = False
+        for k in range(disp.shape[1]):   # walk back along the approach; only the free grasps near a fixture
             idx = np.nonzero(free & near_open.any(axis=1))[0]
             if not len(idx):
                 break
             back = T_world_h[idx].copy()
-            back[:, :3, 3] -= d * back[:, :3, 2]                 # H's z is the approach direction
+            back[:, :3, 3] += disp[idx, k]
             free[idx[self._collides(back, self._open, near_open[idx])]] = False
         return free
 
@@ -378,6 +398,7 @@ def _compose(r, c) -> np.ndarray:
 
 
 OBJECT_CLEARANCE = -0.01   # m: the hand may press this far into a neighbour's boxes (it gives way)
+PUSH_CLEARANCE = -0.03     # m: the fallback grasps push this far into a neighbour at most, never through
 _MIN_OBSTACLE_SIDE = 0.02  # m: a neighbour's box is never shrunk below this
 
 
@@ -408,19 +429,26 @@ def object_obstacles(objects: dict, exclude: str | None = None, *, clearance: fl
 
 def filter_neighbours_first(hand_model, fixtures, grasps, object_pose: Pose, palm_pose: Pose | None = None, *,
                             neighbours: dict | None = None, object_clearance: float = OBJECT_CLEARANCE,
-                            object_id: str | None = None, **options) -> tuple[list, int]:
-    """The grasps free of the fixtures (SceneFilter.filter), those also clear of the neighbours (id ->
-    world Pose, as object_obstacles) first, then the rest (the hand may push a neighbour aside).
-    Returns (grasps, how many of the first ones are clear of the neighbours)."""
-    kept = SceneFilter(hand_model, fixtures, **options).filter(grasps, object_pose, palm_pose,
-                                                               object_id=object_id)
+                            push_clearance: float = PUSH_CLEARANCE, object_id: str | None = None,
+                            **options) -> tuple[list, int]:
+    """The grasps free of the fixtures (SceneFilter.filter) and of the neighbours (id -> world Pose, as
+    object_obstacles with object_clearance) first, then those that only push a neighbour aside (its
+    boxes shrunk by push_clearance, so a hand that would go through a neighbour, such as a slide over a
+    soap bar behind a 21 cm box, is never offered). Returns (grasps, how many are clear of the
+    neighbours)."""
     if not neighbours:
+        kept = SceneFilter(hand_model, fixtures, **options).filter(grasps, object_pose, palm_pose,
+                                                                   object_id=object_id)
         return kept, len(kept)
-    obstacles = object_obstacles(neighbours, clearance=object_clearance)
-    clear = SceneFilter(hand_model, list(fixtures) + obstacles, **options).filter(
-        grasps, object_pose, palm_pose, object_id=object_id)
+
+    def free_of(clearance):
+        obstacles = object_obstacles(neighbours, clearance=clearance)
+        return SceneFilter(hand_model, list(fixtures) + obstacles, **options).filter(
+            grasps, object_pose, palm_pose, object_id=object_id)
+    clear = free_of(object_clearance)
     first = {g.candidate_index for g in clear}
-    return clear + [g for g in kept if g.candidate_index not in first], len(clear)
+    pushing = free_of(min(push_clearance, object_clearance))
+    return clear + [g for g in pushing if g.candidate_index not in first], len(clear)
 
 
 def filter_grasps(db, scene_or_fixtures, object_id: str, object_pose: Pose, hand_model,

@@ -1,5 +1,7 @@
 """Candidates: frame rules, 5 mm offset, determinism, and an independent pybullet collision check."""
 
+import math
+
 import numpy as np
 import pybullet as p
 import pytest
@@ -181,17 +183,25 @@ def test_a_round_section_is_turned_so_a_face_looks_up(hand):
     assert grasp_poses.round_box_upright(wb, wpts, down) is wb
 
 
-def test_a_large_upright_box_is_held_from_its_side_with_the_fingers_up(hand):
-    """The cracker box (158 x 60 x 210 mm): palm on the 60 mm face, fingers along the height. It is
-    among the six candidates a default database build tries, and it holds in a real trial."""
+def test_a_tall_box_from_above_gets_the_pinch_and_it_holds(hand):
+    """The cracker box (158 x 60 x 210 mm) from above: the approach runs along its longest side, where
+    the paper's x_H cannot lie across it. The pinch face puts z_H down onto the top, x_H along the
+    158 mm side and the fingers across the 60 mm one; it leads the candidates a default build tries,
+    and with the box's thin side under the finger roots it holds in a real trial."""
     from softhand_planner.grasp_db_builder import planner_candidates
     from softhand_sim.grasp_trial import grasp_trial
 
     obj = o.get_object('cracker_box')
     rest = obj.rest_pose().matrix()
+    cands = grasp_poses.candidates(obj, hand, samples_per_box=80, seed=0)
+    pinch = [c for c in cands if c.face == grasp_poses.FACE_PINCH]
+    assert pinch
+    for c in pinch:
+        t = rest @ c.pose.matrix()
+        assert t[2, 2] <= -math.cos(grasp_poses.ALPHA_MAX) + 1e-9       # palm down, up to the variation
+        if c.roll == 0.0 and c.alpha_t == 0.0:
+            assert abs(c.pose.rotation()[:, 0] @ [1.0, 0.0, 0.0]) > 0.99    # x_H along the 158 mm side
     six = planner_candidates(obj, hand, 6, 0)
-    up = [p for p, _, _ in six if (rest @ p.matrix())[2, 1] > 0.9 and abs((rest @ p.matrix())[2, 2]) < 0.1]
-    assert up
-    r = grasp_trial(hand, obj, up[0])
-    assert r.success, r.reason
-    assert r.object_rise > 0.1
+    assert all((rest @ p.matrix())[2, 2] < -0.9 for p, _, _ in six)
+    shifted = [c for c in pinch if c.finger_shift == 0.065 and c.roll in (0.0, math.pi) and c.x_t == 0.0]
+    assert any(grasp_trial(hand, obj, c.pose).success for c in shifted)

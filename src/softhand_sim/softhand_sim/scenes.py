@@ -31,6 +31,8 @@ SHELF_FRONT_X = 0.8
 SHELF_INNER = (0.3, 0.5, 0.3)
 SHELF_BOTTOM_Z = 0.5
 SHELF_LIP_HEIGHT = 0.04
+SLIDE_ENTRY_GAP = 0.16   # m, a slid approach starts with H this far in front of the shelf
+LIP_CLEAR = SHELF_LIP_HEIGHT + 0.025   # m a held object rises to leave the shelf over its lip
 BOX_OUTER = (0.5, 0.5, 0.3)
 
 # Preferred objects per scene (used when present in the object library; the rest is filled from it).
@@ -283,6 +285,13 @@ class Scene:
     hand_start: Pose
     seed: int = 0
     floor: bool = True   # a floor plane at z = 0 (a fixture box 'floor' just below it)
+    # the slid approach of top grasps under a ceiling (softhand_sim.approach): world direction into the
+    # fixture and the plane (position . slide = slide_entry) the slide starts from; None: open above
+    slide: tuple | None = None
+    slide_entry: float | None = None
+    # m a held object must rise before it can leave (the shelf's lip): planners check the closed hand
+    # raised by it against the fixtures (under the shelf's top a grasp that cannot rise is no grasp)
+    lift: float = 0.0
 
     def fixture_boxes(self) -> list:
         """Every fixture box in the world frame (planners' environment for collision checks)."""
@@ -415,7 +424,10 @@ def shelf_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
         poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, SHELF_WALL_GAPS)
     except PlacementError:   # the gaps leave too little room for this seed: the same seed, no gaps
         poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS)
-    return Scene('shelf', fixtures, objs, poses, regions, Pose((0.0, 0.0, z0 + 0.5 * h), H_FORWARD), seed)
+    # top grasps slide in under the shelf's top from a pre-grasp whose whole hand (H to fingertip
+    # 0.15 m) is in front of the shelf
+    return Scene('shelf', fixtures, objs, poses, regions, Pose((0.0, 0.0, z0 + 0.5 * h), H_FORWARD), seed,
+                 slide=(1.0, 0.0, 0.0), slide_entry=x0 - SLIDE_ENTRY_GAP, lift=LIP_CLEAR)
 
 
 BASKET_OUTER = (0.5, 0.4, 0.15)

@@ -14,10 +14,14 @@ One attempt, after the 2016 team's machine (reference competition.md):
 - select: remaining objects (still on the shelf, not given up), front-most first; ask the planner for
   each until one has a grasp not tried yet. None for any: done, saying why.
 - parking: rotate to the grasp orientation at a safe pose in front of the shelf (x <= safe_x).
-- aligning: straight to the pre-grasp, ``standoff`` behind the grasp along -z of H.
-- approaching: straight line to the grasp. grasping: close. lifting: +``lift`` in world z; the object must
-  have risen with the hand, and a sagging object is lifted on (hand up to ``lift_max``) until it clears
-  the shelf's lip. withdrawing: back along the approach line, out to the safe pose (raised).
+- aligning: straight to the pre-grasp, ``standoff`` behind the grasp along -z of H; for a top grasp
+  under the shelf's top (softhand_sim.approach, the planner's rule too) in front of the shelf, raised
+  ``SLIDE_DROP`` above the grasp.
+- approaching: straight line to the grasp (a slid top grasp: level into the shelf, then down).
+  grasping: close. lifting: +``lift`` in world z (a top grasp: no higher than ``palm_back`` under the
+  shelf's top); the object must have risen with the hand, and a sagging object is lifted on (hand up
+  to ``lift_max``) until it clears the shelf's lip. withdrawing: back along the approach line (a slid
+  grasp: level), out to the safe pose (raised).
 - moving: above the box; the object counts as dropped when more than ``drop_distance`` from the palm.
 - releasing: open, then shake along the palm normal so the object falls. verifying: the simulator's
   scene must show the object at rest inside the box: +5.
@@ -42,8 +46,9 @@ from enum import StrEnum
 
 import numpy as np
 
+from softhand_sim.approach import SLIDE_DROP, ApproachRule
 from softhand_sim.poses import Pose, rotation_angle
-from softhand_sim.scenes import SHELF_LIP_HEIGHT
+from softhand_sim.scenes import LIP_CLEAR
 
 POINTS_PER_OBJECT = 5   # competition scoring: +5 per object extracted and placed in the box
 
@@ -80,7 +85,8 @@ class TaskGeometry:
 
     shelf_lo/hi: the shelf's inner space (objects inside it are still to be picked); box_lo/hi: the box's
     inner space from its bottom to its rim; safe_x: the hand parks and turns at x <= safe_x, clear of the
-    shelf front; drop_height: height of H above the box rim when releasing.
+    shelf front; drop_height: height of H above the box rim when releasing; slide / slide_entry: the
+    scene's slid approach of top grasps (softhand_sim.approach; None: none).
     """
 
     shelf_lo: tuple
@@ -89,6 +95,8 @@ class TaskGeometry:
     box_hi: tuple
     safe_x: float
     drop_height: float = 0.3
+    slide: tuple | None = None
+    slide_entry: float | None = None
 
     @classmethod
     def from_scene(cls, scene, clearance: float = 0.3, drop_height: float = 0.3) -> TaskGeometry:
@@ -104,7 +112,7 @@ class TaskGeometry:
                   if fx.name.startswith('box_'))
         return cls((shelf.x[0], shelf.y[0], shelf.z), (shelf.x[1], shelf.y[1], shelf.z + shelf.height),
                    (box.x[0], box.y[0], box.z), (box.x[1], box.y[1], float(rim)),
-                   float(shelf.x[0] - clearance), float(drop_height))
+                   float(shelf.x[0] - clearance), float(drop_height), scene.slide, scene.slide_entry)
 
     def in_shelf(self, p, margin: float = 0.03) -> bool:
         return _inside(p, self.shelf_lo, self.shelf_hi, margin)
@@ -147,8 +155,10 @@ class TaskConfig:
     w_max: float = 1.5
     drop_distance: float = 0.2     # object farther than this from the palm: dropped (2016 rule)
     lift_check: float = 0.025      # the object must rise at least this much with the hand
-    lip_clear: float = SHELF_LIP_HEIGHT + 0.025   # rise that carries the object over the shelf's lip;
+    lip_clear: float = LIP_CLEAR   # rise that carries the object over the shelf's lip;
     lift_max: float = 0.12         # a sagging object is lifted further, the hand at most this high
+    palm_back: float = 0.040       # the hand's back above H from above (the palm is 38 mm thick): a top
+                                   # grasp lifts no closer than this to the shelf's top
     reach_tol: float = 0.03        # palm within this distance (m) and
     reach_angle: float = 0.25      # this angle (rad) of a motion's end counts as arrived
     rest_speed: float = 0.02       # m/s: a released object slower than this is at rest
@@ -300,9 +310,14 @@ class _Attempt:
 
     object_id: str
     grasp: Pose
-    pre: Pose
+    approach: list             # H poses from the first (outside, or the pre-grasp) to the grasp
     safe: Pose
     object_start: np.ndarray   # object position when the attempt began (for the lift check)
+    up_max: float = math.inf   # m the hand may rise above the grasp (a top grasp: under the shelf's top)
+
+    @property
+    def pre(self) -> Pose:
+        return self.approach[0]
 
 
 class ShelfTask:
@@ -312,6 +327,7 @@ class ShelfTask:
     def __init__(self, geometry: TaskGeometry, config: TaskConfig | None = None):
         self.geometry = geometry
         self.cfg = config or TaskConfig()
+        self.approach = ApproachRule(self.cfg.standoff, SLIDE_DROP, geometry.slide, geometry.slide_entry)
         self.state = State.WAIT
         self.reason = ''
         self.records: dict[str, ObjectRecord] = {}
@@ -621,12 +637,14 @@ class ShelfTask:
         return None
 
     def _start_attempt(self, object_id, grasp: Pose, obs) -> None:
-        z = grasp.rotation()[:, 2]
-        pre = translated(grasp, -self.cfg.standoff * z)
-        safe_pos = pre.position.copy()
+        path = self.approach.path(grasp)
+        safe_pos = path[0].position.copy()
         safe_pos[0] = min(safe_pos[0], self.geometry.safe_x)
         safe = Pose(safe_pos, grasp.quaternion)
-        self._attempt = _Attempt(object_id, grasp, pre, safe, obs.objects[object_id].position.copy())
+        up_max = math.inf
+        if self.approach.slid(grasp.rotation()[None])[0]:
+            up_max = max(0.0, self.geometry.shelf_hi[2] - self.cfg.palm_back - float(grasp.position[2]))
+        self._attempt = _Attempt(object_id, grasp, path, safe, obs.objects[object_id].position.copy(), up_max)
         self._sigma = self.cfg.sigma_open
         self._goto(State.PARKING, obs, f'{object_id}: attempt {self.records[object_id].attempts}',
                    [(safe, self.cfg.t_park)])
@@ -645,7 +663,14 @@ class ShelfTask:
         if done:
             if not reached:
                 return self._failed_attempt(obs, 'could not reach the pre-grasp pose')
-            self._goto(State.APPROACHING, obs, 'aligned', [(self._attempt.grasp, self.cfg.t_approach)])
+            # level in to the pre-grasp when it is inside the shelf, then the line to the grasp (a slid
+            # top grasp: level in above it, then down the short drop)
+            legs = self._attempt.approach[1:]
+            slid = self.approach.slid(self._attempt.grasp.rotation()[None])[0]
+            times = [self.cfg.t_approach] * len(legs)
+            if slid:
+                times[-1] = self.cfg.t_lift
+            self._goto(State.APPROACHING, obs, 'aligned', list(zip(legs, times)))
         return None
 
     def _do_approaching(self, obs):
@@ -663,7 +688,7 @@ class ShelfTask:
             pos = self._object_pos(obs, a.object_id)
             if pos is not None:
                 a.object_start = pos.copy()
-            top = translated(self._target, (0.0, 0.0, self.cfg.lift))
+            top = translated(self._target, (0.0, 0.0, min(self.cfg.lift, a.up_max)))
             self._goto(State.LIFTING, obs, 'closed', [(top, self.cfg.t_lift)])
         return None
 
@@ -688,16 +713,18 @@ class ShelfTask:
             if rise < self.cfg.lift_check:
                 return self._failed_attempt(obs, f'not lifted (rose {rise * 100:.1f} cm)')
             hand_up = float(self._target.position[2] - a.grasp.position[2])
-            if rise < self.cfg.lip_clear and hand_up < self.cfg.lift_max - 1e-6:
+            up_max = min(self.cfg.lift_max, a.up_max)
+            if rise < self.cfg.lip_clear and hand_up < up_max - 1e-6:
                 # the object sags in the compliant hand: lift on until it clears the lip
-                extra = min(self.cfg.lip_clear - rise + 0.005, self.cfg.lift_max - hand_up)
+                extra = min(self.cfg.lip_clear - rise + 0.005, up_max - hand_up)
                 self._goto(State.LIFTING, obs, f'rose {rise * 100:.1f} cm: {extra * 100:.1f} cm more',
                            [(translated(self._target, (0.0, 0.0, extra)), self.cfg.t_lift)])
                 return None
-            up = (0.0, 0.0, hand_up)
+            legs = self.approach.retreat(a.grasp, hand_up)
+            last = legs[-1].position
+            legs.append(Pose((a.safe.position[0], last[1], last[2]), a.safe.quaternion))
             self._goto(State.WITHDRAWING, obs, f'lifted {rise * 100:.1f} cm',
-                       [(translated(a.pre, up), self.cfg.t_withdraw),
-                        (translated(a.safe, up), self.cfg.t_withdraw)])
+                       [(p, self.cfg.t_withdraw) for p in legs])
         return None
 
     def _do_withdrawing(self, obs):
@@ -799,9 +826,12 @@ class ShelfTask:
         waypoints.append((here, self.cfg.t_open))   # opening: the ramp runs on this leg
         if here.position[0] > self.geometry.safe_x + 1e-3:
             if inside:
-                dz = max(0.0, float(here.position[2] - a.grasp.position[2]))
-                waypoints += [(translated(a.pre, (0.0, 0.0, dz)), self.cfg.t_withdraw),
-                              (translated(a.safe, (0.0, 0.0, dz)), self.cfg.t_withdraw)]
+                # back through the approach's poses (a slid grasp: up, then level out under the top)
+                slid = self.approach.slid(a.grasp.rotation()[None])[0]
+                dz = 0.0 if slid else max(0.0, float(here.position[2] - a.grasp.position[2]))
+                waypoints += [(translated(p, (0.0, 0.0, dz)), self.cfg.t_withdraw)
+                              for p in reversed(a.approach[:-1])]
+                waypoints.append((translated(a.safe, (0.0, 0.0, dz)), self.cfg.t_withdraw))
             else:
                 out = here.position.copy()
                 out[0] = self.geometry.safe_x

@@ -509,3 +509,26 @@ def test_a_sagging_object_is_lifted_on_until_it_clears_the_lip():
     top = max(c.palm_target.position[2] for s, c in cmds if s == State.LIFTING)
     assert cfg.lift < top - grasp_z < cfg.lift_max
     assert world2.objects['a'][2] - grasp_z >= cfg.lip_clear - 1e-6
+
+
+def test_a_top_grasp_slides_in_under_the_shelf_top_and_lifts_no_higher_than_it_allows():
+    """Palm down on the top of a tall object: the hand comes level from in front of the shelf 3 cm above
+    the grasp, goes down, lifts at most to palm_back under the shelf's top, and leaves level."""
+    from softhand_sim.approach import SLIDE_DROP
+    from softhand_sim.scenes import H_DOWN
+
+    cfg = TaskConfig()
+    task, world = ShelfTask(GEOM, cfg), World(objects={'a': np.array([0.95, 0.0, 0.70])})
+    world.grasps = lambda oid: [Pose(world.objects[oid] + (0.0, 0.0, 0.02), H_DOWN)]
+    grasp_z = 0.72
+    cmds = run(task, world, until=lambda t: t.state == State.MOVING)
+    appr = [c.palm_target.position for s, c in cmds if s == State.APPROACHING]
+    assert max(p[2] for p in appr) == pytest.approx(grasp_z + SLIDE_DROP, abs=1e-9)
+    level = [p for p in appr if p[0] < 0.95 - 1e-6]
+    assert level and all(abs(p[2] - (grasp_z + SLIDE_DROP)) < 1e-9 for p in level)   # level, then down
+    up = max(c.palm_target.position[2] for s, c in cmds if s in (State.LIFTING, State.WITHDRAWING))
+    room = GEOM.shelf_hi[2] - cfg.palm_back - grasp_z
+    assert up - grasp_z == pytest.approx(min(cfg.lift, room), abs=1e-9) and room < cfg.lift
+    out = [c.palm_target.position for s, c in cmds if s == State.WITHDRAWING]
+    assert all(abs(p[2] - up) < 1e-9 for p in out)                    # out of the shelf level
+    assert out[-1][0] <= GEOM.safe_x + 1e-9
