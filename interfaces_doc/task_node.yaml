@@ -147,7 +147,7 @@ parameters:
     description: The simulator's scene whose fixtures a rehearsal copies (its objects are the ones the scene topic shows).
   - name: rehearse
     type: integer
-    default: 4
+    default: 6
     range: [0, 20, 1]
     read_only: true
     units: ""

@@ -5,7 +5,7 @@ filter_grasps does it with the shelf profile's settings, ShelfTask, rehearsal) s
 process, so a run is a function of its seed and sweeps are quick to compare. The demo over ROS is the
 reference; this is for trying settings. Usage (inside `eval "$(./softhand env)"`):
 
-    python tools/shelf_dry_run.py --seeds 1-10 [--rehearse 4] [--object-clearance -0.01]
+    python tools/shelf_dry_run.py --seeds 1-10 [--rehearse 6] [--object-clearance -0.01]
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seeds', default='1-10', help='a range a-b or a comma list')
     ap.add_argument('--db', default=str(DEMO_DB))
-    ap.add_argument('--rehearse', type=int, default=4)
+    ap.add_argument('--rehearse', type=int, default=6)
     ap.add_argument('--object-clearance', type=float, default=OBJECT_CLEARANCE)
     ap.add_argument('--verbose', action='store_true', help='print every rehearsal')
     args = ap.parse_args()

@@ -39,7 +39,7 @@ _TRIAL_MODULES = ('softhand_sim.grasp_trial', 'softhand_sim.emulator', 'softhand
 DEFAULT_MAX_CANDIDATES = 40   # per object; the paper's 5 boxes x 40 variations = 200 is the full set
 # variations per box: above the paper's 40, since the added rolls, finger shifts and faces make up to 60
 # base poses of one box, and the paper's x_t / alpha_t variations of them need room too
-SAMPLES_PER_BOX = 80
+SAMPLES_PER_BOX = 120
 WORKER_START_TIMEOUT = 120.0  # s for every pool worker to build its world
 
 

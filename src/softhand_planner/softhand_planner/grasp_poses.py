@@ -341,8 +341,11 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
         box = round_box_upright(box, points, approach)
         nominal = box_frames(box, centroid, approach, offset)
         faces = [(m, bool(m), T0, None) for m, T0 in enumerate(nominal)]     # (face, mirrored, T, axis)
-        if ground is not None and not all(ground.ok(T0) for _, _, T0, _ in faces):
-            # a nominal face under the support (e.g. the mirrored top grasp): add the third axis's faces
+        pinch = pinch_frame(box, approach, offset)
+        if (ground is not None and not all(ground.ok(T0) for _, _, T0, _ in faces)) or pinch is not None:
+            # a nominal face under the support (e.g. the mirrored top grasp), or an approach along the
+            # longest side, where the paper's pick between the other two axes (toward the centroid) is
+            # arbitrary (the drill's grip faced sideways only): add the third axis's faces
             x = nominal[0][:3, 0]
             k = int(np.argmax(np.abs(box.axes.T @ nominal[0][:3, 2])))
             j = 3 - box.longest - k
@@ -352,7 +355,6 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
                 t[:3, 0], t[:3, 1], t[:3, 2] = x, np.cross(z, x), z
                 t[:3, 3] = box.center - (box.extents[j] / 2 + offset) * z
                 faces.append((face, False, t, None))
-        pinch = pinch_frame(box, approach, offset)
         if pinch is not None:
             faces.append((FACE_PINCH, False) + pinch)
         roll_set = [0.0]

@@ -49,6 +49,10 @@ SHELF_YAWS = {'cracker_box': (0.0, math.pi), 'soap_bar': (0.0, math.pi), 'large_
 # with the fingers up, need the hand's width (16 cm across the palm) beside them, which an object
 # pushed against a side wall does not leave. (The drill's side grasps want 5 cm too, but then the five
 # objects rarely fit.) A seed whose objects do not fit with the gaps is placed without them.
+SHELF_OBJECT_GAP = 0.004   # m between objects (and to the walls) at placement
+# Room (m) kept around an object from every other one: the front grasps of the tall thin objects wrap
+# the fingers round their sides (finger 14 mm thick)
+SHELF_CLEARANCES = {'book': 0.02, 'cracker_box': 0.02}
 SHELF_WALL_GAPS = {'soap_bar': 0.06, 'cracker_box': 0.03}
 _BASKET_OBJECTS = ('water_bottle', 'hammer', 'mug', 'banana', 'tomato_soup_can', 'tennis_ball',
                    'foam_brick', 'large_marker', 'rubiks_cube', 'tuna_can')
@@ -174,35 +178,37 @@ def rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 def place_footprints(footprints, region: Region, rng: np.random.Generator, *, margin: float | None = None,
                      max_tries: int = 300, restarts: int = 150, names=None, yaws=None,
-                     wall_gaps=None) -> list:
+                     wall_gaps=None, clearances=None) -> list:
     """Seeded random collision-free placement (see _place_once); a dead end (an object that finds no
     room after the others took theirs) starts over, continuing the same random stream, up to
     ``restarts`` times, so the result stays a function of the seed. yaws: per footprint None (the
     region's rule) or a tuple of base yaws to draw from (plus the region's jitter). wall_gaps: per
-    footprint the extra distance (m) kept from the region's y edges (side walls), 0 for none."""
+    footprint the extra distance (m) kept from the region's y edges (side walls), 0 for none;
+    clearances: per footprint the extra distance (m) kept from every other footprint."""
     margin = region.margin if margin is None else margin
     yaws = list(yaws) if yaws is not None else [None] * len(footprints)
     gaps = [float(g or 0.0) for g in wall_gaps] if wall_gaps is not None else [0.0] * len(footprints)
-    if len(yaws) != len(footprints) or len(gaps) != len(footprints):
-        raise SceneError(f'{len(yaws)} yaw choices and {len(gaps)} wall gaps given for {len(footprints)} '
-                         'footprints')
+    clear = [float(c or 0.0) for c in clearances] if clearances is not None else [0.0] * len(footprints)
+    if len(yaws) != len(footprints) or len(gaps) != len(footprints) or len(clear) != len(footprints):
+        raise SceneError(f'{len(yaws)} yaw choices, {len(gaps)} wall gaps and {len(clear)} clearances '
+                         f'given for {len(footprints)} footprints')
     for attempt in range(restarts + 1):
         try:
-            return _place_once(footprints, region, rng, margin, max_tries, names, yaws, gaps)
+            return _place_once(footprints, region, rng, margin, max_tries, names, yaws, gaps, clear)
         except PlacementError as e:
             if attempt == restarts or e.final:
                 raise
 
 
 def _place_once(footprints, region: Region, rng: np.random.Generator, margin: float, max_tries: int,
-                names, yaws, gaps) -> list:
+                names, yaws, gaps, clear) -> list:
     """Seeded random collision-free placement of footprints in a region (competition.md: random x, y
     and yaw inside the region until collision-free). Returns one (x, y, z, yaw) per footprint: the
     rectangle centre and the support height of its layer. With region.stacking, an object that finds
     no room goes into a new layer above the tallest object of the current one; otherwise
     PlacementError."""
     names = list(names) if names is not None else [f'object {k}' for k in range(len(footprints))]
-    placed = []                       # (corners, layer index)
+    placed = []                       # (corners grown by the object's clearance, layer index)
     layer_z = [region.z]              # support height of every layer
     layer_top = [region.z]
     out = [None] * len(footprints)
@@ -236,10 +242,11 @@ def _place_once(footprints, region: Region, rng: np.random.Generator, margin: fl
                 if gaps[k] and not np.all((corners[:, 1] >= region.y[0] + gaps[k])
                                           & (corners[:, 1] <= region.y[1] - gaps[k])):
                     continue
-                grown = _rect_corners(x, y, yaw, np.asarray(fp.half) + margin)
+                grown = _rect_corners(x, y, yaw, np.asarray(fp.half) + margin + clear[k])
                 if any(lay == layer and rectangles_overlap(grown, c) for c, lay in placed):
                     continue
-                placed.append((corners, layer))
+                placed.append((_rect_corners(x, y, yaw, np.asarray(fp.half) + clear[k]) if clear[k] else corners,
+                               layer))
                 out[k] = (x, y, z, yaw)
                 layer_top[layer] = max(layer_top[layer], z + fp.height)
                 done = True
@@ -367,7 +374,7 @@ def _floor() -> FixtureBox:
     return FixtureBox.from_bounds('floor', (-3.0, -3.0, -0.05), (3.0, 3.0, 0.0), (0.8, 0.8, 0.8, 1.0))
 
 
-def _place(objects, region: Region, seed: int, object_poses, yaws=None, wall_gaps=None):
+def _place(objects, region: Region, seed: int, object_poses, yaws=None, wall_gaps=None, clearances=None):
     if object_poses is not None:
         if len(object_poses) != len(objects):
             raise SceneError(f'{len(object_poses)} object poses given for {len(objects)} objects')
@@ -376,7 +383,8 @@ def _place(objects, region: Region, seed: int, object_poses, yaws=None, wall_gap
     rng = np.random.default_rng(seed)
     slots = place_footprints(footprints, region, rng, names=[o.id for o in objects],
                              yaws=[(yaws or {}).get(o.id) for o in objects],
-                             wall_gaps=[(wall_gaps or {}).get(o.id, 0.0) for o in objects])
+                             wall_gaps=[(wall_gaps or {}).get(o.id, 0.0) for o in objects],
+                             clearances=[(clearances or {}).get(o.id, 0.0) for o in objects])
     return [object_pose_from_placement(o.rest_pose(), fp, *slot)
             for o, fp, slot in zip(objects, footprints, slots)]
 
@@ -417,11 +425,11 @@ def shelf_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
     ]
     box_xy = (0.3, 0.65)
     fixtures += _open_box('box', box_xy, 0.0, BOX_OUTER, _BOX_COLOR)
-    shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP, margin=0.004, yaw_jitter=0.1)
+    shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP, margin=SHELF_OBJECT_GAP, yaw_jitter=0.1)
     regions = {'shelf': shelf, 'box': _open_box_region('box', box_xy, 0.0, BOX_OUTER, True)}
     objs = _resolve_objects(objects, _SHELF_OBJECTS, 5)
     try:
-        poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, SHELF_WALL_GAPS)
+        poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, SHELF_WALL_GAPS, SHELF_CLEARANCES)
     except PlacementError:   # the gaps leave too little room for this seed: the same seed, no gaps
         poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS)
     # top grasps slide in under the shelf's top from a pre-grasp whose whole hand (H to fingertip

@@ -36,8 +36,8 @@ ROOT = pathlib.Path(os.environ.get('SOFTHAND_ROOT', pathlib.Path.cwd()))
 STRIP_FRAMES = 8
 # the shipped grasp database of the demo's objects (grasp_db_cli.DEMO_OBJECTS), next to this module
 DEMO_DB = pathlib.Path(__file__).resolve().parent / 'data' / 'shelf_demo_grasps.sqlite'
-DEMO_DB_CANDIDATES = 80     # candidates simulated per object (twice the builder's default: in the shelf's
-                            # clutter most are blocked, the more the better)
+DEMO_DB_CANDIDATES = 150    # candidates simulated per object (the builder's default is 40: in the
+                            # shelf's clutter most are blocked, the more the better)
 
 
 class _Tee:

@@ -47,7 +47,7 @@ from enum import StrEnum
 import numpy as np
 
 from softhand_sim.approach import SLIDE_DROP, ApproachRule
-from softhand_sim.poses import Pose, rotation_angle
+from softhand_sim.poses import Pose, matrix_to_quat, rotation_angle
 from softhand_sim.scenes import LIP_CLEAR
 
 POINTS_PER_OBJECT = 5   # competition scoring: +5 per object extracted and placed in the box
@@ -149,6 +149,9 @@ class TaskConfig:
     shakes: int = 2                # two 15 cm shakes (2016)
     shake_amplitude: float = 0.15
     t_shake: float = 0.3           # one leg of a shake
+    release_rounds: int = 2        # an object still on the open hand after the shakes (a drill hooked
+                                   # on the thumb): palm turned down and shaken again, this often
+    cling_distance: float = 0.15   # m from the palm: the released object still clings to the hand
     settle_timeout: float = 1.5    # extra sim time for the palm to reach a motion's end
     verify_timeout: float = 3.0    # sim time for the released object to come to rest
     v_max: float = 0.4             # m/s and rad/s caps that stretch long motions
@@ -180,6 +183,8 @@ class TaskConfig:
                 raise TaskError(f'{name} must be finite, got {value}')
         if self.max_attempts < 1:
             raise TaskError(f'max_attempts must be >= 1, got {self.max_attempts}')
+        if self.release_rounds < 0:
+            raise TaskError(f'release_rounds must be >= 0, got {self.release_rounds}')
         for name in ('t_park', 't_align', 't_approach', 't_close', 't_lift', 't_withdraw', 't_move',
                      't_open', 't_shake', 'v_max', 'w_max', 'planner_timeout', 'sim_timeout',
                      'max_motion_step', 'drop_distance'):
@@ -271,6 +276,24 @@ def interpolate(a: Pose, b: Pose, s: float) -> Pose:
     return Pose((1.0 - s) * a.position + s * b.position, slerp(a.quaternion, b.quaternion, s))
 
 
+def _palm_down(p: Pose) -> np.ndarray:
+    """p's orientation turned by the smallest rotation that points its z (the palm normal) at the floor."""
+    r = p.rotation()
+    z = r[:, 2]
+    target = np.array([0.0, 0.0, -1.0])
+    axis = np.cross(z, target)
+    s, c = float(np.linalg.norm(axis)), float(z @ target)
+    if s < 1e-9:
+        if c > 0:
+            return p.quaternion
+        axis, s, c = r[:, 0], 0.0, -1.0      # palm straight up: half a turn about x_H
+    else:
+        axis = axis / s
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    turn = np.eye(3) + s * k + (1 - c) * (k @ k)          # Rodrigues, angle atan2(s, c)
+    return matrix_to_quat(turn @ r)
+
+
 def translated(p: Pose, offset) -> Pose:
     return Pose(p.position + np.asarray(offset, dtype=float), p.quaternion)
 
@@ -314,6 +337,7 @@ class _Attempt:
     safe: Pose
     object_start: np.ndarray   # object position when the attempt began (for the lift check)
     up_max: float = math.inf   # m the hand may rise above the grasp (a top grasp: under the shelf's top)
+    releases: int = 0          # extra release rounds (palm down) for an object clinging to the hand
 
     @property
     def pre(self) -> Pose:
@@ -749,15 +773,22 @@ class ShelfTask:
             return self._release(obs, 'over the box')
         return None
 
-    def _release(self, obs, why):
-        # open while still, then shake along the horizontal part of the palm normal (away from the palm)
+    def _release(self, obs, why, palm_down: bool = False):
+        # open while still, then shake along the horizontal part of the palm normal (away from the palm);
+        # palm_down: first turn the open hand so that its palm faces the floor, then shake sideways
         here = self._target
+        legs = []
+        if palm_down:
+            here = Pose(here.position, _palm_down(here))
+            legs.append((here, self.cfg.t_park))
         z = here.rotation()[:, 2].copy()
+        if palm_down:
+            z = here.rotation()[:, 0].copy()
         z[2] = 0.0
         n = float(np.linalg.norm(z))
         u = z / n if n > 1e-3 else np.array([1.0, 0.0, 0.0])
         back = translated(here, -self.cfg.shake_amplitude * u)
-        legs = [(here, self.cfg.t_open)]
+        legs.append((here, self.cfg.t_open))
         for _ in range(self.cfg.shakes):
             legs += [(back, self.cfg.t_shake), (here, self.cfg.t_shake)]
         self._goto(State.RELEASING, obs, why, legs)
@@ -765,7 +796,8 @@ class ShelfTask:
 
     def _do_releasing(self, obs):
         s = min(1.0, self._clock / self.cfg.t_open)
-        self._sigma = self.cfg.sigma_closed + (self.cfg.sigma_open - self.cfg.sigma_closed) * min_jerk(s)
+        if self._attempt.releases == 0:
+            self._sigma = self.cfg.sigma_closed + (self.cfg.sigma_open - self.cfg.sigma_closed) * min_jerk(s)
         done, _ = self._arrived(obs)
         if done:
             self._sigma = self.cfg.sigma_open
@@ -799,6 +831,12 @@ class ShelfTask:
                 self._attempt = None
                 self._goto(State.SELECT, obs, f'{a.object_id} in the box (still moving)')
                 return None
+            palm = obs.palm.position if obs.palm is not None else self._target.position
+            if (pos is not None and a.releases < self.cfg.release_rounds
+                    and float(np.linalg.norm(pos - palm)) < self.cfg.cling_distance):
+                a.releases += 1
+                return self._release(obs, f'{a.object_id} clings to the open hand: palm down, shake again',
+                                     palm_down=True)
             where = 'not in the scene' if pos is None else f'at ({pos[0]:.2f}, {pos[1]:.2f}, {pos[2]:.2f})'
             return self._failed_attempt(obs, f'not in the box after release: {where}')
         return None

@@ -99,7 +99,7 @@ class TaskNode(Node):
             read_only=True, lo=1.0, hi=600.0))
         self.declare_parameter('scene', 'shelf', _desc(
             'the simulator\'s scene (its fixtures and object set), which a rehearsal copies', read_only=True))
-        self.declare_parameter('rehearse', 4, _desc(
+        self.declare_parameter('rehearse', 6, _desc(
             'planner grasps played in a copy of the world before an attempt, best first, until one '
             'places the object (0 = off: the planner\'s ranking as it is)', read_only=True, lo=0, hi=20,
             integer=True))

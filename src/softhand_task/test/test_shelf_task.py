@@ -45,6 +45,7 @@ class World:
         self.slip_in_withdraw = set()  # objects dropped on the way out of the shelf
         self.sag = {}                  # object -> fraction of the hand's rise it follows (compliant hold)
         self.stuck = set()             # objects that stay in the open hand
+        self.cling = set()             # objects that stay in the open hand until its palm faces down
         self.planner_silent = 0        # first n requests never answered
         self.planner_errors = 0        # next n requests answered with an error
         self.planner_delay = 0.05      # wall s before an answer
@@ -99,7 +100,8 @@ class World:
             self.objects[k] = self.palm.position + self.offset
             if k in self.sag:
                 self.objects[k][2] = self.grab_z[1] + self.sag[k] * (self.palm.position[2] - self.grab_z[0])
-            opened = self.sigma < 0.3 and k not in self.stuck
+            palm_down = self.palm.rotation()[2, 2] < -0.9
+            opened = self.sigma < 0.3 and k not in self.stuck and (k not in self.cling or palm_down)
             in_move = k in self.slip_in_move and task.state == 'moving' and self.palm.position[1] > 0.3
             in_withdraw = (k in self.slip_in_withdraw and task.state == 'withdrawing'
                            and self.palm.position[0] < 0.75)
@@ -266,7 +268,7 @@ def test_dropped_while_moving_counts_and_object_is_lost():
 def test_stuck_object_fails_verification_then_is_retried():
     task, world = ShelfTask(GEOM), World()
     world.stuck = {'a'}
-    run(task, world, max_steps=3000, until=lambda t: t.records['a'].failures)
+    run(task, world, max_steps=9000, until=lambda t: t.records['a'].failures)
     assert 'not in the box after release' in task.records['a'].failures[0]
     assert task.state == State.RECOVERING
 
@@ -532,3 +534,19 @@ def test_a_top_grasp_slides_in_under_the_shelf_top_and_lifts_no_higher_than_it_a
     out = [c.palm_target.position for s, c in cmds if s == State.WITHDRAWING]
     assert all(abs(p[2] - up) < 1e-9 for p in out)                    # out of the shelf level
     assert out[-1][0] <= GEOM.safe_x + 1e-9
+
+
+def test_an_object_clinging_to_the_open_hand_is_shaken_off_palm_down():
+    cfg = TaskConfig()
+    task, world = ShelfTask(GEOM, cfg), World(objects={'a': np.array([0.90, 0.0, 0.56])})
+    world.cling = {'a'}
+    run(task, world)
+    assert task.placed() == ['a'] and task.records['a'].attempts == 1
+    assert any('clings' in why for _, _, to, why in task.transitions if to == 'releasing')
+    # an object that never lets go is given up after release_rounds more rounds, not forever
+    task2, world2 = ShelfTask(GEOM, cfg), World(objects={'a': np.array([0.90, 0.0, 0.56])})
+    world2.stuck = {'a'}
+    run(task2, world2)
+    rounds = [why for _, _, to, why in task2.transitions if to == 'releasing' and 'clings' in why]
+    assert len(rounds) == cfg.release_rounds
+    assert task2.records['a'].result != 'placed' and 'not in the box' in task2.records['a'].failures[0]
