@@ -221,14 +221,16 @@ def _dask_run(factory, config, spec: TrialSpec):
 def planner_candidates(obj, hand_model, max_candidates: int, seed: int) -> list:
     """The planner's candidates (softhand_planner.grasp_poses) as (pose, box index, score) triples.
 
-    The paper's first 5 boxes x up to SAMPLES_PER_BOX variations (Sect. 6.3: 40), taken round-robin over the boxes so
-    that a small max_candidates still spreads over every box (each box's list stays best first).
+    The paper's first 5 boxes x up to SAMPLES_PER_BOX variations (Sect. 6.3: 40), taken round-robin
+    over the boxes so that a small max_candidates still spreads over every box (each box's list stays
+    best first).
     Candidates whose open hand cuts the support plane at the object's rest pose are left out: the
     trial would reject them at t = 0 (``hand_in_ground``), and they would only use up the budget."""
     from softhand_planner import grasp_poses
     from softhand_planner.scene_filter import SceneFilter
 
-    cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=SAMPLES_PER_BOX, seed=seed)
+    cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=SAMPLES_PER_BOX,
+                                   seed=seed)
     if cands:
         plane = SceneFilter(hand_model, [((4.0, 4.0, 1.0), Pose((0.0, 0.0, -0.5)))], approach_distance=0.0,
                             closed_sigma=0.0)

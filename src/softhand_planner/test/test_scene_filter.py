@@ -8,9 +8,9 @@ import pytest
 
 from softhand_planner.grasp_db import StoredGrasp
 from softhand_planner.scene_filter import SceneFilter, SceneFilterError, obb_overlap
+from softhand_sim.approach import ApproachRule
 from softhand_sim.hand_model import load_hand_model
 from softhand_sim.poses import Pose
-from softhand_sim.approach import ApproachRule
 from softhand_sim.scenes import H_DOWN, H_FORWARD, shelf_scene
 
 
@@ -179,7 +179,8 @@ def test_a_top_grasp_under_the_shelf_top_is_slid_in_and_must_be_able_to_rise(han
     assert not SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=shelf.lift).filter(g, OBJECT)
     fcl = SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=shelf.lift, backend='fcl')
     assert not fcl.filter(g, OBJECT)
-    assert SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=0.045, backend='fcl').filter(g, OBJECT)
+    fcl_ok = SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=0.045, backend='fcl')
+    assert fcl_ok.filter(g, OBJECT)
     # a front grasp deep in the shelf whose entry runs through the lip: the entry leg is checked too
     low = [stored(1, Pose((1.0, 0.0, 0.57), H_FORWARD), 0.5)]   # palm base 6 cm below H, under the lip's top
     assert SceneFilter(hand, shelf.fixture_boxes()).filter(low, OBJECT)        # grasp and pre-grasp free

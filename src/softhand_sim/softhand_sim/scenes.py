@@ -245,8 +245,8 @@ def _place_once(footprints, region: Region, rng: np.random.Generator, margin: fl
                 grown = _rect_corners(x, y, yaw, np.asarray(fp.half) + margin + clear[k])
                 if any(lay == layer and rectangles_overlap(grown, c) for c, lay in placed):
                     continue
-                placed.append((_rect_corners(x, y, yaw, np.asarray(fp.half) + clear[k]) if clear[k] else corners,
-                               layer))
+                own = _rect_corners(x, y, yaw, np.asarray(fp.half) + clear[k]) if clear[k] else corners
+                placed.append((own, layer))
                 out[k] = (x, y, z, yaw)
                 layer_top[layer] = max(layer_top[layer], z + fp.height)
                 done = True
@@ -425,7 +425,8 @@ def shelf_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
     ]
     box_xy = (0.3, 0.65)
     fixtures += _open_box('box', box_xy, 0.0, BOX_OUTER, _BOX_COLOR)
-    shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP, margin=SHELF_OBJECT_GAP, yaw_jitter=0.1)
+    shelf = Region('shelf', (x0 + t, x1), (-hw, hw), z0, h - DROP_GAP, margin=SHELF_OBJECT_GAP,
+                   yaw_jitter=0.1)
     regions = {'shelf': shelf, 'box': _open_box_region('box', box_xy, 0.0, BOX_OUTER, True)}
     objs = _resolve_objects(objects, _SHELF_OBJECTS, 5)
     try:
