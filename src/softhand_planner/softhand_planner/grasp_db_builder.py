@@ -229,8 +229,10 @@ def planner_candidates(obj, hand_model, max_candidates: int, seed: int) -> list:
     from softhand_planner import grasp_poses
     from softhand_planner.scene_filter import SceneFilter
 
-    cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=SAMPLES_PER_BOX,
-                                   seed=seed)
+    # the paper's 40 per box for a small budget (its best candidates are the same as before the added
+    # faces), up to SAMPLES_PER_BOX for a large one
+    per_box = min(SAMPLES_PER_BOX, max(40, int(max_candidates)))
+    cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=per_box, seed=seed)
     if cands:
         plane = SceneFilter(hand_model, [((4.0, 4.0, 1.0), Pose((0.0, 0.0, -0.5)))], approach_distance=0.0,
                             closed_sigma=0.0)
