@@ -47,6 +47,7 @@ from enum import StrEnum
 import numpy as np
 
 from softhand_sim.approach import SLIDE_DROP, ApproachRule
+from softhand_sim.hand_model import axis_angle_matrix
 from softhand_sim.poses import Pose, matrix_to_quat, rotation_angle
 from softhand_sim.scenes import LIP_CLEAR
 
@@ -286,12 +287,8 @@ def _palm_down(p: Pose) -> np.ndarray:
     if s < 1e-9:
         if c > 0:
             return p.quaternion
-        axis, s, c = r[:, 0], 0.0, -1.0      # palm straight up: half a turn about x_H
-    else:
-        axis = axis / s
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    turn = np.eye(3) + s * k + (1 - c) * (k @ k)          # Rodrigues, angle atan2(s, c)
-    return matrix_to_quat(turn @ r)
+        return matrix_to_quat(axis_angle_matrix(r[:, 0], math.pi) @ r)   # palm up: half a turn about x_H
+    return matrix_to_quat(axis_angle_matrix(axis / s, math.atan2(s, c)) @ r)
 
 
 def translated(p: Pose, offset) -> Pose:
@@ -336,6 +333,7 @@ class _Attempt:
     approach: list             # H poses from the first (outside, or the pre-grasp) to the grasp
     safe: Pose
     object_start: np.ndarray   # object position when the attempt began (for the lift check)
+    slid: bool = False         # a top grasp slid in under the shelf's top (ApproachRule.slid)
     up_max: float = math.inf   # m the hand may rise above the grasp (a top grasp: under the shelf's top)
     releases: int = 0          # extra release rounds (palm down) for an object clinging to the hand
 
@@ -665,10 +663,12 @@ class ShelfTask:
         safe_pos = path[0].position.copy()
         safe_pos[0] = min(safe_pos[0], self.geometry.safe_x)
         safe = Pose(safe_pos, grasp.quaternion)
+        slid = bool(self.approach.slid(grasp.rotation()[None])[0])
         up_max = math.inf
-        if self.approach.slid(grasp.rotation()[None])[0]:
+        if slid:
             up_max = max(0.0, self.geometry.shelf_hi[2] - self.cfg.palm_back - float(grasp.position[2]))
-        self._attempt = _Attempt(object_id, grasp, path, safe, obs.objects[object_id].position.copy(), up_max)
+        self._attempt = _Attempt(object_id, grasp, path, safe, obs.objects[object_id].position.copy(), slid,
+                                 up_max)
         self._sigma = self.cfg.sigma_open
         self._goto(State.PARKING, obs, f'{object_id}: attempt {self.records[object_id].attempts}',
                    [(safe, self.cfg.t_park)])
@@ -690,9 +690,8 @@ class ShelfTask:
             # level in to the pre-grasp when it is inside the shelf, then the line to the grasp (a slid
             # top grasp: level in above it, then down the short drop)
             legs = self._attempt.approach[1:]
-            slid = self.approach.slid(self._attempt.grasp.rotation()[None])[0]
             times = [self.cfg.t_approach] * len(legs)
-            if slid:
+            if self._attempt.slid:
                 times[-1] = self.cfg.t_lift
             self._goto(State.APPROACHING, obs, 'aligned', list(zip(legs, times)))
         return None
@@ -865,8 +864,7 @@ class ShelfTask:
         if here.position[0] > self.geometry.safe_x + 1e-3:
             if inside:
                 # back through the approach's poses (a slid grasp: up, then level out under the top)
-                slid = self.approach.slid(a.grasp.rotation()[None])[0]
-                dz = 0.0 if slid else max(0.0, float(here.position[2] - a.grasp.position[2]))
+                dz = 0.0 if a.slid else max(0.0, float(here.position[2] - a.grasp.position[2]))
                 waypoints += [(translated(p, (0.0, 0.0, dz)), self.cfg.t_withdraw)
                               for p in reversed(a.approach[:-1])]
                 waypoints.append((translated(a.safe, (0.0, 0.0, dz)), self.cfg.t_withdraw))
