@@ -38,8 +38,9 @@ subscriptions:
     units: m, quaternion (x, y, z, w)
     description: >-
       sim_node's scene; markers of namespace "objects" give each object's id (text) and world pose. With
-      avoid_objects, filter_grasps ranks first the grasps clear of the MVBB boxes of every object of the
-      last message other than the requested one.
+      avoid_objects, filter_grasps ranks first the grasps clear of the MVBB boxes of every other object
+      than the requested one, as the message of the goal's stamp shows them (the newest of the last 200
+      at or before it, what the task saw when it asked; the latest for an unstamped goal).
 services:
   - name: /plan_grasps
     type: nav_msgs/srv/GetPlan

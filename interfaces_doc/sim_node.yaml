@@ -53,7 +53,7 @@ publishers:
   - name: /scene
     type: visualization_msgs/msg/MarkerArray
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    rate: scene_rate (10 Hz of sim time), and at start and after every reset
+    rate: scene_rate (10 Hz of sim time; every control step with lockstep), and at start and after every reset
     frame: world
     units: m
     description: A DELETEALL marker, the fixtures (namespace 'fixtures', CUBE, text = name) and the objects (namespace 'objects', MESH_RESOURCE file:// of the object's visual mesh, text = object id) at their current poses.
@@ -93,6 +93,20 @@ subscriptions:
     frame: world ('' is taken as world)
     units: m
     description: Target of the palm (base link) pose, reached by a straight minimum-jerk path at max_linear_speed / max_angular_speed; cancels a twist. Rejected - another frame, non-finite numbers, a zero quaternion; normalised - a non-unit quaternion; clamped - a position outside the workspace.
+  - name: /step_command
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: "lockstep: one per published state; otherwise ignored"
+    frame: world (the wrist entries; '' is taken as world)
+    units: "synergy 0..1; wrist_x, wrist_y, wrist_z m; wrist_qx .. wrist_qw quaternion"
+    description: >-
+      The lock-step controller's answer to the state stamped header.stamp (the wrist_pose and scene of
+      that sim time); the simulator then applies it and steps once. Entries by name, each optional
+      (none = hold the last commands) - synergy, and the base pose as all seven of wrist_x, wrist_y,
+      wrist_z, wrist_qx, wrist_qy, wrist_qz, wrist_qw; checked as synergy_command and
+      wrist_pose_command are (clamped or rejected with a throttled warning). An answer to an older state
+      is dropped silently (the state was published again); one stamped ahead of the sim time, unknown or
+      incomplete entries are rejected and counted in rejected_commands.
   - name: /wrist_twist_command
     type: geometry_msgs/msg/TwistStamped
     qos: {reliability: reliable, durability: volatile, depth: 1}
@@ -143,6 +157,16 @@ parameters:
     read_only: false
     units: ""
     description: 1.0 paces the simulation to the wall clock, 0 runs as fast as possible; may change at run time.
+  - name: lockstep
+    type: bool
+    default: false
+    read_only: true
+    units: ""
+    description: >-
+      Step only on a step_command answering the last published state (one controller drives the clock;
+      real_time_factor is ignored). The state (and the scene, every step) is published after each step,
+      and again every 0.5 s of wall time while the loop waits; pause, step and reset work as without it.
+      The same seed and the same answers give the same run, however slow the controller.
   - name: gui
     type: string
     default: auto

@@ -51,6 +51,16 @@ publishers:
     frame: ""
     units: synergy, 0 open .. 1 closed
     description: The hand's synergy reference (ramped over 1 s when closing, 0.6 s when opening).
+  - name: /step_command
+    type: sensor_msgs/msg/JointState
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: "lockstep: one per state of the simulator, none while the planner and the rehearsals work"
+    frame: world
+    units: "synergy 0..1; wrist_x, wrist_y, wrist_z m; wrist_qx .. wrist_qw quaternion"
+    description: >-
+      With lockstep, the answer to each state (wrist_pose and scene of one stamp) - header.stamp is
+      that state's sim time; the synergy and the wrist target of the update, as sim_node's step_command
+      takes them. Not published without lockstep.
 subscriptions:
   - name: /wrist_pose
     type: geometry_msgs/msg/PoseStamped
@@ -62,7 +72,7 @@ subscriptions:
   - name: /scene
     type: visualization_msgs/msg/MarkerArray
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    rate: expected 10 Hz of sim time (sim_node scene_rate)
+    rate: expected 10 Hz of sim time (sim_node scene_rate; every step of a lock-step simulator)
     frame: world
     units: m, quaternion (x, y, z, w)
     description: >-
@@ -108,6 +118,16 @@ parameters:
     read_only: true
     units: Hz (wall time)
     description: State machine updates per second; motion progress is capped per tick so a starved task moves slower, never in jumps.
+  - name: lockstep
+    type: bool
+    default: false
+    read_only: true
+    units: ""
+    description: >-
+      Drive a lock-step simulator (sim_node lockstep) - one state machine update per state it publishes,
+      answered by one step_command; the node does not answer while the planner and the rehearsals work,
+      so the world waits for them and the same seed gives the same run. tick_rate then only paces the
+      planner timeout checks. The shelf launch profile sets it (and sim_node's).
   - name: planner_service
     type: string
     default: filter_grasps

@@ -45,40 +45,58 @@ def _wait_exit(probe, proc, timeout, what):
     return proc.proc.returncode
 
 
-@pytest.mark.timeout(600)
-def test_objects_end_in_the_box_by_the_simulators_state(probe, tmp_path):
-    assert DEMO_DB.exists(), f'the shipped grasp database {DEMO_DB} is missing: run ./softhand demo once'
+SIM = {'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1, 'real_time_factor': 0.0, 'camera_rate': 0.0,
+       'lockstep': True}   # as the shelf profile
+
+
+def _run_small_scene(probe, tmp_path):
+    """One run of the task on the small scene: (summary, the simulator's last object poses)."""
     summary = tmp_path / 'summary.json'
     seen = _watch(probe)
-    with running('softhand_sim', 'sim_node', params={'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1,
-                                                      'real_time_factor': 0.0, 'camera_rate': 0.0}), \
+    with running('softhand_sim', 'sim_node', params=SIM), \
             running('softhand_planner', 'planner_node', params=PLANNER), \
             running('softhand_task', 'task_node', params={'use_sim_time': True, 'autostart': True,
-                                                          'max_attempts': 5,
+                                                          'max_attempts': 5, 'lockstep': True,
                                                           'summary_path': str(summary)}) as task:
-        rc = _wait_exit(probe, task, 480.0, 'the task to finish')
+        rc = _wait_exit(probe, task, 400.0, 'the task to finish')
         assert rc == 0, task.output()[-4000:]
         probe.spin_for(1.0)
         objs = dict(seen['objects'])
+    assert seen['state'] and seen['state'][-1].startswith('done')
+    for sub in list(probe.node.subscriptions):
+        probe.node.destroy_subscription(sub)
+    return json.loads(summary.read_text()), objs
+
+
+@pytest.mark.timeout(900)
+def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays(probe, tmp_path):
+    assert DEMO_DB.exists(), f'the shipped grasp database {DEMO_DB} is missing: run ./softhand demo once'
+    (tmp_path / 'a').mkdir()
+    (tmp_path / 'b').mkdir()
+    s, objs = _run_small_scene(probe, tmp_path / 'a')
     assert set(objs) == {'large_clamp', 'soap_bar'}
     in_box = sorted(k for k, p in objs.items() if GEOM.in_box(p.position))
-    s = json.loads(summary.read_text())
     assert s['state'] == 'done', s['reason']
     assert in_box, f'no object in the box by the simulator; task says {s["objects"]}'
     assert s['score'] == 5 * len(in_box)
     assert sorted(r['object'] for r in s['objects'] if r['result'] == 'placed') == in_box
-    assert seen['state'] and seen['state'][-1].startswith('done')
+    # the same seed again, lock-step: the same run, to the transition times and the final poses
+    s2, objs2 = _run_small_scene(probe, tmp_path / 'b')
+    assert s2['transitions'] == s['transitions']
+    assert [r['outcome'] for r in s2['rehearsals']] == [r['outcome'] for r in s['rehearsals']]
+    assert s2['sim_time'] == s['sim_time']
+    final = {k: p.position.tolist() for k, p in objs.items()}
+    assert {k: p.position.tolist() for k, p in objs2.items()} == final
 
 
 @pytest.mark.timeout(400)
 def test_killing_the_planner_mid_task_ends_cleanly_never_hangs(probe, tmp_path):
     summary = tmp_path / 'summary.json'
     seen = _watch(probe)
-    with running('softhand_sim', 'sim_node', params={'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1,
-                                                      'real_time_factor': 0.0, 'camera_rate': 0.0}), \
+    with running('softhand_sim', 'sim_node', params=SIM), \
             running('softhand_planner', 'planner_node', params=PLANNER) as planner, \
             running('softhand_task', 'task_node', params={
-                'use_sim_time': True, 'autostart': True, 'summary_path': str(summary),
+                'use_sim_time': True, 'autostart': True, 'summary_path': str(summary), 'lockstep': True,
                 'planner_timeout': 5.0, 'planner_retries': 2}) as task:
         probe.wait_for(lambda: any(s in ('parking', 'aligning') for s in seen['state']), 240.0,
                        'the task to start an attempt')

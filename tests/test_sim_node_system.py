@@ -386,3 +386,56 @@ def test_command_flood_does_not_slow_the_simulation(probe, rtf):
         if busy < (os.cpu_count() or 1) - 0.5:
             ratios = sorted(f[0] / (min(1.0, q[0]) if rtf > 0 else q[0]) for q, f in pairs)
             assert ratios[1] >= 0.9, pairs
+
+
+@pytest.mark.slow
+def test_lockstep_steps_once_per_answer_and_replays_identically(probe):
+    """sim_node lockstep: no step without a step_command answering the last state, exactly one per
+    answer (stale and future stamps do nothing), its synergy and wrist pose applied; the same answers
+    after the same seed give the same states."""
+    from softhand_sim.node_common import step_command
+
+    def run(seed):
+        with sim_process(scene='shelf', seed=seed, lockstep=True, real_time_factor=1.0) as proc:
+            js = Recorder(probe, JointState, '/joint_states')
+            wrist = Recorder(probe, PoseStamped, '/wrist_pose')
+            diag = Recorder(probe, DiagnosticArray, '/diagnostics')
+            pub = probe.node.create_publisher(JointState, '/step_command', 10)
+            first = probe.wait_for(lambda: wrist.last, 60, 'the first state')
+            t0 = _ns(first.header.stamp)
+            _wait_connected(probe, pub)
+            probe.spin_for(1.2)                 # the state is published again, never advanced
+            assert {_ns(m.header.stamp) for m in wrist.msgs} == {t0}, 'stepped without an answer'
+            assert len(wrist) >= 2, 'a waiting lock-step simulator repeats its state'
+            start = _pose(first)
+            target = Pose(start.position + [0.03, 0.0, 0.02], start.quaternion)
+            for k in range(40):
+                t = _ns(wrist.last.header.stamp)
+                assert t == t0 + k * STEP_NS
+                if k == 5:   # a stale and a future answer are no answers
+                    pub.publish(step_command(t - STEP_NS, 1.0))
+                    pub.publish(step_command(t + STEP_NS, 1.0))
+                    probe.spin_for(0.3)
+                    assert _ns(wrist.last.header.stamp) == t
+                n = len(wrist)
+                pub.publish(step_command(t, 0.8, target))
+                probe.wait_for(lambda n=n, t=t: len(wrist) > n and _ns(wrist.last.header.stamp) > t, 10,
+                               'one step')
+                assert _ns(wrist.last.header.stamp) == t + STEP_NS
+            probe.spin_for(0.3)
+            assert _ns(wrist.last.header.stamp) == t0 + 40 * STEP_NS
+            assert _joints(js.last)[SYNERGY] > 0.3                        # the answers' synergy
+            assert math.dist(_pose(wrist.last).position, start.position) > 0.01   # and wrist target
+            probe.wait_for(lambda: any(v.key == 'rejected_commands' and int(v.value) >= 1
+                                       for m in diag.msgs for s in m.status for v in s.values), 10,
+                           'the future answer counted as rejected')
+            assert proc.poll() is None
+            states = [(_ns(m.header.stamp), tuple(m.position)) for m in js.msgs]
+            for sub in list(probe.node.subscriptions):
+                probe.node.destroy_subscription(sub)
+            probe.node.destroy_publisher(pub)
+            return sorted(set(states)), _pose(wrist.last).position.tolist()
+
+    a = run(4)
+    b = run(4)
+    assert a == b

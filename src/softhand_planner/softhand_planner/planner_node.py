@@ -7,6 +7,7 @@ service, so a second service (database grasps filtered for a scene, issue 6) is 
 
 from __future__ import annotations
 
+import collections
 import math
 import threading
 import time
@@ -26,6 +27,8 @@ from softhand_planner.scene_filter import OBJECT_CLEARANCE, filter_neighbours_fi
 from softhand_sim.approach import ApproachRule
 from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg, run_node
 from softhand_sim.poses import Pose, rotation_angle
+
+SCENE_HISTORY = 200   # scene messages kept (2 s of a lock-step simulator's, 20 s of a free one's)
 
 
 def _goal(request: GetPlan.Request, object_id: str, what: str):
@@ -53,7 +56,8 @@ class PlannerNode(Node):
     successful database grasps (``grasp_db``) whose hand is collision-free in ``scene`` (open and closed at
     ``closed_sigma``, closed and raised by the scene's lift, along the approach the task flies:
     softhand_sim.approach with ``approach_distance``), world frame, best first (quality, rotation distance);
-    with ``avoid_objects`` those also clear of the other objects of the last ``scene`` message first.
+    with ``avoid_objects`` those also clear of the other objects first, as the ``scene`` message of the
+    goal's stamp shows them (the newest at or before it: what the task saw when it asked).
     ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
     a mesh/URDF path), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
     (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
@@ -127,7 +131,7 @@ class PlannerNode(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._markers = self.create_publisher(MarkerArray, 'planner_markers', latched)
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._scene_objects: dict = {}
+        self._scenes = collections.deque(maxlen=SCENE_HISTORY)   # (stamp ns, object id -> world pose)
         self.create_subscription(MarkerArray, 'scene', self._on_scene,
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.create_service(GetPlan, 'plan_grasps', self._on_plan_grasps)
@@ -137,8 +141,23 @@ class PlannerNode(Node):
     def _on_scene(self, msg: MarkerArray) -> None:
         objs = objects_from_scene(msg)
         if objs:
+            stamp = next(m.header.stamp for m in msg.markers if m.ns == 'objects')
             with self._lock:
-                self._scene_objects = objs
+                self._scenes.append((stamp.sec * 1_000_000_000 + stamp.nanosec, objs))
+
+    def scene_objects(self, stamp_ns: int = 0) -> dict:
+        """The objects of the scene message a request is about: the newest stamped at or before
+        stamp_ns (what the task saw when it asked, for a world that has moved on since), the latest
+        for an unstamped request (0) or an older stamp than any kept."""
+        with self._lock:
+            scenes = list(self._scenes)
+        if not scenes:
+            return {}
+        if stamp_ns > 0:
+            for t, objs in reversed(scenes):
+                if t <= stamp_ns:
+                    return objs
+        return scenes[-1][1]
 
     # ---- parameters ----
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -223,8 +242,9 @@ class PlannerNode(Node):
             scene = build_scene(self.get_parameter('scene').value, objects=[])
             others = {}
             if self.get_parameter('avoid_objects').value:
-                with self._lock:
-                    others = {k: p for k, p in self._scene_objects.items() if k != object_id}
+                stamp = request.goal.header.stamp
+                seen = self.scene_objects(stamp.sec * 1_000_000_000 + stamp.nanosec)
+                others = {k: p for k, p in seen.items() if k != object_id}
             kept, clear = filter_neighbours_first(
                 self._hand, scene.fixture_boxes(), stored, T_wo, start, neighbours=others,
                 object_clearance=self.get_parameter('object_clearance').value, object_id=object_id,

@@ -55,8 +55,67 @@ def test_filter_grasps_bad_requests(graph):
     node, client_node = graph
     assert _call(client_node, 'mug', OBJECT).plan.poses == []          # not in the database
     assert _call(client_node, '', OBJECT).plan.poses == []
+    db = node.get_parameter('grasp_db').value
     node.set_parameters([Parameter('grasp_db', value='/nonexistent/grasps.sqlite')])
     try:
         assert _call(client_node, 'soap_bar', OBJECT).plan.poses == []
     finally:
-        node.set_parameters([Parameter('grasp_db', value='')])
+        node.set_parameters([Parameter('grasp_db', value=db)])
+
+
+def test_filter_grasps_uses_the_scene_of_the_requests_stamp(graph):
+    """Neighbours come from the scene message of the goal's stamp (the newest at or before it), so a
+    world that moved on after the task asked does not change the answer; unstamped: the latest."""
+    import time
+
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.srv import GetPlan
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    from softhand_sim.node_common import pose_to_msg
+    from softhand_sim.poses import Pose
+
+    node, client_node = graph
+    pub = client_node.create_publisher(MarkerArray, 'scene', 10)
+
+    def scene(sec, neighbour):
+        arr = MarkerArray()
+        for k, (oid, pose) in enumerate((('soap_bar', OBJECT), ('cracker_box', neighbour))):
+            m = Marker(ns='objects', id=k, text=oid)
+            m.header.stamp.sec = sec
+            pose_to_msg(pose, m.pose)
+            arr.markers.append(m)
+        return arr
+
+    away = Pose(OBJECT.position + np.array([0.0, 1.5, 0.0]), OBJECT.quaternion)
+    end = time.monotonic() + 20.0
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        time.sleep(0.05)
+    pub.publish(scene(1, away))        # t = 1 s: the neighbour far away
+    pub.publish(scene(2, OBJECT))      # t = 2 s: where the soap bar is (every grasp hits it)
+    end = time.monotonic() + 20.0
+    while 'cracker_box' not in node.scene_objects(3_000_000_000) or \
+            node.scene_objects(3_000_000_000)['cracker_box'].position[1] > OBJECT.position[1] + 0.1:
+        assert time.monotonic() < end, 'the planner never saw the scene messages'
+        time.sleep(0.05)
+
+    cli = client_node.create_client(GetPlan, 'filter_grasps')
+    assert cli.wait_for_service(timeout_sec=10.0)
+
+    def ask(sec):
+        req = GetPlan.Request(goal=PoseStamped())
+        req.goal.header.frame_id = 'soap_bar'
+        req.goal.header.stamp.sec = sec
+        req.goal.pose = pose_to_msg(OBJECT)
+        fut = cli.call_async(req)
+        t_end = time.monotonic() + 30.0
+        while not fut.done() and time.monotonic() < t_end:
+            time.sleep(0.02)
+        assert fut.done(), 'filter_grasps timed out'
+        return len(fut.result().plan.poses)
+
+    assert ask(1) == 1        # the scene the request is about: the neighbour away
+    assert ask(2) == 0        # the neighbour on the object
+    assert ask(0) == 0        # unstamped: the latest scene
+    assert ask(5) == 0        # newer than any kept: the newest not after it
+    client_node.destroy_publisher(pub)

@@ -44,6 +44,52 @@ def objects_from_scene(msg, namespace: str = 'objects') -> dict:
     return out
 
 
+# sim_node's lock-step command (sensor_msgs/JointState, as joint commands go in ROS simulators): the
+# controller's answer to the state stamped t, named entries only (none: hold the last commands)
+STEP_SYNERGY = 'synergy'
+STEP_WRIST = ('wrist_x', 'wrist_y', 'wrist_z', 'wrist_qx', 'wrist_qy', 'wrist_qz', 'wrist_qw')
+
+
+def step_command(stamp_ns: int, synergy: float | None = None, wrist: Pose | None = None):
+    """A step_command answering the state stamped stamp_ns: the synergy and the wrist (base) pose in
+    the world, each optional."""
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    msg.header.frame_id = 'world'
+    names, values = [], []
+    if synergy is not None:
+        names.append(STEP_SYNERGY)
+        values.append(float(synergy))
+    if wrist is not None:
+        names += STEP_WRIST
+        values += [float(x) for x in (*wrist.position, *wrist.quaternion)]
+    msg.name, msg.position = names, values
+    return msg
+
+
+def parse_step_command(msg) -> tuple:
+    """(stamp ns, synergy or None, (position, quaternion) or None) of a step_command; ValueError when
+    names and positions disagree, a name is unknown, or the wrist pose is incomplete (values are
+    checked by the simulator as for the other commands)."""
+    names, values = list(msg.name), list(msg.position)
+    if len(names) != len(values) or len(set(names)) != len(names):
+        raise ValueError(f'step_command: {len(names)} distinct names are needed for {len(values)} positions')
+    unknown = set(names) - {STEP_SYNERGY, *STEP_WRIST}
+    if unknown:
+        raise ValueError(f'step_command: unknown names {sorted(unknown)}; known: {STEP_SYNERGY}, '
+                         f'{", ".join(STEP_WRIST)}')
+    got = dict(zip(names, values))
+    wrist = None
+    if any(n in got for n in STEP_WRIST):
+        if not all(n in got for n in STEP_WRIST):
+            raise ValueError(f'step_command: a wrist pose needs all of {", ".join(STEP_WRIST)}')
+        v = [got[n] for n in STEP_WRIST]
+        wrist = (v[:3], v[3:])
+    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return stamp, got.get(STEP_SYNERGY), wrist
+
+
 def run_node(node_factory, args=None, close=None) -> int:
     """Create the node after rclpy.init(args), spin it until Ctrl-C or shutdown, then clean up.
 

@@ -29,7 +29,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
 
-from softhand_sim.node_common import pose_to_msg, run_node
+from softhand_sim.node_common import parse_step_command, pose_to_msg, run_node
 from softhand_sim.sim_world import (
     WORLD_FRAME,
     CommandError,
@@ -49,6 +49,7 @@ CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # as
 SERVICE_TIMEOUT = 30.0   # s a service waits for the simulation loop
 COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)   # only the latest counts
 COMMAND_POLL = 0.001     # s between command polls while the paced loop waits
+LOCKSTEP_REPUBLISH = 0.5  # s of wall time between repeats of the state a lock-step loop waits on
 
 
 def _frange(lo, hi):
@@ -79,14 +80,22 @@ class SimNode(Node):
 
     Parameters: hand, scene ('table' | 'shelf' | 'basket'), objects (comma-separated ids, '' = the
     scene's default set), seed (object placement; reset uses its current value), real_time_factor
-    (1.0 paces to the wall clock, 0 runs free; changeable at run time), gui (true | false | 'auto'),
+    (1.0 paces to the wall clock, 0 runs free; changeable at run time), lockstep (step only on a
+    step_command answering the last state), gui (true | false | 'auto'),
     workspace ([xmin, ymin, zmin, xmax, ymax, zmax] of wrist targets), max_linear_speed,
     max_angular_speed, twist_timeout, contacts_rate, object_pose_rate, scene_rate (Hz of sim time),
     diagnostics_rate, camera_rate (Hz of wall time), camera_width, camera_height, contact_force_scale.
     Publishers: /clock, joint_states, wrist_pose, grasp_frame_pose, object_poses, contacts, scene,
     robot_description (latched), /diagnostics, camera/image_raw (headless only).
-    Subscriptions: synergy_command, wrist_pose_command, wrist_twist_command.
+    Subscriptions: synergy_command, wrist_pose_command, wrist_twist_command, step_command.
     Services: reset, pause, step.
+
+    Lock-step (``lockstep``): one controller drives the clock. After each control step the node
+    publishes the state (and the scene, every step) stamped t, then waits for a step_command
+    (sensor_msgs/JointState, header.stamp = t; optional entries: synergy, wrist_x .. wrist_qw) and
+    applies it before the next step; the state is published again every LOCKSTEP_REPUBLISH s of wall
+    time while it waits, for a late controller. The same seed and the same answers give the same run,
+    however slow the controller or the machine.
     """
 
     def __init__(self, **overrides):
@@ -100,6 +109,7 @@ class SimNode(Node):
                               max_linear_speed=gp('max_linear_speed'),
                               max_angular_speed=gp('max_angular_speed'))
         self.rtf = float(gp('real_time_factor'))
+        self.lockstep = bool(gp('lockstep'))
         self.seed = int(gp('seed'))
         self.twist_timeout = float(gp('twist_timeout'))
         self.force_scale = float(gp('contact_force_scale'))
@@ -139,9 +149,11 @@ class SimNode(Node):
         # loop's GIL at flood rates (measured: a 1 kHz flood cut the paced rate to 0.75). rclpy has no
         # public "poll-only subscription", so they leave the node's executor list here; if that list
         # ever changes shape, the callbacks above (store the latest only) are the fallback.
+        self._step_msg = None
+        self._step_sub = self.create_subscription(JointState, 'step_command', self._on_step_command, RELIABLE)
         self._polled = isinstance(getattr(self, '_subscriptions', None), list)
         if self._polled:
-            for sub, _ in self._command_subs:
+            for sub in [s for s, _ in self._command_subs] + [self._step_sub]:
                 self._subscriptions.remove(sub)
                 # and their QoS event handlers (message lost etc.), which would wake it per sample
                 for handler in getattr(sub, 'event_handlers', ()):
@@ -168,7 +180,9 @@ class SimNode(Node):
         self._error_until = 0.0
         self._anchor = None
         self._publish_scene()
-        self._thread = threading.Thread(target=self._run, name='sim_loop', daemon=True)
+        self._lockstep_published = 0.0   # wall time the lock-step loop last published the state (0: now)
+        self._thread = threading.Thread(target=self._run_lockstep if self.lockstep else self._run,
+                                        name='sim_loop', daemon=True)
         self._thread.start()
         self.get_logger().info(f'{self.world.scene_name} scene, hand {self.world.hand_name}, '
                                f'seed {self.seed}, '
@@ -188,6 +202,9 @@ class SimNode(Node):
         d('real_time_factor', 1.0, ParameterDescriptor(
             description='1.0 paces to the wall clock, 0 runs as fast as possible',
             floating_point_range=_frange(0.0, 100.0)))
+        d('lockstep', False, ParameterDescriptor(
+            description='step only on a step_command answering the last published state (one controller '
+                        'drives the clock; real_time_factor is ignored)', **ro))
         d('gui', 'auto', ParameterDescriptor(description="true, false or 'auto' (GUI when a display exists)",
                                              dynamic_typing=True, **ro))
         d('workspace', [-1.0, -1.5, 0.02, 2.0, 1.5, 1.5], ParameterDescriptor(
@@ -230,6 +247,9 @@ class SimNode(Node):
 
     def _on_pose(self, msg: PoseStamped) -> None:
         self._pose_msg = msg
+
+    def _on_step_command(self, msg: JointState) -> None:
+        self._step_msg = msg
 
     def _on_twist(self, msg: TwistStamped) -> None:
         self._twist_msg = msg
@@ -357,8 +377,9 @@ class SimNode(Node):
             try:
                 if kind == 'reset':
                     self.world.reset(self.seed)
-                    self._synergy_msg = self._pose_msg = self._twist_msg = None
+                    self._synergy_msg = self._pose_msg = self._twist_msg = self._step_msg = None
                     self._publish_scene()
+                    self._lockstep_published = 0.0   # a lock-step loop publishes the new state at once
                     box['ok'] = True
                     box['message'] = (f'reset: {self.world.scene_name} scene, seed {self.seed}, '
                                       f't = {self.sim_time():.3f} s')
@@ -394,6 +415,7 @@ class SimNode(Node):
             self.get_logger().error(f'reset after the explosion failed: {e2}')
         self._publish_scene()
         self._publish_diagnostics()
+        self._lockstep_published = 0.0
 
     def _run(self) -> None:
         dt = self.world.control_dt
@@ -419,6 +441,85 @@ class SimNode(Node):
                         self._pace(due, dt / self.rtf)
                     elif now - due > 0.2:   # too far behind to catch up: keep the pace from here
                         self._anchor = (now, self.world.steps)
+            except Exception as e:  # noqa: BLE001 - keep simulating; the message names the problem
+                if not rclpy.ok(context=self.context) or self._stop.is_set():
+                    return
+                self._throttled('loop', f'simulation loop error: {type(e).__name__}: {e}')
+                self._stop.wait(0.01)
+
+    def _take_step_command(self):
+        """The waiting step_command that answers the current state: (synergy, wrist pose) or None.
+        Older answers (to a state published again) are dropped; bad ones are counted and warned."""
+        if self._polled:
+            msg = take_latest(self._step_sub)
+            if msg is not None:
+                self._step_msg = msg
+        msg, self._step_msg = self._step_msg, None
+        if msg is None:
+            return None
+        try:
+            stamp, sigma, wrist = parse_step_command(msg)
+        except ValueError as e:
+            self.rejected['step_command'] += 1
+            self._throttled('step_command', str(e))
+            return None
+        now = self.world.sim_time_ns
+        if stamp != now:
+            if stamp > now:
+                self.rejected['step_command'] += 1
+                self._throttled('step_command stamp', f'step_command stamped {stamp * 1e-9:.3f} s answers '
+                                                      f'no state (sim time {now * 1e-9:.3f} s): ignored')
+            return None
+        return sigma, wrist, msg.header.frame_id
+
+    def _apply_step_command(self, sigma, wrist, frame) -> None:
+        w = self.world
+        if sigma is not None:
+            try:
+                value, warns = check_synergy(sigma)
+                w.command_synergy(value)
+                for t in warns:
+                    self.clamped['synergy'] += 1
+                    self._throttled('synergy range', t)
+            except CommandError as e:
+                self.rejected['step_command'] += 1
+                self._throttled('synergy', str(e))
+        if wrist is not None:
+            try:
+                pose, warns = check_pose(wrist[0], wrist[1], frame, w.workspace)
+                w.command_wrist_pose(pose)
+                for t in warns:
+                    self.clamped['wrist_pose'] += 1
+                    self._throttled(t[:40], t)
+            except CommandError as e:
+                self.rejected['step_command'] += 1
+                self._throttled(str(e)[:40], str(e))
+
+    def _run_lockstep(self) -> None:
+        """The loop of a lock-step simulator: a step per step_command that answers the last state."""
+        while not self._stop.is_set():
+            try:
+                self._serve()
+                now = time.monotonic()
+                if now >= self._next_diag:
+                    self._publish_diagnostics()
+                if self.paused:
+                    self._wake.wait(0.05)
+                    self._wake.clear()
+                    continue
+                answer = self._take_step_command()
+                if answer is None:
+                    if now - self._lockstep_published >= LOCKSTEP_REPUBLISH:
+                        self._publish_step()
+                        self._lockstep_published = now
+                    self._stop.wait(COMMAND_POLL)
+                    continue
+                self._apply_step_command(*answer)
+                self._one_step()
+                self._lockstep_published = time.monotonic()
+                if self._camera_period and now >= self._next_camera:
+                    self._next_camera = now + self._camera_period
+                    self._publish_camera()
             except Exception as e:  # noqa: BLE001 - keep simulating; the message names the problem
                 if not rclpy.ok(context=self.context) or self._stop.is_set():
                     return
@@ -452,7 +553,7 @@ class SimNode(Node):
             pa.header.frame_id = WORLD_FRAME
             pa.poses = [pose_to_msg(p) for p in w.object_poses()]
             self.objects_pub.publish(pa)
-        if ev['scene_rate'] and k % ev['scene_rate'] == 0:
+        if self.lockstep or ev['scene_rate'] and k % ev['scene_rate'] == 0:
             self._publish_scene()
         if ev['contacts_rate'] and k % ev['contacts_rate'] == 0:
             self._publish_contacts()
@@ -543,6 +644,8 @@ class SimNode(Node):
             st.level, st.message = DiagnosticStatus.ERROR, f'exploded and reset: {self.last_explosion}'
         elif self.paused:
             st.level, st.message = DiagnosticStatus.OK, 'paused'
+        elif self.lockstep:
+            st.level, st.message = DiagnosticStatus.OK, 'lock-step'
         elif self.rtf > 0 and self._rtf_achieved < 0.9 * self.rtf:
             st.level, st.message = DiagnosticStatus.WARN, (f'real-time factor {self._rtf_achieved:.2f} below '
                                                            f'the target {self.rtf:g}')
@@ -551,7 +654,8 @@ class SimNode(Node):
         values = {'real_time_factor_target': f'{self.rtf:g}', 'real_time_factor': f'{self._rtf_achieved:.4f}',
                   'step_time_ms': f'{mean_ms:.3f}', 'step_time_max_ms': f'{max_ms:.3f}',
                   'sim_time': f'{self.sim_time():.3f}', 'steps': str(self.world.steps),
-                  'paused': str(self.paused).lower(), 'explosions': str(self.explosions),
+                  'paused': str(self.paused).lower(), 'lockstep': str(self.lockstep).lower(),
+                  'explosions': str(self.explosions),
                   'last_explosion': self.last_explosion, 'scene': self.world.scene_name,
                   'seed': str(self.world.seed),
                   'rejected_commands': str(sum(self.rejected.values())),

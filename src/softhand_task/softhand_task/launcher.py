@@ -48,13 +48,16 @@ _SIM_TIME = {'use_sim_time': 'true'}
 PROFILES = {
     # The competition's simulation task 2: simulator, planner and task on sim time (issue 7).
     'shelf': [
-        NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'shelf', 'real_time_factor': '0.0'},
-                    accepts=frozenset({'seed', 'real_time_factor', 'gui', 'hand', 'objects'})),
+        # lock-step: the task answers every state of the simulator, so a seed gives one run
+        NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'shelf', 'real_time_factor': '0.0',
+                                                        'lockstep': 'true'},
+                    accepts=frozenset({'seed', 'real_time_factor', 'gui', 'hand', 'objects', 'lockstep'})),
         # clearance: the shelf boards are the objects' supports, touched as the trial's plane was
         NodeProcess('softhand_planner', 'planner_node', 'planner', {**_SIM_TIME, 'clearance': '-0.003'},
                     accepts=frozenset({'seed', 'hand', 'grasp_db'})),
-        NodeProcess('softhand_task', 'task_node', 'task', dict(_SIM_TIME),
-                    accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse'}), ends_profile=True),
+        NodeProcess('softhand_task', 'task_node', 'task', {**_SIM_TIME, 'lockstep': 'true'},
+                    accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse', 'lockstep'}),
+                    ends_profile=True),
     ],
     # Hand-in-hand: a person drives the hand in the basket scene with the keyboard (issue 4).
     'teleop': [

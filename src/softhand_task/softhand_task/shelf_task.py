@@ -471,6 +471,11 @@ class ShelfTask:
         return self.state in FINAL_STATES
 
     @property
+    def awaiting_plan(self) -> int | None:
+        """The id of the planner request the machine waits for (None: it waits for none)."""
+        return self._pending.request_id if self._pending is not None else None
+
+    @property
     def current_object(self) -> str:
         return self._attempt.object_id if self._attempt is not None else ''
 

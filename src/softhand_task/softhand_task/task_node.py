@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 import queue
@@ -17,11 +18,12 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg
+from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg, step_command
 from softhand_sim.poses import Pose, PoseError
 from softhand_sim.scenes import build_scene
 from softhand_task.rehearsal import REHEARSAL_SIM_LIMIT, rehearse
@@ -36,6 +38,10 @@ from softhand_task.shelf_task import (
 )
 
 WORLD = 'world'
+
+
+def _ns(stamp) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SCENE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)   # as sim_node publishes it
@@ -62,11 +68,19 @@ class TaskNode(Node):
     the world (softhand_task.rehearsal, on a worker thread) and only the first one the copy placed in
     the box is offered to the state machine.
 
+    With ``lockstep`` the node drives a lock-step sim_node: one update per state the simulator
+    publishes (the wrist pose and the scene of one stamp), answered by one step_command; while the
+    planner and the rehearsals work the node does not answer, so the world waits for them. An update is
+    then a function of the simulator's state alone, as in softhand_task.rehearsal.drive: the same seed
+    gives the same run. Without it the machine ticks tick_rate times a second of wall time against a
+    free-running simulator.
+
     Parameters: seed (the scene seed, recorded in the summary), scene,
-    autostart, max_attempts, hand, tick_rate, planner_service, planner_timeout, planner_retries,
-    sim_timeout, rehearse, summary_path, exit_on_finish.
+    autostart, max_attempts, hand, tick_rate, lockstep, planner_service, planner_timeout,
+    planner_retries, sim_timeout, rehearse, summary_path, exit_on_finish.
     Publishers: state (std_msgs/String, latched), /diagnostics (diagnostic_msgs/DiagnosticArray),
-    wrist_pose_command (geometry_msgs/PoseStamped), synergy_command (std_msgs/Float64).
+    wrist_pose_command (geometry_msgs/PoseStamped), synergy_command (std_msgs/Float64),
+    step_command (sensor_msgs/JointState, lock-step only).
     Subscriptions: wrist_pose (geometry_msgs/PoseStamped), scene (visualization_msgs/MarkerArray).
     Services: start (std_srvs/Trigger). Client: filter_grasps (nav_msgs/GetPlan; the planner's database
     grasps of the object, filtered against the scene's fixtures, world frame, ranked).
@@ -86,6 +100,10 @@ class TaskNode(Node):
             read_only=True))
         self.declare_parameter('tick_rate', 50.0, _desc(
             'state machine updates per second of wall time', read_only=True, lo=5.0, hi=200.0))
+        self.declare_parameter('lockstep', False, _desc(
+            'drive a lock-step simulator (sim_node lockstep): one update per state it publishes, answered '
+            'by one step_command; the world waits while the planner and the rehearsals work, so the same '
+            'seed gives the same run (tick_rate then only paces the timeout checks)', read_only=True))
         self.declare_parameter('planner_service', 'filter_grasps', _desc(
             'name of the planner\'s nav_msgs/GetPlan service (filter_grasps: database grasps free in the '
             'scene; plan_grasps: raw MVBB candidates)', read_only=True))
@@ -116,6 +134,7 @@ class TaskNode(Node):
         self.scene_name = str(gp('scene').value)
         self.rehearse = int(gp('rehearse').value)
         self.hand = str(gp('hand').value)
+        self.lockstep = bool(gp('lockstep').value)
         cfg = TaskConfig(max_attempts=int(gp('max_attempts').value),
                          planner_timeout=float(gp('planner_timeout').value),
                          planner_retries=int(gp('planner_retries').value),
@@ -128,6 +147,7 @@ class TaskNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.wrist_pub = self.create_publisher(PoseStamped, 'wrist_pose_command', 10)
         self.synergy_pub = self.create_publisher(Float64, 'synergy_command', 10)
+        self.step_pub = self.create_publisher(JointState, 'step_command', 10)
         self.create_subscription(PoseStamped, 'wrist_pose', self._on_wrist, 10)
         self.create_subscription(MarkerArray, 'scene', self._on_scene, SCENE_QOS)
         self.create_service(Trigger, 'start', self._on_start)
@@ -144,9 +164,17 @@ class TaskNode(Node):
         self.snapshots = []   # at every state change: sim time, state, wrist pose, synergy, object poses
         self._summary_written = False
         self.rehearsals = []  # every rehearsal: object, grasp rank, outcome, sim and wall seconds
-        self._replies = queue.Queue()   # (request id, grasps, labels) from the rehearsal worker
+        self._replies = queue.Queue()   # (request id, grasps, labels, error): the planner's, rehearsed
+        # lock-step: stamps (ns) of the newest wrist pose and scene, the state answered last, the
+        # request the world waits for, the observation of the last update
+        self._wrist_ns: int | None = None
+        self._scene_ns: int | None = None
+        self._answered_ns = -1
+        self._awaiting: int | None = None
+        self._last_obs: Observation | None = None
         self._publish_state()
-        self.create_timer(1.0 / float(gp('tick_rate').value), self._tick, clock=self._wall_clock())
+        self.create_timer(1.0 / float(gp('tick_rate').value),
+                          self._lockstep_idle if self.lockstep else self._tick, clock=self._wall_clock())
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall_clock())
 
     def _wall_clock(self):
@@ -165,42 +193,74 @@ class TaskNode(Node):
             self.palm = pose_from_msg(msg.pose) * self.T_base_grasp   # H = base * T_base_grasp
         except PoseError as e:
             self.get_logger().warning(f'ignoring a bad wrist_pose: {e}', throttle_duration_sec=5.0)
+            return
+        self._wrist_ns = _ns(msg.header.stamp)
+        if self.lockstep:
+            self._lockstep_tick()
 
     def _on_scene(self, msg: MarkerArray):
         objs = objects_from_scene(msg)
         if objs:
             self.objects = objs
+            self._scene_ns = next(_ns(m.header.stamp) for m in msg.markers if m.ns == 'objects')
+            if self.lockstep:
+                self._lockstep_tick()
 
     def _on_start(self, request, response):
         response.success, response.message = self.task.start()
         if response.success:
             self.wall0 = time.monotonic()
+            if self.lockstep:
+                self._lockstep_tick()
         return response
 
     def _sim_time(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
     # ---- the tick ---------------------------------------------------------------------------------
-    def _tick(self):
-        if self.exit_status is not None:
-            return
+    def _deliver_replies(self):
         while not self._replies.empty():
-            rid, grasps, labels = self._replies.get()
-            self.task.on_plan(rid, grasps, labels=labels)
+            rid, grasps, labels, error = self._replies.get()
+            self.task.on_plan(rid, grasps, error=error, labels=labels)
+            if rid == self._awaiting:
+                self._awaiting = None
+
+    def _maybe_autostart(self):
         if self.autostart and self.task.state == State.WAIT and not self.task.started:
             self.task.start()
             self.wall0 = time.monotonic()
-        t = self._sim_time()
-        obs = Observation(t, time.monotonic(), self.palm, dict(self.objects))
+
+    def _advance(self, obs: Observation):
+        """One update of the state machine: its command (None on a task error), the planner asked, the
+        state published when it changed."""
         try:
             cmd = self.task.update(obs)
         except TaskError as e:
             self.get_logger().error(f'task error: {e}')
-            return
+            return None
         if self.task.state != State.WAIT and self.sim0 is None:
-            self.sim0 = t
+            self.sim0 = obs.t
         if cmd.request is not None:
-            self._ask_planner(cmd.request)
+            self._ask_planner(cmd.request, obs)
+        if cmd.synergy is not None:
+            self._sigma = float(cmd.synergy)
+        if self.task.state != self._last_state:
+            self._snapshot(obs.t)
+            self._publish_state()
+            self._publish_diagnostics()
+        if self.task.state in FINAL_STATES and self._finished_at is None:
+            self._on_finished()
+        return cmd
+
+    def _tick(self):
+        """Free-running: an update on the wall clock, its command on the command topics."""
+        if self.exit_status is not None:
+            return
+        self._deliver_replies()
+        self._maybe_autostart()
+        cmd = self._advance(Observation(self._sim_time(), time.monotonic(), self.palm, dict(self.objects)))
+        if cmd is None:
+            return
         stamp = self.get_clock().now().to_msg()
         if cmd.palm_target is not None:
             out = PoseStamped()
@@ -208,22 +268,58 @@ class TaskNode(Node):
             pose_to_msg(cmd.palm_target * self.T_base_grasp.inverse(), out.pose)
             self.wrist_pub.publish(out)
         if cmd.synergy is not None:
-            self._sigma = float(cmd.synergy)
             self.synergy_pub.publish(Float64(data=float(cmd.synergy)))
-        if self.task.state != self._last_state:
-            self._snapshot(t)
-            self._publish_state()
-            self._publish_diagnostics()
-        if self.task.state in FINAL_STATES and self._finished_at is None:
-            self._on_finished()
 
-    def _ask_planner(self, req):
+    def _lockstep_tick(self):
+        """Lock-step: answer the newest complete state (wrist pose and scene of one stamp) once, unless
+        the world waits for the planner or for the start."""
+        t = self._wrist_ns
+        if (self.exit_status is not None or self._awaiting is not None or t is None or t != self._scene_ns
+                or t <= self._answered_ns or self.palm is None):
+            return
+        self._deliver_replies()
+        self._maybe_autostart()
+        if not self.task.started:
+            return
+        self._answered_ns = t
+        obs = Observation(t * 1e-9, time.monotonic(), self.palm, dict(self.objects))
+        self._last_obs = obs
+        cmd = self._advance(obs)   # None on a task error: the answer holds the last commands
+        wrist = None
+        if cmd is not None and cmd.palm_target is not None:
+            wrist = cmd.palm_target * self.T_base_grasp.inverse()
+        self.step_pub.publish(step_command(t, cmd.synergy if cmd is not None else None, wrist))
+        if cmd is not None and cmd.request is not None:
+            self._awaiting = cmd.request.request_id
+
+    def _lockstep_idle(self):
+        """Lock-step, on the wall clock: hand the planner's reply over and answer the state that waited
+        for it; while none came, let the machine check its (wall-time) planner timeout on the last
+        observation."""
+        if self.exit_status is not None:
+            return
+        if self._awaiting is None:
+            self._lockstep_tick()
+            return
+        if not self._replies.empty():
+            self._deliver_replies()
+        elif self._last_obs is not None:
+            cmd = self._advance(dataclasses.replace(self._last_obs, wall=time.monotonic()))
+            if cmd is not None and cmd.request is not None:
+                self._awaiting = cmd.request.request_id   # a retry after a timeout
+            elif self.task.awaiting_plan is None:
+                self._awaiting = None                     # given up (or failed): the world goes on
+        if self._awaiting is None:
+            self._lockstep_tick()
+
+    def _ask_planner(self, req, obs: Observation):
         if not self.planner.service_is_ready():
-            self.task.on_plan(req.request_id, None, error=f'service {self.planner.srv_name} not available')
+            self._replies.put((req.request_id, None, None, f'service {self.planner.srv_name} not available'))
             return
         msg = GetPlan.Request()
         msg.goal.header.frame_id = req.object_id
-        msg.goal.header.stamp = self.get_clock().now().to_msg()
+        # the scene this request is about (a lock-step planner filters against that one)
+        msg.goal.header.stamp.sec, msg.goal.header.stamp.nanosec = divmod(round(obs.t * 1e9), 1_000_000_000)
         pose_to_msg(req.object_pose, msg.goal.pose)
         msg.start.header.frame_id = WORLD
         if req.palm is not None:
@@ -232,12 +328,13 @@ class TaskNode(Node):
             msg.start.pose.orientation.w = 1.0
         future = self.planner.call_async(msg)
         rid = req.request_id
+        objects = dict(obs.objects)   # every object where the request saw it: what a rehearsal copies
 
         def done(f):
             try:
                 res = f.result()
             except Exception as e:  # a failed call is an answer too: the machine retries or fails
-                self.task.on_plan(rid, None, error=f'planner call failed: {e}')
+                self._replies.put((rid, None, None, f'planner call failed: {e}'))
                 return
             grasps, labels = [], []
             for ps in res.plan.poses:
@@ -252,11 +349,10 @@ class TaskNode(Node):
                 # which a copy of the world runs faster than real time
                 n = min(self.rehearse, len(grasps))
                 self.task.extend_plan_wait(rid, n * REHEARSAL_SIM_LIMIT + self.task.cfg.planner_timeout)
-                objects = dict(self.objects)
                 threading.Thread(target=self._rehearse, args=(req, objects, grasps, labels),
                                  name='rehearsal', daemon=True).start()
             else:
-                self.task.on_plan(rid, grasps, labels=labels)
+                self._replies.put((rid, grasps, labels, None))
 
         future.add_done_callback(done)
 
@@ -281,7 +377,7 @@ class TaskNode(Node):
             if r.ok:
                 chosen, chosen_labels = [g], [f'{label} rehearsed']
                 break
-        self._replies.put((req.request_id, chosen, chosen_labels))
+        self._replies.put((req.request_id, chosen, chosen_labels, None))
 
     # ---- outputs ----------------------------------------------------------------------------------
     def _snapshot(self, t: float):
