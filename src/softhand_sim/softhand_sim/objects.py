@@ -528,8 +528,9 @@ _PROCEDURAL = {
     'gelatin_box': (lambda: [_box(0.085, 0.073, 0.028, _up(0.014))], 0.097, (0.9, 0.3, 0.3, 1)),
     'potted_meat_can': (lambda: [_box(0.097, 0.050, 0.082, _up(0.041))], 0.370,
                         (0.2, 0.3, 0.8, 1)),
-    # a hardcover standing on its bottom edge as books stand on a shelf: 150 deep, 30 thick, 230 tall
-    'book': (lambda: [_box(0.150, 0.030, 0.230, _up(0.115))], 0.500, (0.2, 0.5, 0.3, 1)),
+    # a thick paperback standing on its bottom edge as books stand on a shelf: 110 deep, 30 thick, 178
+    # tall (a mass-market size; the APC 2015 set's book is a paperback too)
+    'book': (lambda: [_box(0.110, 0.030, 0.178, _up(0.089))], 0.500, (0.2, 0.5, 0.3, 1)),
     'soap_bar': (lambda: [_box(0.090, 0.060, 0.030, _up(0.015))], 0.140, (0.95, 0.95, 0.9, 1)),
     'wood_block': (lambda: [_box(0.085, 0.085, 0.200, _up(0.1))], 0.729, (0.8, 0.6, 0.4, 1)),
     'foam_brick': (lambda: [_box(0.075, 0.050, 0.050, _up(0.025))], 0.028, (0.9, 0.1, 0.1, 1)),

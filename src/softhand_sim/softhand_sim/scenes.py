@@ -53,7 +53,7 @@ SHELF_OBJECT_GAP = 0.004   # m between objects (and to the walls) at placement
 # Room (m) kept around an object from every other one: the front grasps of the tall thin objects wrap
 # the fingers round their sides (finger 14 mm thick)
 SHELF_CLEARANCES = {'book': 0.02, 'cracker_box': 0.02}
-SHELF_WALL_GAPS = {'soap_bar': 0.06, 'cracker_box': 0.03}
+SHELF_WALL_GAPS = {'soap_bar': 0.06, 'cracker_box': 0.03, 'book': 0.05}
 _BASKET_OBJECTS = ('water_bottle', 'hammer', 'mug', 'banana', 'tomato_soup_can', 'tennis_ball',
                    'foam_brick', 'large_marker', 'rubiks_cube', 'tuna_can')
 
