@@ -39,7 +39,8 @@ def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: f
     fixtures = empty.fixture_boxes()
     approach = ApproachRule.for_scene(empty)
     cfg = TaskConfig()
-    task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg)
+    task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg,
+                     hand_points=world.model.extent_points())
     task.start()
     log = []
 

@@ -301,6 +301,27 @@ class HandModel:
         return [CollisionShape(name, kind, size, frames[name] @ t)
                 for name, lk in self.links.items() for kind, size, t in lk.shapes]
 
+    def extent_points(self, sigmas=(0.0, 1.0)) -> np.ndarray:
+        """(N, 3) corners, in the grasp frame H, of the collision shapes' bounding boxes at the free
+        closures of ``sigmas`` (default: open and closed): how far the hand reaches in any direction
+        (e.g. above H, for the room a raised hand needs)."""
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
+        T_grasp_base = np.linalg.inv(np.asarray(self.T_base_grasp, dtype=float))
+        out = []
+        for sigma in sigmas:
+            for sh in self.collision_geometry(self.free_closure(sigma)):
+                size = np.asarray(sh.size, dtype=float)
+                if sh.kind == 'box':
+                    half = 0.5 * size
+                elif sh.kind == 'sphere':
+                    half = np.full(3, size[0])
+                else:   # capsule / cylinder: radius, length along local z
+                    cap = size[0] if sh.kind == 'capsule' else 0.0
+                    half = np.array([size[0], size[0], 0.5 * size[1] + cap])
+                T = T_grasp_base @ np.asarray(sh.T_base_shape, dtype=float)
+                out.append((signs * half) @ T[:3, :3].T + T[:3, 3])
+        return np.concatenate(out)
+
     # ---- synergy -------------------------------------------------------------------------------------
     def free_closure(self, sigma) -> dict:
         """{joint: angle} at the free equilibrium q_rest + D s (eq. 5, no contact), clamped to limits;

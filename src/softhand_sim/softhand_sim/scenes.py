@@ -32,7 +32,7 @@ SHELF_INNER = (0.3, 0.5, 0.3)
 SHELF_BOTTOM_Z = 0.5
 SHELF_LIP_HEIGHT = 0.04
 SLIDE_ENTRY_GAP = 0.16   # m, a slid approach starts with H this far in front of the shelf
-LIP_CLEAR = SHELF_LIP_HEIGHT + 0.025   # m a held object rises to leave the shelf over its lip
+LIP_CLEAR = SHELF_LIP_HEIGHT + 0.01    # m a held object rises to leave the shelf over its lip
 BOX_OUTER = (0.5, 0.5, 0.3)
 
 # Preferred objects per scene (used when present in the object library; the rest is filled from it).
@@ -45,15 +45,18 @@ _SHELF_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book
 # Objects not listed take any multiple of 90 deg.
 SHELF_YAWS = {'cracker_box': (0.0, math.pi), 'soap_bar': (0.0, math.pi), 'large_clamp': (0.0, math.pi),
               'power_drill': (-0.5 * math.pi,), 'book': (0.0, math.pi)}
-# Side-wall gaps (m) per object: a top grasp of the small soap bar, and a front grasp of the cracker box
-# with the fingers up, need the hand's width (16 cm across the palm) beside them, which an object
-# pushed against a side wall does not leave. (The drill's side grasps want 5 cm too, but then the five
-# objects rarely fit.) A seed whose objects do not fit with the gaps is placed without them.
 SHELF_OBJECT_GAP = 0.004   # m between objects (and to the walls) at placement
 # Room (m) kept around an object from every other one: the front grasps of the tall thin objects wrap
 # the fingers round their sides (finger 14 mm thick)
 SHELF_CLEARANCES = {'book': 0.02, 'cracker_box': 0.02}
-SHELF_WALL_GAPS = {'soap_bar': 0.06, 'cracker_box': 0.03, 'book': 0.05}
+# Wall gaps (m) per object, (side walls, back wall): a top grasp of the small soap bar, and a front
+# grasp of the cracker box with the fingers up, need the hand's width (16 cm across the palm) beside
+# them, which an object pushed against a side wall does not leave; the drill's grasps wrap its grip with
+# the fingers behind it (deeper than 0.98 m the back wall stops every one). (The drill's side grasps
+# want 5 cm from a side wall too, but then the five objects rarely fit.) A seed whose objects do not
+# fit with the gaps is placed without them.
+SHELF_WALL_GAPS = {'soap_bar': (0.06, 0.0), 'cracker_box': (0.03, 0.0), 'book': (0.05, 0.0),
+                   'power_drill': (0.0, 0.10)}
 _BASKET_OBJECTS = ('water_bottle', 'hammer', 'mug', 'banana', 'tomato_soup_can', 'tennis_ball',
                    'foam_brick', 'large_marker', 'rubiks_cube', 'tuna_can')
 
@@ -176,6 +179,18 @@ def rectangles_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
+def _gap_pair(g) -> tuple:
+    if g is None:
+        return 0.0, 0.0
+    if isinstance(g, (int, float)):
+        return float(g), 0.0
+    try:
+        side, back = (float(v) for v in g)
+    except (TypeError, ValueError):
+        raise SceneError(f'a wall gap is a number or a pair (side, back) in m, got {g!r}') from None
+    return side, back
+
+
 def place_footprints(footprints, region: Region, rng: np.random.Generator, *, margin: float | None = None,
                      max_tries: int = 300, restarts: int = 150, names=None, yaws=None,
                      wall_gaps=None, clearances=None) -> list:
@@ -183,11 +198,12 @@ def place_footprints(footprints, region: Region, rng: np.random.Generator, *, ma
     room after the others took theirs) starts over, continuing the same random stream, up to
     ``restarts`` times, so the result stays a function of the seed. yaws: per footprint None (the
     region's rule) or a tuple of base yaws to draw from (plus the region's jitter). wall_gaps: per
-    footprint the extra distance (m) kept from the region's y edges (side walls), 0 for none;
+    footprint the extra distances (m) kept from the region's y edges (the side walls) and from its far
+    x edge (the back wall), a pair (side, back), a number (side only) or None;
     clearances: per footprint the extra distance (m) kept from every other footprint."""
     margin = region.margin if margin is None else margin
     yaws = list(yaws) if yaws is not None else [None] * len(footprints)
-    gaps = [float(g or 0.0) for g in wall_gaps] if wall_gaps is not None else [0.0] * len(footprints)
+    gaps = [_gap_pair(g) for g in wall_gaps] if wall_gaps is not None else [(0.0, 0.0)] * len(footprints)
     clear = [float(c or 0.0) for c in clearances] if clearances is not None else [0.0] * len(footprints)
     if len(yaws) != len(footprints) or len(gaps) != len(footprints) or len(clear) != len(footprints):
         raise SceneError(f'{len(yaws)} yaw choices, {len(gaps)} wall gaps and {len(clear)} clearances '
@@ -239,8 +255,11 @@ def _place_once(footprints, region: Region, rng: np.random.Generator, margin: fl
                 corners = _rect_corners(x, y, yaw, fp.half)
                 if not np.all(region.contains_xy(corners, margin)):
                     continue
-                if gaps[k] and not np.all((corners[:, 1] >= region.y[0] + gaps[k])
-                                          & (corners[:, 1] <= region.y[1] - gaps[k])):
+                side, back = gaps[k]
+                if side and not np.all((corners[:, 1] >= region.y[0] + side)
+                                       & (corners[:, 1] <= region.y[1] - side)):
+                    continue
+                if back and not np.all(corners[:, 0] <= region.x[1] - back):
                     continue
                 grown = _rect_corners(x, y, yaw, np.asarray(fp.half) + margin + clear[k])
                 if any(lay == layer and rectangles_overlap(grown, c) for c, lay in placed):

@@ -98,3 +98,16 @@ def test_bad_urdfs_raise_clear_errors(tmp_path):
     p.write_text(text)
     with pytest.raises(HandModelError, match='unknown joint'):
         load_hand_model(p)
+
+
+def test_extent_points_bound_the_open_and_the_closed_hand(hand):
+    """In H: the open fingers and thumb reach 11-14 cm across the palm plane; closing curls them toward
+    +z_H (in front of the palm), so the closed hand alone reaches less far in the plane and farther
+    along z_H; both together bound both."""
+    both = hand.extent_points()
+    open_, closed = hand.extent_points((0.0,)), hand.extent_points((1.0,))
+    assert both.shape == (len(open_) + len(closed), 3) and np.all(np.isfinite(both))
+    assert 0.1 < open_[:, 0].max() < 0.2 and 0.1 < open_[:, 1].max() < 0.2
+    assert closed[:, 0].max() < open_[:, 0].max() - 0.03
+    assert closed[:, 2].max() > open_[:, 2].max() + 0.02
+    assert np.all(both.max(axis=0) == np.maximum(open_.max(axis=0), closed.max(axis=0)))

@@ -92,6 +92,24 @@ def test_shelf_placement_is_seeded_and_collision_free():
             assert not scenes.rectangles_overlap(_hull4(r1), _hull4(r2))
 
 
+def test_shelf_wall_gaps_keep_side_and_back_room():
+    """The demo objects keep their wall gaps (side walls: y; back wall: far x) in every seed that
+    places with them, e.g. the drill stays out of the back 10 cm where its grasps have no room."""
+    x1, hw = scenes.SHELF_FRONT_X + scenes.SHELF_INNER[0], 0.5 * scenes.SHELF_INNER[1]
+    assert scenes.SHELF_WALL_GAPS['power_drill'][1] > 0
+    for seed in range(6):
+        sc = scenes.build_scene('shelf', seed=seed)
+        for o, q in zip(sc.objects, sc.object_poses):
+            side, back = scenes.SHELF_WALL_GAPS.get(o.id, (0.0, 0.0))
+            v = _world_vertices(o, q)
+            assert v[:, 0].max() <= x1 - back + 1e-6, (seed, o.id)
+            assert np.abs(v[:, 1]).max() <= hw - side + 1e-6, (seed, o.id)
+    with pytest.raises(scenes.SceneError, match='wall gap'):
+        region = scenes.Region('r', (0, 1), (0, 1), 0, 1)
+        scenes.place_footprints([scenes.Footprint.of(_objects(1)[0])], region, np.random.default_rng(0),
+                                wall_gaps=[(0.1, 0.2, 0.3)])
+
+
 def _hull4(pts):
     centre = pts.mean(axis=0)
     order = np.argsort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))

@@ -85,7 +85,7 @@ def rehearse(scene: str, objects: dict, palm: Pose, object_id: str, grasp: Pose,
     world = SimWorld(hand, scene, objects=ids, object_poses=[objects[k] for k in ids], hand_start=palm)
     cfg = dataclasses.replace(config or TaskConfig(), max_attempts=1)
     geometry = TaskGeometry.from_scene(world.scene)
-    task = ShelfTask(geometry, cfg)
+    task = ShelfTask(geometry, cfg, hand_points=world.model.extent_points())
     task.start()
 
     def plan(request, _poses):

@@ -18,9 +18,10 @@ One attempt, after the 2016 team's machine (reference competition.md):
   under the shelf's top (softhand_sim.approach, the planner's rule too) in front of the shelf, raised
   ``SLIDE_DROP`` above the grasp.
 - approaching: straight line to the grasp (a slid top grasp: level into the shelf, then down).
-  grasping: close. lifting: +``lift`` in world z (a top grasp: no higher than ``palm_back`` under the
-  shelf's top); the object must have risen with the hand, and a sagging object is lifted on (hand up
-  to ``lift_max``) until it clears the shelf's lip. withdrawing: back along the approach line (a slid
+  grasping: close. lifting: +``lift`` in world z, at most what the planner checked (a grasp from the
+  front: ``lip_clear``; a top grasp: no higher than ``palm_back`` under the shelf's top); the object
+  must have risen with the hand, and a sagging object is lifted on (within those bounds and
+  ``lift_max``) until it clears the shelf's lip. withdrawing: back along the approach line (a slid
   grasp: level), out to the safe pose (raised).
 - moving: above the box; the object counts as dropped when more than ``drop_distance`` from the palm.
 - releasing: open, then shake along the palm normal so the object falls. verifying: the simulator's
@@ -50,6 +51,9 @@ from softhand_sim.approach import SLIDE_DROP, ApproachRule
 from softhand_sim.hand_model import axis_angle_matrix
 from softhand_sim.poses import Pose, matrix_to_quat, rotation_angle
 from softhand_sim.scenes import LIP_CLEAR
+
+LIFT_TOLERANCE = 0.003   # m a grasp from the front may rise above lip_clear: the shelf profile's planner
+                         # clearance (-3 mm) lets the raised hand touch that much
 
 POINTS_PER_OBJECT = 5   # competition scoring: +5 per object extracted and placed in the box
 
@@ -346,8 +350,13 @@ class ShelfTask:
     """The state machine. Call update(obs) at every tick and execute the returned Command; answer each
     PlanRequest with on_plan(); start() leaves WAIT. summary(), score and reason report the run."""
 
-    def __init__(self, geometry: TaskGeometry, config: TaskConfig | None = None):
+    def __init__(self, geometry: TaskGeometry, config: TaskConfig | None = None, hand_points=None):
+        """hand_points: (N, 3) points in H that bound the open and the closed hand
+        (HandModel.extent_points), for the room a grasp from the front has to rise under the shelf's
+        top; None: such a grasp rises only what the planner checked (lip_clear)."""
         self.geometry = geometry
+        self.hand_points = (None if hand_points is None
+                            else np.asarray(hand_points, dtype=float).reshape(-1, 3))
         self.cfg = config or TaskConfig()
         self.approach = ApproachRule(self.cfg.standoff, SLIDE_DROP, geometry.slide, geometry.slide_entry)
         self.state = State.WAIT
@@ -669,7 +678,13 @@ class ShelfTask:
         safe_pos[0] = min(safe_pos[0], self.geometry.safe_x)
         safe = Pose(safe_pos, grasp.quaternion)
         slid = bool(self.approach.slid(grasp.rotation()[None])[0])
-        up_max = math.inf
+        # the planner checked the closed hand raised by lip_clear (the scene's lift); a grasp from the
+        # front rises more only where the whole hand (open or closed) has room under the shelf's top,
+        # a top grasp to palm_back under it
+        up_max = self.cfg.lip_clear + LIFT_TOLERANCE
+        if self.hand_points is not None:
+            top = float(np.max(self.hand_points @ grasp.rotation()[2])) + float(grasp.position[2])
+            up_max = max(up_max, self.geometry.shelf_hi[2] - top - LIFT_TOLERANCE)
         if slid:
             up_max = max(0.0, self.geometry.shelf_hi[2] - self.cfg.palm_back - float(grasp.position[2]))
         self._attempt = _Attempt(object_id, grasp, path, safe, obs.objects[object_id].position.copy(), slid,

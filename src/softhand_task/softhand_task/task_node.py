@@ -139,9 +139,11 @@ class TaskNode(Node):
                          planner_timeout=float(gp('planner_timeout').value),
                          planner_retries=int(gp('planner_retries').value),
                          sim_timeout=float(gp('sim_timeout').value))
-        self.T_base_grasp = self._grasp_frame(str(gp('hand').value))
+        model = self._hand_model(str(gp('hand').value))
+        self.T_base_grasp = Pose.from_matrix(model.T_base_grasp)
         # the shelf's fixed geometry (no objects): the same for every seed
-        self.task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg)
+        self.task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg,
+                              hand_points=model.extent_points())
 
         self.state_pub = self.create_publisher(String, 'state', LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
@@ -182,10 +184,10 @@ class TaskNode(Node):
         return Clock(clock_type=ClockType.STEADY_TIME)
 
     @staticmethod
-    def _grasp_frame(hand: str) -> Pose:
+    def _hand_model(hand: str):
         from softhand_sim.hand_model import load_hand_model
         from softhand_sim.hands import hand_urdf_path
-        return Pose.from_matrix(load_hand_model(hand_urdf_path(hand)).T_base_grasp)
+        return load_hand_model(hand_urdf_path(hand))
 
     # ---- inputs -----------------------------------------------------------------------------------
     def _on_wrist(self, msg: PoseStamped):

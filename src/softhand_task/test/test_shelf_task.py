@@ -496,21 +496,52 @@ def test_a_drop_after_leaving_the_grasp_goes_on_out_never_back_into_the_shelf(wh
     assert task.records['a'].failures and 'dropped' in task.records['a'].failures[0]
 
 
+def _hand_points():
+    from softhand_sim.hand_model import load_hand_model
+    from softhand_sim.hands import hand_urdf_path
+    return load_hand_model(hand_urdf_path('softhand')).extent_points()
+
+
 def test_a_sagging_object_is_lifted_on_until_it_clears_the_lip():
     cfg = TaskConfig()
-    task, world = ShelfTask(GEOM, cfg), World()
+    task, world = ShelfTask(GEOM, cfg, hand_points=_hand_points()), World()
     world.sag = {'a': 0.5}            # rises half as much as the hand: 3.5 cm for the 7 cm lift
     cmds = run(task, world, until=lambda t: t.state == State.WITHDRAWING)
     grasp_z = 0.56
     top = max(c.palm_target.position[2] for s, c in cmds if s == State.LIFTING)
-    assert top - grasp_z == pytest.approx(cfg.lift_max, abs=1e-6)   # 0.5 x 0.12 = 6 cm < lip_clear
+    assert cfg.lift < top - grasp_z <= cfg.lift_max + 1e-9            # 3.5 cm after 7: on to 10
+    assert world.objects['a'][2] - grasp_z >= cfg.lip_clear - 1e-6
     assert any('more' in why for _, frm, to, why in task.transitions if frm == to == 'lifting')
-    task2, world2 = ShelfTask(GEOM, cfg), World()
-    world2.sag = {'a': 0.8}           # 5.6 cm after 7, needs 6.5: about 1.2 cm more
+    task2, world2 = ShelfTask(GEOM, cfg, hand_points=_hand_points()), World()
+    world2.sag = {'a': 0.7}           # 4.9 cm after 7, needs 5: a few mm more
     cmds = run(task2, world2, until=lambda t: t.state == State.WITHDRAWING)
     top = max(c.palm_target.position[2] for s, c in cmds if s == State.LIFTING)
     assert cfg.lift < top - grasp_z < cfg.lift_max
     assert world2.objects['a'][2] - grasp_z >= cfg.lip_clear - 1e-6
+
+
+def test_a_front_grasp_rises_only_where_the_hand_has_room_under_the_shelf_top():
+    """The planner checked the closed hand raised by lip_clear: a front grasp rises that much without
+    hand points, and with them as far as the whole hand's top stays under the shelf's top (a tall
+    object's grasp: no higher than lip_clear), never less than lip_clear."""
+    from softhand_task.shelf_task import LIFT_TOLERANCE
+    cfg = TaskConfig()
+    pts = _hand_points()
+
+    def rise(task, z):
+        world = World(objects={'a': np.array([0.95, 0.0, z])})
+        cmds = run(task, world, until=lambda t: t.state == State.WITHDRAWING)
+        return max(c.palm_target.position[2] for s, c in cmds if s == State.LIFTING) - z
+
+    assert rise(ShelfTask(GEOM, cfg), 0.56) == pytest.approx(cfg.lip_clear + LIFT_TOLERANCE, abs=1e-9)
+    assert rise(ShelfTask(GEOM, cfg, hand_points=pts), 0.56) == pytest.approx(cfg.lift, abs=1e-9)
+    top = float(np.max(pts @ Pose((0, 0, 0), H_FORWARD).rotation()[2]))   # the reach above H
+    z_tall = GEOM.shelf_hi[2] - top - 0.06                        # 6 cm of room over the hand
+    with_points = ShelfTask(GEOM, cfg, hand_points=pts)
+    assert rise(with_points, z_tall) == pytest.approx(0.06 - LIFT_TOLERANCE, abs=1e-6)
+    z_taller = GEOM.shelf_hi[2] - top - 0.02
+    with_points = ShelfTask(GEOM, cfg, hand_points=pts)
+    assert rise(with_points, z_taller) == pytest.approx(cfg.lip_clear + LIFT_TOLERANCE, abs=1e-9)
 
 
 def test_a_top_grasp_slides_in_under_the_shelf_top_and_lifts_no_higher_than_it_allows():
