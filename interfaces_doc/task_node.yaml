@@ -167,7 +167,7 @@ parameters:
     description: The simulator's scene whose fixtures a rehearsal copies (its objects are the ones the scene topic shows).
   - name: rehearse
     type: integer
-    default: 6
+    default: 10
     range: [0, 20, 1]
     read_only: true
     units: ""
@@ -176,7 +176,7 @@ parameters:
       a private copy of the world (softhand_task.rehearsal: sim_node's SimWorld with every object where the
       scene shows it and the hand where it is, lock-step with the same state machine); the first that
       places the object in the box is the one tried, none = no feasible grasp for that object now. 0 = off
-      (the planner's ranking as it is). Each rehearsal runs at most 30 s of sim time; once the planner
+      (the planner's ranking as it is). Each rehearsal runs at most 45 s of sim time; once the planner
       has answered, the wait for the reply grows by that much per rehearsal (a dead planner still times out
       after planner_timeout). Outcomes go to the log and the summary's "rehearsals".
   - name: summary_path

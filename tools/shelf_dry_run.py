@@ -5,23 +5,27 @@ filter_grasps does it with the shelf profile's settings, ShelfTask, rehearsal) s
 process, so a run is a function of its seed and sweeps are quick to compare. The demo over ROS is the
 reference; this is for trying settings. Usage (inside `eval "$(./softhand env)"`):
 
-    python tools/shelf_dry_run.py --seeds 1-10 [--rehearse 6] [--object-clearance -0.01]
+    python tools/shelf_dry_run.py --seeds 1-10 [--rehearse 10] [--object-clearance -0.01]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
+
+import numpy as np
 
 from softhand_planner.grasp_db import GraspDB
 from softhand_planner.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
 from softhand_sim.approach import ApproachRule
 from softhand_sim.objects import get_object
+from softhand_sim.poses import rotation_angle
 from softhand_sim.scenes import build_scene
 from softhand_sim.sim_world import SimWorld
 from softhand_task.demo import DEMO_DB
-from softhand_task.rehearsal import drive, rehearse
+from softhand_task.rehearsal import REHEARSALS, drive, rehearse_ranked
 from softhand_task.shelf_task import ShelfTask, TaskConfig, TaskGeometry
 
 SHELF_CLEARANCE = -0.003   # the shelf profile's planner clearance
@@ -54,20 +58,31 @@ def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: f
         grasps = [g.pose for g in kept]
         if not n_rehearse:
             return grasps, []
-        for rank, g in enumerate(grasps[:n_rehearse]):
-            r = rehearse('shelf', poses, request.palm, request.object_id, g, cfg)
-            log.append({'object': request.object_id, 'rank': rank + 1, 'outcome': r.reason,
-                        'wall_s': round(r.wall_time, 1)})
+
+        def report(rank, r):
+            outcome = r.outcome if not isinstance(r, Exception) else f'failed: {r}'
+            log.append({'object': request.object_id, 'rank': rank + 1, 'outcome': outcome})
             if verbose:
-                print(f'      rehearsal {request.object_id} #{rank + 1} of {len(grasps)}: {r.reason}'
-                      f'{" (knocked " + ", ".join(r.disturbed) + " off)" if r.disturbed else ""}', flush=True)
-            if r.ok:
-                return [g], [f'#{rank + 1} rehearsed']
-        return [], []
+                print(f'      rehearsal {request.object_id} #{rank + 1} of {len(grasps)}: {outcome}',
+                      flush=True)
+
+        k, _ = rehearse_ranked('shelf', poses, request.palm, request.object_id, grasps, cfg,
+                               limit=n_rehearse, report=report)
+        return ([grasps[k]], [f'#{k + 1} rehearsed']) if k is not None else ([], [])
 
     wall0 = time.perf_counter()
+    start = dict(zip(ids, world.object_poses()))
     sim = drive(world, task, plan, max_sim_time=max_sim)
+    final = dict(zip(ids, world.object_poses()))
     world.close()
+    if verbose:   # where the objects left behind are, and how far they were moved or tipped
+        for k in ids:
+            if k not in task.placed():
+                p = final[k].position
+                tilt = math.degrees(rotation_angle(start[k].quaternion, final[k].quaternion))
+                moved = float(np.linalg.norm(p - start[k].position))
+                print(f'      left: {k} at ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}), moved {moved * 100:.1f} cm, '
+                      f'turned {tilt:.0f} deg', flush=True)
     return {'seed': seed, 'score': task.score, 'placed': len(task.placed()), 'objects': task.summary(),
             'rehearsals': log, 'sim_s': round(sim, 1), 'wall_s': round(time.perf_counter() - wall0, 1)}
 
@@ -76,7 +91,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--seeds', default='1-10', help='a range a-b or a comma list')
     ap.add_argument('--db', default=str(DEMO_DB))
-    ap.add_argument('--rehearse', type=int, default=6)
+    ap.add_argument('--rehearse', type=int, default=REHEARSALS)
     ap.add_argument('--object-clearance', type=float, default=OBJECT_CLEARANCE)
     ap.add_argument('--verbose', action='store_true', help='print every rehearsal')
     args = ap.parse_args()

@@ -16,14 +16,19 @@ a rehearsal is a function of its inputs: the same scene, poses and grasp give th
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass
 
-from softhand_sim.poses import Pose
+from softhand_sim.poses import Pose, rotation_angle
 from softhand_sim.sim_world import SimulationExploded, SimWorld
 from softhand_task.shelf_task import Observation, ShelfTask, State, TaskConfig, TaskGeometry
 
-REHEARSAL_SIM_LIMIT = 30.0   # s of sim time one rehearsal may run (an attempt takes 10-15 s)
+REHEARSAL_SIM_LIMIT = 45.0   # s of sim time one rehearsal may run (an attempt takes 10-25 s; a clinging
+                             # object's palm-down release rounds up to 40)
+REHEARSALS = 10              # grasps rehearsed per planner reply at most, best first (task_node's default)
+TOPPLE_ANGLE = math.radians(30.0)   # a neighbour turned this far by an attempt was knocked over (a
+                                    # standing book lying down has no grasp left)
 
 
 @dataclass(frozen=True)
@@ -36,10 +41,22 @@ class Rehearsal:
     disturbed: tuple         # other objects the attempt knocked out of the shelf (not into the box)
     sim_time: float          # s simulated
     wall_time: float         # s
+    toppled: tuple = ()      # other objects still in the shelf that it turned by TOPPLE_ANGLE or more
 
     @property
     def ok(self) -> bool:
-        return self.placed and not self.disturbed
+        """Placed, and no other object knocked off the shelf or over."""
+        return self.placed and not self.disturbed and not self.toppled
+
+    @property
+    def outcome(self) -> str:
+        """One line for logs and summaries."""
+        text = 'placed' if self.placed else self.reason
+        if self.disturbed:
+            text += f'; knocked {", ".join(self.disturbed)} off the shelf'
+        if self.toppled:
+            text += f'; knocked {", ".join(self.toppled)} over'
+        return text
 
 
 def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visible=None, until=None) -> float:
@@ -107,6 +124,9 @@ def rehearse(scene: str, objects: dict, palm: Pose, object_id: str, grasp: Pose,
     placed = rec.result == 'placed' or geometry.in_box(final[object_id].position)
     disturbed = tuple(k for k in ids if k != object_id and not geometry.in_shelf(final[k].position)
                       and not geometry.in_box(final[k].position) and geometry.in_shelf(objects[k].position))
+    toppled = tuple(k for k in ids if k != object_id and k not in disturbed
+                    and geometry.in_shelf(objects[k].position)
+                    and rotation_angle(objects[k].quaternion, final[k].quaternion) >= TOPPLE_ANGLE)
     if placed:
         reason = 'placed'
     elif rec.failures:
@@ -115,4 +135,30 @@ def rehearse(scene: str, objects: dict, palm: Pose, object_id: str, grasp: Pose,
         reason = f'not done in {max_sim_time:.0f} s of sim time'
     else:
         reason = task.reason or rec.result
-    return Rehearsal(object_id, bool(placed), reason, disturbed, float(sim_time), time.perf_counter() - wall0)
+    return Rehearsal(object_id, bool(placed), reason, disturbed, float(sim_time), time.perf_counter() - wall0,
+                     toppled)
+
+
+def rehearse_ranked(scene: str, objects: dict, palm: Pose, object_id: str, grasps, config=None, *,
+                    limit: int = REHEARSALS, hand: str = 'softhand', report=None):
+    """Rehearse grasps (ranked, H in the world) in turn, at most ``limit``, until one is ok. Returns
+    (index of the grasp to try, or None; the rehearsals). A grasp that placed the object but knocked a
+    neighbour over is kept as the fallback, taken only when none of the others was clean (the
+    neighbour may stand where every grasp of this object tips it). report(rank, rehearsal): called
+    after each one (logs); a rehearsal that raises is reported with the exception and skipped."""
+    done, fallback = [], None
+    for rank, g in enumerate(list(grasps)[:max(0, int(limit))]):
+        try:
+            r = rehearse(scene, objects, palm, object_id, g, config, hand=hand)
+        except Exception as e:  # noqa: BLE001 -- a broken rehearsal must not stop the task
+            if report is not None:
+                report(rank, e)
+            continue
+        done.append(r)
+        if report is not None:
+            report(rank, r)
+        if r.ok:
+            return rank, done
+        if fallback is None and r.placed and not r.disturbed:
+            fallback = rank
+    return fallback, done

@@ -26,7 +26,7 @@ from visualization_msgs.msg import MarkerArray
 from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg, step_command
 from softhand_sim.poses import Pose, PoseError
 from softhand_sim.scenes import build_scene
-from softhand_task.rehearsal import REHEARSAL_SIM_LIMIT, rehearse
+from softhand_task.rehearsal import REHEARSAL_SIM_LIMIT, REHEARSALS, rehearse_ranked
 from softhand_task.shelf_task import (
     FINAL_STATES,
     Observation,
@@ -117,7 +117,7 @@ class TaskNode(Node):
             read_only=True, lo=1.0, hi=600.0))
         self.declare_parameter('scene', 'shelf', _desc(
             'the simulator\'s scene (its fixtures and object set), which a rehearsal copies', read_only=True))
-        self.declare_parameter('rehearse', 6, _desc(
+        self.declare_parameter('rehearse', REHEARSALS, _desc(
             'planner grasps played in a copy of the world before an attempt, best first, until one '
             'places the object (0 = off: the planner\'s ranking as it is)', read_only=True, lo=0, hi=20,
             integer=True))
@@ -359,26 +359,22 @@ class TaskNode(Node):
         future.add_done_callback(done)
 
     def _rehearse(self, req, objects, grasps, labels):
-        """Worker thread: rehearse the best grasps in turn; hand the first that placed the object (or
-        none) to the state machine through the reply queue."""
-        chosen, chosen_labels = [], []
-        for rank, g in enumerate(grasps[:self.rehearse]):
+        """Worker thread: rehearse the best grasps in turn (softhand_task.rehearsal.rehearse_ranked);
+        hand the one to try (or none) to the state machine through the reply queue."""
+        def report(rank, r):
             label = labels[rank] or f'#{rank + 1}'
-            try:
-                r = rehearse(self.scene_name, objects, req.palm, req.object_id, g,
-                             self.task.cfg, hand=self.hand)
-            except Exception as e:  # noqa: BLE001 -- a broken rehearsal must not stop the task
-                self.get_logger().error(f'rehearsal of {req.object_id} {label} failed: {e}')
-                continue
-            outcome = 'placed' if r.ok else (r.reason if not r.disturbed else
-                                             f'{r.reason}; knocked {", ".join(r.disturbed)} off the shelf')
-            self.rehearsals.append({'object': req.object_id, 'grasp': label, 'outcome': outcome,
+            if isinstance(r, Exception):
+                self.get_logger().error(f'rehearsal of {req.object_id} {label} failed: {r}')
+                return
+            self.rehearsals.append({'object': req.object_id, 'grasp': label, 'outcome': r.outcome,
                                     'sim_s': round(r.sim_time, 2), 'wall_s': round(r.wall_time, 2)})
-            self.get_logger().info(f'rehearsal {req.object_id} {label}: {outcome} '
+            self.get_logger().info(f'rehearsal {req.object_id} {label}: {r.outcome} '
                                    f'({r.sim_time:.1f} s sim in {r.wall_time:.1f} s)')
-            if r.ok:
-                chosen, chosen_labels = [g], [f'{label} rehearsed']
-                break
+
+        k, _ = rehearse_ranked(self.scene_name, objects, req.palm, req.object_id, grasps, self.task.cfg,
+                               limit=self.rehearse, hand=self.hand, report=report)
+        chosen, chosen_labels = ([grasps[k]], [f'{labels[k] or f"#{k + 1}"} rehearsed']) if k is not None \
+            else ([], [])
         self._replies.put((req.request_id, chosen, chosen_labels, None))
 
     # ---- outputs ----------------------------------------------------------------------------------

@@ -52,3 +52,40 @@ def test_bad_input_is_a_clear_error(soap):
     objects, grasps, palm = soap
     with pytest.raises(ValueError, match='not among'):
         rehearse('shelf', objects, palm, 'book', grasps[0])
+
+
+def test_rehearse_ranked_prefers_a_clean_grasp_and_falls_back_to_one_that_tips_a_neighbour(monkeypatch):
+    """The ranking of rehearsals (the rehearsal itself is tested above): the first clean placement wins;
+    a placement that knocked a neighbour over is taken only when no other was clean; a rehearsal that
+    raises is reported and skipped; at most ``limit`` are played."""
+    from softhand_task import rehearsal as R
+
+    def fake(outcomes):
+        it = iter(outcomes)
+
+        def play(*args, **kwargs):
+            o = next(it)
+            if isinstance(o, Exception):
+                raise o
+            placed, toppled = o
+            return R.Rehearsal('a', placed, 'placed' if placed else 'dropped', (), 1.0, 0.1,
+                               ('book',) if toppled else ())
+        return play
+
+    seen = []
+    monkeypatch.setattr(R, 'rehearse', fake([(False, False), (True, True), (True, False)]))
+    k, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g0', 'g1', 'g2'],
+                                report=lambda rank, r: seen.append((rank, r.outcome)))
+    assert k == 2 and len(done) == 3
+    assert seen[1] == (1, 'placed; knocked book over')
+    monkeypatch.setattr(R, 'rehearse', fake([(True, True), RuntimeError('boom'), (False, False)]))
+    errors = []
+
+    def report(rank, r):
+        if isinstance(r, Exception):
+            errors.append(rank)
+    k, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g0', 'g1', 'g2'], report=report)
+    assert k == 0 and errors == [1] and len(done) == 2          # only the tipping one placed
+    monkeypatch.setattr(R, 'rehearse', fake([(False, False)] * 5))
+    k, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g'] * 5, limit=3)
+    assert k is None and len(done) == 3
