@@ -179,6 +179,16 @@ parameters:
       (the planner's ranking as it is). Each rehearsal runs at most 45 s of sim time; once the planner
       has answered, the wait for the reply grows by that much per rehearsal (a dead planner still times out
       after planner_timeout). Outcomes go to the log and the summary's "rehearsals".
+  - name: rehearse_confirm
+    type: bool
+    default: true
+    read_only: true
+    units: ""
+    description: >-
+      A grasp whose rehearsal placed the object is played once more with the object nudged 3 mm along
+      world x and y and turned 1.5 deg (softhand_task.rehearsal.nudged, about the difference between the
+      copy and the world it copies); only one that places it again is tried at once, else the first such
+      marginal grasp after the others were rehearsed, then one that knocked a neighbour over.
   - name: summary_path
     type: string
     default: ""

@@ -33,7 +33,7 @@ ROTATION_WEIGHT = 0.1      # planner_node's default
 
 
 def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: float = 400.0,
-        verbose: bool = False) -> dict:
+        verbose: bool = False, confirm: bool = True) -> dict:
     world = SimWorld('softhand', 'shelf', seed=seed)
     ids = [o.id for o in world.scene.objects]
     with GraspDB(db_path, readonly=True) as db:
@@ -59,16 +59,17 @@ def run(seed: int, db_path, n_rehearse: int, object_clearance: float, max_sim: f
         if not n_rehearse:
             return grasps, []
 
-        def report(rank, r):
+        def report(rank, r, confirming):
             outcome = r.outcome if not isinstance(r, Exception) else f'failed: {r}'
-            log.append({'object': request.object_id, 'rank': rank + 1, 'outcome': outcome})
+            log.append({'object': request.object_id, 'rank': rank + 1, 'outcome': outcome,
+                        'nudged': confirming})
             if verbose:
-                print(f'      rehearsal {request.object_id} #{rank + 1} of {len(grasps)}: {outcome}',
-                      flush=True)
+                print(f'      rehearsal {request.object_id} #{rank + 1}{" nudged" if confirming else ""} of '
+                      f'{len(grasps)}: {outcome}', flush=True)
 
-        k, _ = rehearse_ranked('shelf', poses, request.palm, request.object_id, grasps, cfg,
-                               limit=n_rehearse, report=report)
-        return ([grasps[k]], [f'#{k + 1} rehearsed']) if k is not None else ([], [])
+        k, last, _ = rehearse_ranked('shelf', poses, request.palm, request.object_id, grasps, cfg,
+                                     limit=n_rehearse, confirm=confirm, report=report)
+        return ([grasps[k]], [f'#{k + 1} rehearsed'], last) if k is not None else ([], [])
 
     wall0 = time.perf_counter()
     start = dict(zip(ids, world.object_poses()))
@@ -94,6 +95,7 @@ def main() -> int:
     ap.add_argument('--rehearse', type=int, default=REHEARSALS)
     ap.add_argument('--object-clearance', type=float, default=OBJECT_CLEARANCE)
     ap.add_argument('--verbose', action='store_true', help='print every rehearsal')
+    ap.add_argument('--no-confirm', action='store_true', help='no confirming (nudged) rehearsal')
     args = ap.parse_args()
     if '-' in args.seeds:
         a, b = map(int, args.seeds.split('-'))
@@ -102,7 +104,8 @@ def main() -> int:
         seeds = [int(s) for s in args.seeds.split(',')]
     placed = total = 0
     for seed in seeds:
-        r = run(seed, args.db, args.rehearse, args.object_clearance, verbose=args.verbose)
+        r = run(seed, args.db, args.rehearse, args.object_clearance, verbose=args.verbose,
+                confirm=not args.no_confirm)
         placed += r['placed']
         total += len(r['objects'])
         print(json.dumps({k: r[k] for k in ('seed', 'score', 'placed', 'sim_s', 'wall_s')}), flush=True)

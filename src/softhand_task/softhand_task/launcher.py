@@ -56,7 +56,8 @@ PROFILES = {
         NodeProcess('softhand_planner', 'planner_node', 'planner', {**_SIM_TIME, 'clearance': '-0.003'},
                     accepts=frozenset({'seed', 'hand', 'grasp_db'})),
         NodeProcess('softhand_task', 'task_node', 'task', {**_SIM_TIME, 'lockstep': 'true'},
-                    accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse', 'lockstep'}),
+                    accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse', 'rehearse_confirm',
+                                       'lockstep'}),
                     ends_profile=True),
     ],
     # Hand-in-hand: a person drives the hand in the basket scene with the keyboard (issue 4).

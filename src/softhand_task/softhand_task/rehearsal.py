@@ -20,14 +20,16 @@ import math
 import time
 from dataclasses import dataclass
 
-from softhand_sim.poses import Pose, rotation_angle
+from softhand_sim.poses import Pose
 from softhand_sim.sim_world import SimulationExploded, SimWorld
 from softhand_task.shelf_task import Observation, ShelfTask, State, TaskConfig, TaskGeometry
 
 REHEARSAL_SIM_LIMIT = 45.0   # s of sim time one rehearsal may run (an attempt takes 10-25 s; a clinging
                              # object's palm-down release rounds up to 40)
 REHEARSALS = 10              # grasps rehearsed per planner reply at most, best first (task_node's default)
-TOPPLE_ANGLE = math.radians(30.0)   # a neighbour turned this far by an attempt was knocked over (a
+CONFIRM_SHIFT = 0.003   # m, and
+CONFIRM_TURN = math.radians(1.5)   # rad: the object nudged for a confirming rehearsal
+TOPPLE_ANGLE = math.radians(30.0)   # a neighbour tilted this far by an attempt was knocked over (a
                                     # standing book lying down has no grasp left)
 
 
@@ -61,8 +63,8 @@ class Rehearsal:
 
 def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visible=None, until=None) -> float:
     """Step world and task in lock-step until the task ends, ``until(task)`` is true, or max_sim_time
-    (s) has passed. plan(request, poses) -> (grasps, labels) answers the task's planner requests
-    (poses: every object's world pose); visible: the object ids the task observes (None = all).
+    (s) has passed. plan(request, poses) -> (grasps, labels[, last_resort]) answers the task's planner
+    requests (poses: every object's world pose); visible: the object ids the task observes (None = all).
     Returns the sim time driven."""
     T_bg = Pose.from_matrix(world.model.T_base_grasp)
     T_gb = T_bg.inverse()
@@ -75,8 +77,8 @@ def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visibl
         seen = poses if visible is None else {k: poses[k] for k in visible if k in poses}
         cmd = task.update(Observation(t, t, world.emulator.base_pose() * T_bg, seen))
         if cmd.request is not None:
-            grasps, labels = plan(cmd.request, poses)
-            task.on_plan(cmd.request.request_id, grasps, labels=labels)
+            grasps, labels, *last = plan(cmd.request, poses)
+            task.on_plan(cmd.request.request_id, grasps, labels=labels, last_resort=bool(last and last[0]))
         if cmd.palm_target is not None:
             world.command_wrist_pose(cmd.palm_target * T_gb)
         if cmd.synergy is not None:
@@ -125,8 +127,7 @@ def rehearse(scene: str, objects: dict, palm: Pose, object_id: str, grasp: Pose,
     disturbed = tuple(k for k in ids if k != object_id and not geometry.in_shelf(final[k].position)
                       and not geometry.in_box(final[k].position) and geometry.in_shelf(objects[k].position))
     toppled = tuple(k for k in ids if k != object_id and k not in disturbed
-                    and geometry.in_shelf(objects[k].position)
-                    and rotation_angle(objects[k].quaternion, final[k].quaternion) >= TOPPLE_ANGLE)
+                    and geometry.in_shelf(objects[k].position) and tilt(objects[k], final[k]) >= TOPPLE_ANGLE)
     if placed:
         reason = 'placed'
     elif rec.failures:
@@ -139,26 +140,64 @@ def rehearse(scene: str, objects: dict, palm: Pose, object_id: str, grasp: Pose,
                      toppled)
 
 
+def tilt(before: Pose, after: Pose) -> float:
+    """rad the object's up (world z in its own frame) turned between two poses: tipping, not a turn
+    about the vertical."""
+    up_before, up_after = before.rotation()[2], after.rotation()[2]
+    return math.acos(max(-1.0, min(1.0, float(up_before @ up_after))))
+
+
+def nudged(objects: dict, object_id: str, shift: float = CONFIRM_SHIFT, turn: float = CONFIRM_TURN) -> dict:
+    """The objects with object_id moved ``shift`` (m) along world x and y and turned ``turn`` (rad)
+    about world z: the world a confirming rehearsal plays (the grasp stays where it was)."""
+    out = dict(objects)
+    p = objects[object_id]
+    q = Pose((0.0, 0.0, 0.0), (0.0, 0.0, math.sin(0.5 * turn), math.cos(0.5 * turn)))
+    out[object_id] = Pose(p.position + (shift, shift, 0.0), (q * p).quaternion)
+    return out
+
+
 def rehearse_ranked(scene: str, objects: dict, palm: Pose, object_id: str, grasps, config=None, *,
-                    limit: int = REHEARSALS, hand: str = 'softhand', report=None):
+                    limit: int = REHEARSALS, hand: str = 'softhand', confirm: bool = True, report=None):
     """Rehearse grasps (ranked, H in the world) in turn, at most ``limit``, until one is ok. Returns
-    (index of the grasp to try, or None; the rehearsals). A grasp that placed the object but knocked a
-    neighbour over is kept as the fallback, taken only when none of the others was clean (the
-    neighbour may stand where every grasp of this object tips it). report(rank, rehearsal): called
-    after each one (logs); a rehearsal that raises is reported with the exception and skipped."""
-    done, fallback = [], None
-    for rank, g in enumerate(list(grasps)[:max(0, int(limit))]):
+    (index of the grasp to try or None, whether it is a last resort, the rehearsals).
+
+    With ``confirm`` a clean placement is played once more with the object nudged (``nudged``: a few mm
+    and a degree off, about the difference between a copy and the world it copies, which a marginal
+    grasp does not survive); one that does not survive it is the fallback. After it comes a grasp that
+    placed the object but knocked a neighbour over: a last resort, for the task to try only when no
+    other object has a clean grasp (the neighbour may stand where every grasp of this one tips it).
+    report(rank, rehearsal, confirming): called after each one (logs); a rehearsal that raises is
+    reported with the exception and skipped."""
+    done, marginal, tipping = [], None, None
+
+    def play(rank, world, confirming):
         try:
-            r = rehearse(scene, objects, palm, object_id, g, config, hand=hand)
+            r = rehearse(scene, world, palm, object_id, grasps[rank], config, hand=hand)
         except Exception as e:  # noqa: BLE001 -- a broken rehearsal must not stop the task
             if report is not None:
-                report(rank, e)
-            continue
+                report(rank, e, confirming)
+            return None
         done.append(r)
         if report is not None:
-            report(rank, r)
+            report(rank, r, confirming)
+        return r
+
+    grasps = list(grasps)
+    for rank in range(min(len(grasps), max(0, int(limit)))):
+        r = play(rank, objects, False)
+        if r is None:
+            continue
         if r.ok:
-            return rank, done
-        if fallback is None and r.placed and not r.disturbed:
-            fallback = rank
-    return fallback, done
+            if not confirm:
+                return rank, False, done
+            again = play(rank, nudged(objects, object_id), True)
+            if again is not None and again.ok:
+                return rank, False, done
+            if marginal is None:
+                marginal = rank
+        elif tipping is None and r.placed and not r.disturbed:
+            tipping = rank
+    if marginal is not None:
+        return marginal, False, done
+    return tipping, tipping is not None, done

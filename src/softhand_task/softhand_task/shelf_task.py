@@ -376,6 +376,7 @@ class ShelfTask:
         self._attempt: _Attempt | None = None
         self._queue: list | None = None   # select: objects still to ask the planner about
         self._no_grasp: list = []     # select: objects with no untried grasp in this round
+        self._last_resort: list = []  # select: (request, grasps, labels) that knock a neighbour over
         self._pending: PlanRequest | None = None
         self._pending_sent = False
         self._pending_wall = 0.0
@@ -399,10 +400,13 @@ class ShelfTask:
         self._started = True
         return True, 'task started'
 
-    def on_plan(self, request_id: int, grasps, error: str | None = None, labels=None) -> None:
+    def on_plan(self, request_id: int, grasps, error: str | None = None, labels=None,
+                last_resort: bool = False) -> None:
         """The planner's reply to a PlanRequest: grasps = ranked poses of H in the world (may be empty),
-        or error = why the call failed (service missing, call failed). labels name the grasps."""
-        self._replies.append((request_id, list(grasps or []), error, list(labels or [])))
+        or error = why the call failed (service missing, call failed). labels name the grasps.
+        last_resort: the grasps knock a neighbour over (a rehearsal saw it): tried only when no other
+        object of the round has a grasp."""
+        self._replies.append((request_id, list(grasps or []), error, list(labels or []), bool(last_resort)))
 
     def extend_plan_wait(self, request_id: int, seconds: float) -> None:
         """The planner answered request_id, but the reply needs up to ``seconds`` (wall) more before it
@@ -579,11 +583,12 @@ class ShelfTask:
         if self._queue is None:   # a new round: every remaining object, front-most first
             self._queue = self._remaining(obs)
             self._no_grasp = []
+            self._last_resort = []
             if not self._queue:
                 self._finish(obs, f'no object left to try: {self._tally()}')
                 return None
         # planner replies
-        for rid, grasps, error, labels in self._replies:
+        for rid, grasps, error, labels, last_resort in self._replies:
             if self._pending is None or rid != self._pending.request_id:
                 continue   # a late reply to a request already given up: ignored
             req = self._pending
@@ -598,6 +603,9 @@ class ShelfTask:
                 self._queue.insert(0, req.object_id)
                 continue
             self._planner_tries = 0
+            if last_resort and grasps:
+                self._last_resort.append((req, grasps, labels))   # after every other object
+                continue
             choice = self._choose(req, grasps, labels, obs)
             if choice is not None:
                 self._replies = []
@@ -629,7 +637,13 @@ class ShelfTask:
             self._next_id += 1
             self._pending_wall = obs.wall
             return self._pending
-        # every remaining object asked: none has an untried grasp
+        # every remaining object asked: none has a clean untried grasp; one that tips a neighbour then
+        while self._last_resort:
+            req, grasps, labels = self._last_resort.pop(0)
+            if self._choose(req, grasps, labels, obs) is not None:
+                self._last_resort = []
+                return None
+            self._no_grasp.append(req.object_id)
         why = ', '.join(f'{k} ({self._why_no_grasp(k)})' for k in self._no_grasp)
         self._no_grasp = []
         self._finish(obs, f'no feasible grasp for any remaining object: {why}')
@@ -678,14 +692,14 @@ class ShelfTask:
         safe_pos[0] = min(safe_pos[0], self.geometry.safe_x)
         safe = Pose(safe_pos, grasp.quaternion)
         slid = bool(self.approach.slid(grasp.rotation()[None])[0])
-        # the planner checked the closed hand raised by lip_clear (the scene's lift); a grasp from the
-        # front rises more only where the whole hand (open or closed) has room under the shelf's top,
-        # a top grasp to palm_back under it
+        # the planner checked the closed hand raised by lip_clear (the scene's lift); a grasp rises more
+        # only where the whole hand (open or closed) has room under the shelf's top; without the hand's
+        # points a top grasp rises to palm_back under it, any other only lip_clear
         up_max = self.cfg.lip_clear + LIFT_TOLERANCE
         if self.hand_points is not None:
             top = float(np.max(self.hand_points @ grasp.rotation()[2])) + float(grasp.position[2])
             up_max = max(up_max, self.geometry.shelf_hi[2] - top - LIFT_TOLERANCE)
-        if slid:
+        elif slid:
             up_max = max(0.0, self.geometry.shelf_hi[2] - self.cfg.palm_back - float(grasp.position[2]))
         self._attempt = _Attempt(object_id, grasp, path, safe, obs.objects[object_id].position.copy(), slid,
                                  up_max)

@@ -40,6 +40,9 @@ from softhand_task.shelf_task import (
 WORLD = 'world'
 
 
+LOCKSTEP_RESEND = 0.25   # s of wall time after which a state shown again is answered again
+
+
 def _ns(stamp) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -77,7 +80,7 @@ class TaskNode(Node):
 
     Parameters: seed (the scene seed, recorded in the summary), scene,
     autostart, max_attempts, hand, tick_rate, lockstep, planner_service, planner_timeout,
-    planner_retries, sim_timeout, rehearse, summary_path, exit_on_finish.
+    planner_retries, sim_timeout, rehearse, rehearse_confirm, summary_path, exit_on_finish.
     Publishers: state (std_msgs/String, latched), /diagnostics (diagnostic_msgs/DiagnosticArray),
     wrist_pose_command (geometry_msgs/PoseStamped), synergy_command (std_msgs/Float64),
     step_command (sensor_msgs/JointState, lock-step only).
@@ -121,6 +124,9 @@ class TaskNode(Node):
             'planner grasps played in a copy of the world before an attempt, best first, until one '
             'places the object (0 = off: the planner\'s ranking as it is)', read_only=True, lo=0, hi=20,
             integer=True))
+        self.declare_parameter('rehearse_confirm', True, _desc(
+            'play a grasp that placed its object once more with the object nudged 3 mm and 1.5 deg '
+            '(softhand_task.rehearsal.nudged) and prefer the grasps that survive it', read_only=True))
         self.declare_parameter('summary_path', '', _desc(
             'write the JSON summary of the run here when the task ends ("" = do not)', read_only=True))
         self.declare_parameter('exit_on_finish', True, _desc(
@@ -133,6 +139,7 @@ class TaskNode(Node):
         self.exit_on_finish = bool(gp('exit_on_finish').value)
         self.scene_name = str(gp('scene').value)
         self.rehearse = int(gp('rehearse').value)
+        self.rehearse_confirm = bool(gp('rehearse_confirm').value)
         self.hand = str(gp('hand').value)
         self.lockstep = bool(gp('lockstep').value)
         cfg = TaskConfig(max_attempts=int(gp('max_attempts').value),
@@ -166,12 +173,14 @@ class TaskNode(Node):
         self.snapshots = []   # at every state change: sim time, state, wrist pose, synergy, object poses
         self._summary_written = False
         self.rehearsals = []  # every rehearsal: object, grasp rank, outcome, sim and wall seconds
-        self._replies = queue.Queue()   # (request id, grasps, labels, error): the planner's, rehearsed
+        self._replies = queue.Queue()   # (request id, grasps, labels, error, last resort), rehearsed
         # lock-step: stamps (ns) of the newest wrist pose and scene, the state answered last, the
         # request the world waits for, the observation of the last update
         self._wrist_ns: int | None = None
         self._scene_ns: int | None = None
         self._answered_ns = -1
+        self._last_answer = None      # the step_command sent for _answered_ns, and when
+        self._answered_wall = 0.0
         self._awaiting: int | None = None
         self._last_obs: Observation | None = None
         self._publish_state()
@@ -222,8 +231,8 @@ class TaskNode(Node):
     # ---- the tick ---------------------------------------------------------------------------------
     def _deliver_replies(self):
         while not self._replies.empty():
-            rid, grasps, labels, error = self._replies.get()
-            self.task.on_plan(rid, grasps, error=error, labels=labels)
+            rid, grasps, labels, error, last_resort = self._replies.get()
+            self.task.on_plan(rid, grasps, error=error, labels=labels, last_resort=last_resort)
             if rid == self._awaiting:
                 self._awaiting = None
 
@@ -276,6 +285,13 @@ class TaskNode(Node):
         """Lock-step: answer the newest complete state (wrist pose and scene of one stamp) once, unless
         the world waits for the planner or for the start."""
         t = self._wrist_ns
+        if (t is not None and t == self._answered_ns and self._last_answer is not None
+                and time.monotonic() - self._answered_wall > LOCKSTEP_RESEND):
+            # the simulator shows the answered state again: it never got the answer (it drops a
+            # duplicate of one it got as stale)
+            self.step_pub.publish(self._last_answer)
+            self._answered_wall = time.monotonic()
+            return
         if (self.exit_status is not None or self._awaiting is not None or t is None or t != self._scene_ns
                 or t <= self._answered_ns or self.palm is None):
             return
@@ -290,7 +306,9 @@ class TaskNode(Node):
         wrist = None
         if cmd is not None and cmd.palm_target is not None:
             wrist = cmd.palm_target * self.T_base_grasp.inverse()
-        self.step_pub.publish(step_command(t, cmd.synergy if cmd is not None else None, wrist))
+        self._last_answer = step_command(t, cmd.synergy if cmd is not None else None, wrist)
+        self._answered_wall = time.monotonic()
+        self.step_pub.publish(self._last_answer)
         if cmd is not None and cmd.request is not None:
             self._awaiting = cmd.request.request_id
 
@@ -316,7 +334,8 @@ class TaskNode(Node):
 
     def _ask_planner(self, req, obs: Observation):
         if not self.planner.service_is_ready():
-            self._replies.put((req.request_id, None, None, f'service {self.planner.srv_name} not available'))
+            self._replies.put((req.request_id, None, None, f'service {self.planner.srv_name} not available',
+                               False))
             return
         msg = GetPlan.Request()
         msg.goal.header.frame_id = req.object_id
@@ -336,7 +355,7 @@ class TaskNode(Node):
             try:
                 res = f.result()
             except Exception as e:  # a failed call is an answer too: the machine retries or fails
-                self._replies.put((rid, None, None, f'planner call failed: {e}'))
+                self._replies.put((rid, None, None, f'planner call failed: {e}', False))
                 return
             grasps, labels = [], []
             for ps in res.plan.poses:
@@ -354,15 +373,15 @@ class TaskNode(Node):
                 threading.Thread(target=self._rehearse, args=(req, objects, grasps, labels),
                                  name='rehearsal', daemon=True).start()
             else:
-                self._replies.put((rid, grasps, labels, None))
+                self._replies.put((rid, grasps, labels, None, False))
 
         future.add_done_callback(done)
 
     def _rehearse(self, req, objects, grasps, labels):
         """Worker thread: rehearse the best grasps in turn (softhand_task.rehearsal.rehearse_ranked);
         hand the one to try (or none) to the state machine through the reply queue."""
-        def report(rank, r):
-            label = labels[rank] or f'#{rank + 1}'
+        def report(rank, r, confirming):
+            label = (labels[rank] or f'#{rank + 1}') + (' nudged' if confirming else '')
             if isinstance(r, Exception):
                 self.get_logger().error(f'rehearsal of {req.object_id} {label} failed: {r}')
                 return
@@ -371,11 +390,12 @@ class TaskNode(Node):
             self.get_logger().info(f'rehearsal {req.object_id} {label}: {r.outcome} '
                                    f'({r.sim_time:.1f} s sim in {r.wall_time:.1f} s)')
 
-        k, _ = rehearse_ranked(self.scene_name, objects, req.palm, req.object_id, grasps, self.task.cfg,
-                               limit=self.rehearse, hand=self.hand, report=report)
+        k, last_resort, _ = rehearse_ranked(self.scene_name, objects, req.palm, req.object_id, grasps,
+                                            self.task.cfg, limit=self.rehearse, hand=self.hand,
+                                            confirm=self.rehearse_confirm, report=report)
         chosen, chosen_labels = ([grasps[k]], [f'{labels[k] or f"#{k + 1}"} rehearsed']) if k is not None \
             else ([], [])
-        self._replies.put((req.request_id, chosen, chosen_labels, None))
+        self._replies.put((req.request_id, chosen, chosen_labels, None, last_resort))
 
     # ---- outputs ----------------------------------------------------------------------------------
     def _snapshot(self, t: float):

@@ -1,6 +1,7 @@
 """Rehearsal: an attempt played in a copy of the world predicts the real outcome, the same inputs give
 the same result, and a grasp that closes on air is rejected with the reason the task would give."""
 
+import numpy as np
 import pytest
 
 from softhand_planner.grasp_db import GraspDB
@@ -74,18 +75,41 @@ def test_rehearse_ranked_prefers_a_clean_grasp_and_falls_back_to_one_that_tips_a
 
     seen = []
     monkeypatch.setattr(R, 'rehearse', fake([(False, False), (True, True), (True, False)]))
-    k, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g0', 'g1', 'g2'],
-                                report=lambda rank, r: seen.append((rank, r.outcome)))
-    assert k == 2 and len(done) == 3
+    k, last, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g0', 'g1', 'g2'], confirm=False,
+                                      report=lambda rank, r, confirming: seen.append((rank, r.outcome)))
+    assert k == 2 and not last and len(done) == 3
     assert seen[1] == (1, 'placed; knocked book over')
     monkeypatch.setattr(R, 'rehearse', fake([(True, True), RuntimeError('boom'), (False, False)]))
     errors = []
 
-    def report(rank, r):
+    def report(rank, r, confirming):
         if isinstance(r, Exception):
             errors.append(rank)
-    k, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g0', 'g1', 'g2'], report=report)
-    assert k == 0 and errors == [1] and len(done) == 2          # only the tipping one placed
+    k, last, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g0', 'g1', 'g2'], confirm=False,
+                                      report=report)
+    assert k == 0 and last and errors == [1] and len(done) == 2   # only the tipping one placed: last resort
     monkeypatch.setattr(R, 'rehearse', fake([(False, False)] * 5))
-    k, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g'] * 5, limit=3)
-    assert k is None and len(done) == 3
+    k, last, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g'] * 5, limit=3, confirm=False)
+    assert k is None and not last and len(done) == 3
+    # confirming: a clean placement that fails nudged is a fallback, ahead of a tipping one
+    monkeypatch.setattr(R, 'rehearse', fake([(True, True), (True, False), (False, False), (True, False),
+                                             (True, False)]))
+    k, last, done = R.rehearse_ranked('shelf', {'a': Pose((1.0, 0.0, 0.5))}, None, 'a', ['g0', 'g1', 'g2'])
+    assert k == 2 and not last and len(done) == 5          # g1 failed nudged, g2 held twice
+    monkeypatch.setattr(R, 'rehearse', fake([(True, True), (True, False), (False, False), (False, False)]))
+    k, last, _ = R.rehearse_ranked('shelf', {'a': Pose((1.0, 0.0, 0.5))}, None, 'a', ['g0', 'g1', 'g2'])
+    assert k == 1 and not last                             # marginal before tipping
+    moved = R.nudged({'a': Pose((1.0, 0.0, 0.5)), 'b': Pose((0.9, 0.0, 0.5))}, 'a')
+    assert moved['b'].position.tolist() == [0.9, 0.0, 0.5]
+    assert np.allclose(moved['a'].position, [1.0 + R.CONFIRM_SHIFT, R.CONFIRM_SHIFT, 0.5])
+
+
+def test_tilt_is_tipping_not_a_turn_about_the_vertical():
+    import math
+
+    from softhand_task.rehearsal import TOPPLE_ANGLE, tilt
+    still = Pose((1.0, 0.0, 0.5))
+    turned = Pose((1.0, 0.1, 0.5), (0.0, 0.0, math.sin(1.0), math.cos(1.0)))       # 115 deg about z
+    tipped = Pose((1.0, 0.0, 0.5), (math.sin(0.35), 0.0, 0.0, math.cos(0.35)))      # 40 deg about x
+    assert tilt(still, turned) == pytest.approx(0.0, abs=1e-9)
+    assert tilt(still, tipped) == pytest.approx(0.7, abs=1e-9) and tilt(still, tipped) > TOPPLE_ANGLE

@@ -45,6 +45,7 @@ class World:
         self.slip_in_withdraw = set()  # objects dropped on the way out of the shelf
         self.sag = {}                  # object -> fraction of the hand's rise it follows (compliant hold)
         self.stuck = set()             # objects that stay in the open hand
+        self.last_resort = set()       # objects whose grasps knock a neighbour over (a rehearsal said)
         self.cling = set()             # objects that stay in the open hand until its palm faces down
         self.planner_silent = 0        # first n requests never answered
         self.planner_errors = 0        # next n requests answered with an error
@@ -80,7 +81,8 @@ class World:
                     self.planner_errors -= 1
                     task.on_plan(req.request_id, None, error='service /plan_grasps not available')
                 else:
-                    task.on_plan(req.request_id, self.grasps(req.object_id))
+                    task.on_plan(req.request_id, self.grasps(req.object_id),
+                                 last_resort=req.object_id in self.last_resort)
         if cmd.palm_target is not None and self.follow:
             self.palm = cmd.palm_target
         if cmd.synergy is not None:
@@ -544,6 +546,21 @@ def test_a_front_grasp_rises_only_where_the_hand_has_room_under_the_shelf_top():
     assert rise(with_points, z_taller) == pytest.approx(cfg.lip_clear + LIFT_TOLERANCE, abs=1e-9)
 
 
+def test_a_top_grasp_with_the_hands_points_rises_to_its_back_under_the_shelf_top():
+    """From above the hand's back (its points, not the palm_back constant) sets the room."""
+    from softhand_sim.scenes import H_DOWN
+    from softhand_task.shelf_task import LIFT_TOLERANCE
+    cfg, pts = TaskConfig(), _hand_points()
+    back = float(np.max(pts @ Pose((0, 0, 0), H_DOWN).rotation()[2]))   # above H, palm down
+    assert 0.015 < back < cfg.palm_back
+    z = GEOM.shelf_hi[2] - back - 0.06
+    task, world = ShelfTask(GEOM, cfg, hand_points=pts), World(objects={'a': np.array([0.95, 0.0, z - 0.02])})
+    world.grasps = lambda oid: [Pose(world.objects[oid] + (0.0, 0.0, 0.02), H_DOWN)]
+    cmds = run(task, world, until=lambda t: t.state == State.WITHDRAWING)
+    up = max(c.palm_target.position[2] for s, c in cmds if s == State.LIFTING) - z
+    assert up == pytest.approx(0.06 - LIFT_TOLERANCE, abs=1e-6)
+
+
 def test_a_top_grasp_slides_in_under_the_shelf_top_and_lifts_no_higher_than_it_allows():
     """Palm down on the top of a tall object: the hand comes level from in front of the shelf 3 cm above
     the grasp, goes down, lifts at most to palm_back under the shelf's top, and leaves level."""
@@ -581,3 +598,14 @@ def test_an_object_clinging_to_the_open_hand_is_shaken_off_palm_down():
     rounds = [why for _, _, to, why in task2.transitions if to == 'releasing' and 'clings' in why]
     assert len(rounds) == cfg.release_rounds
     assert task2.records['a'].result != 'placed' and 'not in the box' in task2.records['a'].failures[0]
+
+
+def test_a_grasp_that_tips_a_neighbour_waits_until_no_other_object_has_one():
+    """The front-most object 'a' only has a last-resort grasp: 'b' and 'c' go first, 'a' last."""
+    task, world = ShelfTask(GEOM, TaskConfig()), World()
+    world.last_resort = {'a'}
+    run(task, world)
+    assert task.state == State.DONE and task.score == 15
+    attempts = [to for _, frm, to, why in task.transitions if to == 'parking']
+    order = [why.split(':')[0] for _, frm, to, why in task.transitions if to == 'parking']
+    assert len(attempts) == 3 and order[-1] == 'a' and order[0] != 'a', order

@@ -205,3 +205,85 @@ def test_without_a_planner_it_retries_then_fails_cleanly(tmp_path):
     finally:
         _stop(proc, log)
         world.close()
+
+
+def test_lockstep_answers_each_state_once_resends_a_lost_answer_and_waits_for_the_planner(tmp_path):
+    """task_node lockstep against a fake lock-step simulator: one step_command per state, stamped with
+    it; a state shown again (its answer lost) is answered again; no answer while a planner request is
+    out (the fake planner answers late), so the world waits for it."""
+    import threading
+
+    from sensor_msgs.msg import JointState
+
+    from softhand_sim.node_common import parse_step_command
+
+    world = FakeSimAndPlanner(grasps=[Pose((0.92, 0.0, 0.53), H_FORWARD)], serve=False)
+    answers = []
+    world.node.create_subscription(JointState, 'step_command',
+                                   lambda m: answers.append((time.monotonic(), m)), 10)
+    # a slow planner on its own node and thread: 1 s per reply
+    planner = Node('slow_planner', context=world.ctx)
+    calls = []
+
+    def slow(req, res):
+        t0 = time.monotonic()
+        time.sleep(1.0)
+        calls.append((t0, time.monotonic()))
+        return world._plan(req, res)
+    planner.create_service(GetPlan, 'filter_grasps', slow)
+    pex = SingleThreadedExecutor(context=world.ctx)
+    pex.add_node(planner)
+    threading.Thread(target=pex.spin, daemon=True).start()
+
+    def publish(t_ns):
+        stamp_sec, stamp_ns = divmod(t_ns, 1_000_000_000)
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = stamp_sec, stamp_ns
+        world.clock_pub.publish(c)
+        w = PoseStamped()
+        w.header.frame_id = 'world'
+        w.header.stamp.sec, w.header.stamp.nanosec = stamp_sec, stamp_ns
+        pose_to_msg(world.wrist, w.pose)
+        world.wrist_pub.publish(w)
+        m = Marker(ns='objects', text='soap', type=Marker.CUBE, action=Marker.ADD)
+        m.header.frame_id = 'world'
+        m.header.stamp.sec, m.header.stamp.nanosec = stamp_sec, stamp_ns
+        pose_to_msg(Pose((0.95, 0.0, 0.53)), m.pose)
+        world.scene_pub.publish(MarkerArray(markers=[m]))
+
+    proc, log = _task_node(tmp_path, autostart='true', lockstep='true')
+    try:
+        t, step, stamps, dropped, got = 0, 10_000_000, [], False, []
+        end = time.monotonic() + 60.0
+        last_pub = 0.0
+        while len(stamps) < 300 and time.monotonic() < end:
+            now = time.monotonic()
+            if now - last_pub > 0.5:          # as sim_node: the state again while it waits
+                publish(t)
+                last_pub = now
+            world.ex.spin_once(timeout_sec=0.005)
+            while answers:
+                received, a = answers.pop(0)
+                got.append(received)
+                stamp, sigma, wrist = parse_step_command(a)
+                if stamp != t:
+                    continue                  # stale (a duplicate): dropped as sim_node does
+                if len(stamps) == 20 and not dropped:
+                    dropped = True            # lose this answer: the state must be answered again
+                    continue
+                stamps.append(stamp)
+                if wrist is not None:
+                    world.wrist = Pose(*wrist)
+                t += step
+                publish(t)
+                last_pub = time.monotonic()
+        assert len(stamps) == 300, _stop(proc, log)
+        assert stamps == [k * step for k in range(300)]          # every state answered once, in order
+        assert calls, 'the planner was never asked'
+        for asked, replied in calls:     # the world waited: no answer while the planner worked
+            assert not [r for r in got if asked + 0.05 < r < replied], (asked, replied)
+    finally:
+        _stop(proc, log)
+        pex.shutdown()
+        planner.destroy_node()
+        world.close()
