@@ -323,34 +323,41 @@ class SimNode(Node):
                 return
             self._stop.wait(min(COMMAND_POLL, due - now))
 
+    def _command_synergy(self, value, source: str) -> None:
+        """A synergy command from ``source`` (a topic): clamped or rejected, warned and counted."""
+        try:
+            sigma, warns = check_synergy(value)
+            self.world.command_synergy(sigma)
+            for t in warns:
+                self.clamped['synergy'] += 1
+                self._throttled('synergy range', t)
+        except CommandError as e:
+            self.rejected[source] += 1
+            self._throttled('synergy', str(e))
+
+    def _command_wrist(self, position, quaternion, frame: str, source: str) -> None:
+        """A wrist pose command from ``source``: checked as check_pose does; it cancels a twist."""
+        try:
+            pose, warns = check_pose(position, quaternion, frame, self.world.workspace)
+            self.world.command_wrist_pose(pose)
+            self._twist_msg = None
+            for t in warns:
+                self.clamped['wrist_pose'] += 1
+                self._throttled(t[:40], t)
+        except CommandError as e:
+            self.rejected[source] += 1
+            self._throttled(str(e)[:40], str(e))
+
     def _apply_commands(self) -> None:
         w = self.world
         self._take_commands()
         msg, self._synergy_msg = self._synergy_msg, None
         if msg is not None:
-            try:
-                sigma, warns = check_synergy(msg.data)
-                w.command_synergy(sigma)
-                for t in warns:
-                    self.clamped['synergy'] += 1
-                    self._throttled('synergy range', t)
-            except CommandError as e:
-                self.rejected['synergy'] += 1
-                self._throttled('synergy', str(e))
+            self._command_synergy(msg.data, 'synergy')
         msg, self._pose_msg = self._pose_msg, None
         if msg is not None:
             p, q = msg.pose.position, msg.pose.orientation
-            try:
-                pose, warns = check_pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), msg.header.frame_id,
-                                         w.workspace)
-                w.command_wrist_pose(pose)
-                self._twist_msg = None
-                for t in warns:
-                    self.clamped['wrist_pose'] += 1
-                    self._throttled(t[:40], t)
-            except CommandError as e:
-                self.rejected['wrist_pose'] += 1
-                self._throttled(str(e)[:40], str(e))
+            self._command_wrist((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), msg.header.frame_id, 'wrist_pose')
         msg, self._twist_msg = self._twist_msg, None
         if msg is not None:
             t, a = msg.twist.linear, msg.twist.angular
@@ -473,27 +480,10 @@ class SimNode(Node):
         return sigma, wrist, msg.header.frame_id
 
     def _apply_step_command(self, sigma, wrist, frame) -> None:
-        w = self.world
         if sigma is not None:
-            try:
-                value, warns = check_synergy(sigma)
-                w.command_synergy(value)
-                for t in warns:
-                    self.clamped['synergy'] += 1
-                    self._throttled('synergy range', t)
-            except CommandError as e:
-                self.rejected['step_command'] += 1
-                self._throttled('synergy', str(e))
+            self._command_synergy(sigma, 'step_command')
         if wrist is not None:
-            try:
-                pose, warns = check_pose(wrist[0], wrist[1], frame, w.workspace)
-                w.command_wrist_pose(pose)
-                for t in warns:
-                    self.clamped['wrist_pose'] += 1
-                    self._throttled(t[:40], t)
-            except CommandError as e:
-                self.rejected['step_command'] += 1
-                self._throttled(str(e)[:40], str(e))
+            self._command_wrist(wrist[0], wrist[1], frame, 'step_command')
 
     def _run_lockstep(self) -> None:
         """The loop of a lock-step simulator: a step per step_command that answers the last state."""
