@@ -62,7 +62,7 @@ services:
       another mesh or hand is refused as stale) moved to world_frame by goal.pose, keeping only those
       whose hand does not touch the fixture boxes of `scene`, open and closed (the configuration the trial
       stored, else the free closure at closed_sigma) at the grasp, closed and raised by the scene's lift
-      (the shelf: 6.5 cm, over its lip), and open along the approach the task flies (softhand_sim.approach:
+      (the shelf: 5 cm, the 4 cm lip and 1 cm), and open along the approach the task flies (softhand_sim.approach:
       1 cm steps back along H's z up to approach_distance; in the shelf also level in from in front of it,
       and a grasp from above slid in under the shelf's top, 3 cm above it, then down). Best first by quality - rotation_weight x rotation distance to start.pose / pi
       (interfaces_doc/grasp_quality.md). Empty when nothing is free, the object is not in the database or
