@@ -168,18 +168,19 @@ def test_a_neighbour_blocks_the_grasp_it_stands_in(hand, shelf):
 def test_a_top_grasp_under_the_shelf_top_is_slid_in_and_must_be_able_to_rise(hand, shelf):
     """Palm down on a 21 cm box's top (the shelf's top 30 cm above its floor): the paper's line from
     10 cm above runs through the shelf's top, the shelf's slid approach (level in, 3 cm down) does not;
-    raised 4.5 cm its back stays under the top, raised the 6.5 cm that carry an object over the lip
-    (the shelf scene's lift) it would not: no grasp."""
+    raised the 5 cm that carry an object over the lip (the shelf scene's lift) its back stays under the
+    top, raised 6.5 cm it would not: no grasp then."""
     top = Pose((0.95, 0.0, 0.5 + 0.21 + 0.005), H_DOWN)
     g = [stored(0, top, 0.7)]
     assert not SceneFilter(hand, shelf.fixture_boxes()).filter(g, OBJECT)
     slid = ApproachRule.for_scene(shelf)
+    assert shelf.lift == pytest.approx(0.05)
     assert SceneFilter(hand, shelf.fixture_boxes(), approach=slid).filter(g, OBJECT)
-    assert SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=0.045).filter(g, OBJECT)
-    assert not SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=shelf.lift).filter(g, OBJECT)
-    fcl = SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=shelf.lift, backend='fcl')
+    assert SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=shelf.lift).filter(g, OBJECT)
+    assert not SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=0.065).filter(g, OBJECT)
+    fcl = SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=0.065, backend='fcl')
     assert not fcl.filter(g, OBJECT)
-    fcl_ok = SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=0.045, backend='fcl')
+    fcl_ok = SceneFilter(hand, shelf.fixture_boxes(), approach=slid, lift=shelf.lift, backend='fcl')
     assert fcl_ok.filter(g, OBJECT)
     # a front grasp deep in the shelf whose entry runs through the lip: the entry leg is checked too
     low = [stored(1, Pose((1.0, 0.0, 0.57), H_FORWARD), 0.5)]   # palm base 6 cm below H, under the lip's top
