@@ -43,7 +43,7 @@ class Rehearsal:
     disturbed: tuple         # other objects the attempt knocked out of the shelf (not into the box)
     sim_time: float          # s simulated
     wall_time: float         # s
-    toppled: tuple = ()      # other objects still in the shelf that it turned by TOPPLE_ANGLE or more
+    toppled: tuple = ()      # other objects still in the shelf that it tilted by TOPPLE_ANGLE or more
 
     @property
     def ok(self) -> bool:

@@ -18,11 +18,11 @@ One attempt, after the 2016 team's machine (reference competition.md):
   under the shelf's top (softhand_sim.approach, the planner's rule too) in front of the shelf, raised
   ``SLIDE_DROP`` above the grasp.
 - approaching: straight line to the grasp (a slid top grasp: level into the shelf, then down).
-  grasping: close. lifting: +``lift`` in world z, at most what the planner checked (a grasp from the
-  front: ``lip_clear``; a top grasp: no higher than ``palm_back`` under the shelf's top); the object
-  must have risen with the hand, and a sagging object is lifted on (within those bounds and
-  ``lift_max``) until it clears the shelf's lip. withdrawing: back along the approach line (a slid
-  grasp: level), out to the safe pose (raised).
+  grasping: close. lifting: +``lift`` in world z, at least what the planner checked (``lip_clear``) and
+  more only where the whole hand (``hand_points``; without them a top grasp's ``palm_back``) has room
+  under the shelf's top; the object must have risen with the hand, and a sagging object is lifted on
+  (within that room and ``lift_max``) until it clears the shelf's lip. withdrawing: back along the
+  approach line (a slid grasp: level), out to the safe pose (raised).
 - moving: above the box; the object counts as dropped when more than ``drop_distance`` from the palm.
 - releasing: open, then shake along the palm normal so the object falls. verifying: the simulator's
   scene must show the object at rest inside the box: +5.
@@ -352,8 +352,9 @@ class ShelfTask:
 
     def __init__(self, geometry: TaskGeometry, config: TaskConfig | None = None, hand_points=None):
         """hand_points: (N, 3) points in H that bound the open and the closed hand
-        (HandModel.extent_points), for the room a grasp from the front has to rise under the shelf's
-        top; None: such a grasp rises only what the planner checked (lip_clear)."""
+        (HandModel.extent_points), for the room a grasp has to rise under the shelf's top; None: a
+        grasp from the front rises only what the planner checked (lip_clear), a top grasp to
+        palm_back under the top."""
         self.geometry = geometry
         self.hand_points = (None if hand_points is None
                             else np.asarray(hand_points, dtype=float).reshape(-1, 3))
