@@ -21,6 +21,7 @@ BENCHMARKS = {
     'teleop': 'softhand_sim.benchmarks.teleop_bench',
     'mvbb': 'softhand_planner.benchmarks.mvbb_bench',
     'db': 'softhand_planner.benchmarks.db_bench',
+    'shelf': 'softhand_task.benchmarks.shelf_bench',
 }
 
 

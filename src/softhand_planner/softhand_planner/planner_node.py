@@ -19,7 +19,7 @@ from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from softhand_planner import grasp_poses, mvbb
@@ -63,7 +63,9 @@ class PlannerNode(Node):
     (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
     frame, best first; an empty plan on any error, whose reason goes to /diagnostics and the log.
     Publishers: ``planner_markers`` (visualization_msgs/MarkerArray, transient local): boxes and
-    candidate palm frames of the last request; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray).
+    candidate palm frames of the last request; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray);
+    ``planner_progress`` (std_msgs/Header: the goal's stamp and object id) as a request's work goes on,
+    the sign of life a client's timeout counts from.
     Parameters: hand (read-only), t, area_gain (0 = off), min_volume (0 = off), min_points, lookahead,
     box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
     world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma, clearance, avoid_objects,
@@ -131,6 +133,7 @@ class PlannerNode(Node):
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self._markers = self.create_publisher(MarkerArray, 'planner_markers', latched)
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._progress = self.create_publisher(Header, 'planner_progress', 10)
         self._scenes = collections.deque(maxlen=SCENE_HISTORY)   # (stamp ns, object id -> world pose)
         self.create_subscription(MarkerArray, 'scene', self._on_scene,
                                  QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
@@ -203,10 +206,12 @@ class PlannerNode(Node):
         response.plan.header.stamp = self.get_clock().now().to_msg()
         object_id = request.goal.header.frame_id.strip()
         t0 = time.perf_counter()
+        self._progress.publish(Header(stamp=request.goal.header.stamp, frame_id=object_id))
         try:
             T_wo, start = _goal(request, object_id, 'a library id or a mesh path')
             s = self._settings()
             boxes, cands = self.plan(object_id, s)
+            self._progress.publish(Header(stamp=request.goal.header.stamp, frame_id=object_id))
             world_poses = [T_wo * c.pose for c in cands]
             keys = [c.score - (s['rotation_weight'] * rotation_angle(p.quaternion, start.quaternion) / math.pi
                                if start is not None else 0.0) for c, p in zip(cands, world_poses)]
@@ -234,11 +239,16 @@ class PlannerNode(Node):
         object_id = request.goal.header.frame_id.strip()
         t0 = time.perf_counter()
         status = DiagnosticStatus(name='planner_node: filter_grasps', hardware_id=self._hand.name)
+
+        def progress():
+            self._progress.publish(Header(stamp=request.goal.header.stamp, frame_id=object_id))
+        progress()
         try:
             T_wo, start = _goal(request, object_id, 'a library id')
             with GraspDB(self.get_parameter('grasp_db').value or None, readonly=True) as db:
                 stored = db.grasps(object_id, self._hand.name, mesh_hash=get_object(object_id).mesh_hash,
                                    hand_hash=self._hand.params_hash)
+            progress()
             scene = build_scene(self.get_parameter('scene').value, objects=[])
             others = {}
             if self.get_parameter('avoid_objects').value:
@@ -249,7 +259,7 @@ class PlannerNode(Node):
                 self._hand, scene.fixture_boxes(), stored, T_wo, start, neighbours=others,
                 object_clearance=self.get_parameter('object_clearance').value, object_id=object_id,
                 approach=ApproachRule.for_scene(scene, self.get_parameter('approach_distance').value),
-                lift=scene.lift,
+                lift=scene.lift, progress=progress,
                 closed_sigma=self.get_parameter('closed_sigma').value,
                 clearance=self.get_parameter('clearance').value,
                 rotation_weight=self.get_parameter('rotation_weight').value)

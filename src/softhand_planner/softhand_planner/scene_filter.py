@@ -430,12 +430,12 @@ def object_obstacles(objects: dict, exclude: str | None = None, *, clearance: fl
 def filter_neighbours_first(hand_model, fixtures, grasps, object_pose: Pose, palm_pose: Pose | None = None, *,
                             neighbours: dict | None = None, object_clearance: float = OBJECT_CLEARANCE,
                             push_clearance: float = PUSH_CLEARANCE, object_id: str | None = None,
-                            **options) -> tuple[list, int]:
+                            progress=None, **options) -> tuple[list, int]:
     """The grasps free of the fixtures (SceneFilter.filter) and of the neighbours (id -> world Pose, as
     object_obstacles with object_clearance) first, then those that only push a neighbour aside (its
     boxes shrunk by push_clearance, so a hand that would go through a neighbour, such as a slide over a
-    soap bar behind a 21 cm box, is never offered). Returns (grasps, how many are clear of the
-    neighbours)."""
+    soap bar behind a 21 cm box, is never offered). progress(): called after each pass (a sign of life
+    for the caller's peers). Returns (grasps, how many are clear of the neighbours)."""
     if not neighbours:
         kept = SceneFilter(hand_model, fixtures, **options).filter(grasps, object_pose, palm_pose,
                                                                    object_id=object_id)
@@ -446,6 +446,8 @@ def filter_neighbours_first(hand_model, fixtures, grasps, object_pose: Pose, pal
         return SceneFilter(hand_model, list(fixtures) + obstacles, **options).filter(
             grasps, object_pose, palm_pose, object_id=object_id)
     clear = free_of(object_clearance)
+    if progress is not None:
+        progress()
     first = {g.candidate_index for g in clear}
     pushing = free_of(min(push_clearance, object_clearance))
     return clear + [g for g in pushing if g.candidate_index not in first], len(clear)

@@ -283,6 +283,17 @@ class HandEmulator:
         self._wrist_target = (pose.position.tolist(), pose.quaternion.tolist())
         self.hand.move_base(*self._wrist_target)
 
+    def reset_clock(self) -> None:
+        """Simulated time back to 0 (after pybullet's restoreState, which does not know this clock)."""
+        self._t = 0.0
+
+    def restart(self, base_pose: Pose) -> None:
+        """The hand as a new emulator at base_pose: open at rest, servo and law state cleared, clock at 0
+        (wrist paths run on the clock, so a restarted hand repeats a fresh one bit for bit)."""
+        self.reset_clock()
+        self.set_base_pose(base_pose)
+        self.reset_state()
+
     def reset_state(self) -> None:
         """Open hand at rest (q_rest, matched halves with their partner, synergy 0), zero velocities,
         wrist target = current base pose."""

@@ -155,7 +155,7 @@ class GraspTrialWorld:
         em, cid, body = self.emulator, self.cid, self._obj_body
         # restoreState resets pybullet, not the emulator's clock: its wrist paths run on absolute time,
         # so a reused world would differ from a fresh one in the last digits; from 0 it is bit-identical
-        em._t = 0.0
+        em.reset_clock()
         obj_pose = obj.rest_pose()
         base = obj_pose * grasp * Pose.from_matrix(self.model.T_base_grasp).inverse()
         t_start = em.time

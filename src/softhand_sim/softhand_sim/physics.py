@@ -142,6 +142,12 @@ def reset_body(cid: int, body: int, pose: Pose) -> None:
     pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=cid)
 
 
+def reset_body_frame(cid: int, body: int, pose: Pose) -> None:
+    """Place a body's own base frame (as body_frame_pose reads it) at pose, at rest."""
+    dyn = pb.getDynamicsInfo(body, -1, physicsClientId=cid)
+    reset_body(cid, body, pose * Pose(dyn[3], dyn[4]))
+
+
 def contact_points(cid: int, body_a: int, body_b: int | None = None) -> tuple:
     """Raw pybullet contact tuples with body_a as A (normal on B points toward A)."""
     if body_b is None:

@@ -238,9 +238,32 @@ class SimWorld:
         self._lim_lo = np.array([lim[0] for _, lim in limited])
         self._lim_hi = np.array([lim[1] for _, lim in limited])
         self.body_names.update({b: o.id for b, o in zip(self.bodies.object_bodies, scene.objects)})
+        self._step0 = self.steps
+        self._built_state = physics.save_state(self.cid)   # what restart() returns to
 
     def reset(self, seed: int | None = None) -> None:
         self.build(self.seed if seed is None else int(seed))
+
+    def restart(self, object_poses, hand_start: Pose) -> None:
+        """The world as built, with the objects at object_poses (frames, in the scene's order) and the
+        open hand's grasp frame H at hand_start: every restart from the same poses gives the same run,
+        whatever ran before (pybullet's restoreState of the state saved at build, the emulator and this
+        world's command state cleared). Cheaper than build() for many runs in one scene (rehearsals)."""
+        poses = list(object_poses)
+        if len(poses) != len(self.bodies.object_bodies):
+            raise ValueError(f'restart needs {len(self.bodies.object_bodies)} object poses, got {len(poses)}')
+        physics.restore_state(self.cid, self._built_state)
+        physics.set_solver_iterations(self.cid, self.solver_iterations)
+        for body, pose in zip(self.bodies.object_bodies, poses):
+            physics.reset_body_frame(self.cid, body, pose)
+        start = Pose.from_matrix(hand_start.matrix() @ np.linalg.inv(self.model.T_base_grasp))
+        self.start_pose = start
+        self.emulator.restart(start)
+        self._boost_until = -1
+        self._twist, self._target, self._goal, self._held = None, start, None, False
+        self._step0 = self.steps
+        self.limit_excess_max = 0.0
+        self.boosted_steps = 0
 
     def close(self) -> None:
         if self.emulator is not None:
@@ -344,7 +367,7 @@ class SimWorld:
                 self._held = True
                 em.command_wrist(lt, duration=dt)
         self.steps += 1
-        if self.steps % 10 == 0:
+        if (self.steps - self._step0) % 10 == 0:
             self.emulator.check_finite()
             for body in self.bodies.object_bodies:
                 try:

@@ -61,11 +61,12 @@ class Rehearsal:
         return text
 
 
-def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visible=None, until=None) -> float:
+def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visible=None, until=None,
+          on_step=None) -> float:
     """Step world and task in lock-step until the task ends, ``until(task)`` is true, or max_sim_time
     (s) has passed. plan(request, poses) -> (grasps, labels[, last_resort]) answers the task's planner
-    requests (poses: every object's world pose); visible: the object ids the task observes (None = all).
-    Returns the sim time driven."""
+    requests (poses: every object's world pose); visible: the object ids the task observes (None = all);
+    on_step(t) after every step. Returns the sim time driven."""
     T_bg = Pose.from_matrix(world.model.T_base_grasp)
     T_gb = T_bg.inverse()
     ids = [o.id for o in world.scene.objects]
@@ -86,22 +87,60 @@ def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visibl
         if until is not None and until(task):
             break
         world.step()
+        if on_step is not None:
+            on_step(t)
     return t
 
 
-def rehearse(scene: str, objects: dict, palm: Pose, object_id: str, grasp: Pose,
-             config: TaskConfig | None = None, *, hand: str = 'softhand',
-             max_sim_time: float = REHEARSAL_SIM_LIMIT) -> Rehearsal:
+class Cancelled(Exception):
+    """Raised by a progress callback to stop a rehearsal whose result nobody will use."""
+
+
+class WorldCache:
+    """One SimWorld kept between rehearsals and rebuilt only when the scene changes (its fixtures, the
+    hand, the set of objects): each rehearsal restarts it (SimWorld.restart) with the objects where the
+    scene shows them, so a rehearsal gives the same result whatever this world played before."""
+
+    def __init__(self):
+        self._key = None
+        self._world: SimWorld | None = None
+        self.builds = 0
+
+    def world(self, scene: str, hand: str, object_ids) -> SimWorld:
+        ids = sorted(object_ids)
+        key = (scene, hand, tuple(ids))
+        if key != self._key or self._world is None:
+            self.close()
+            # built with the objects apart, far from everything: restart places them
+            parked = [Pose((10.0 + 2.0 * k, 0.0, 1.0)) for k in range(len(ids))]
+            self._world = SimWorld(hand, scene, objects=ids, object_poses=parked)
+            self._key = key
+            self.builds += 1
+        return self._world
+
+    def close(self) -> None:
+        if self._world is not None:
+            self._world.close()
+        self._world, self._key = None, None
+
+
+def rehearse(world: SimWorld | WorldCache, objects: dict, palm: Pose, object_id: str, grasp: Pose,
+             config: TaskConfig | None = None, *, scene: str = 'shelf', hand: str = 'softhand',
+             max_sim_time: float = REHEARSAL_SIM_LIMIT, on_progress=None) -> Rehearsal:
     """Play one attempt of ``grasp`` (H in the world) on ``object_id`` in a copy of the world.
 
-    scene: the simulator's scene (its fixtures); objects: object id -> world pose of every object the
-    scene shows now; palm: H's world pose now (the hand is open there at the start). The attempt runs
-    from parking to the check in the box, or to its first failure."""
+    world: a WorldCache (its world of ``scene`` with these objects) or a SimWorld holding exactly the
+    objects' ids, sorted; objects: object id -> world pose of every object the scene shows now; palm:
+    H's world pose now (the hand is open there at the start). The attempt runs from parking to the
+    check in the box, or to its first failure, at most max_sim_time. on_progress(sim seconds) is
+    called after every control step; raising Cancelled from it stops the rehearsal."""
     wall0 = time.perf_counter()
     if object_id not in objects:
         raise ValueError(f'rehearse: {object_id!r} is not among the scene\'s objects {sorted(objects)}')
     ids = sorted(objects)
-    world = SimWorld(hand, scene, objects=ids, object_poses=[objects[k] for k in ids], hand_start=palm)
+    if isinstance(world, WorldCache):
+        world = world.world(scene, hand, ids)
+    world.restart([objects[k] for k in ids], palm)
     cfg = dataclasses.replace(config or TaskConfig(), max_attempts=1)
     geometry = TaskGeometry.from_scene(world.scene)
     task = ShelfTask(geometry, cfg, hand_points=world.model.extent_points())
@@ -115,14 +154,12 @@ def rehearse(scene: str, objects: dict, palm: Pose, object_id: str, grasp: Pose,
 
     try:
         sim_time = drive(world, task, plan, max_sim_time=max_sim_time, visible=[object_id],
-                         until=attempt_over)
+                         until=attempt_over, on_step=on_progress)
         rec = task.records[object_id]
         final = dict(zip(ids, world.object_poses()))
     except SimulationExploded as e:
-        world.close()
         return Rehearsal(object_id, False, f'the rehearsal exploded: {e}', (), 0.0,
                          time.perf_counter() - wall0)
-    world.close()
     placed = rec.result == 'placed' or geometry.in_box(final[object_id].position)
     disturbed = tuple(k for k in ids if k != object_id and not geometry.in_shelf(final[k].position)
                       and not geometry.in_box(final[k].position) and geometry.in_shelf(objects[k].position))
@@ -157,47 +194,93 @@ def nudged(objects: dict, object_id: str, shift: float = CONFIRM_SHIFT, turn: fl
     return out
 
 
-def rehearse_ranked(scene: str, objects: dict, palm: Pose, object_id: str, grasps, config=None, *,
-                    limit: int = REHEARSALS, hand: str = 'softhand', confirm: bool = True, report=None):
-    """Rehearse grasps (ranked, H in the world) in turn, at most ``limit``, until one is ok. Returns
-    (index of the grasp to try or None, whether it is a last resort, the rehearsals).
+@dataclass(frozen=True)
+class Job:
+    """One rehearsal of a ranked list: the grasp of this rank, in the world as seen or nudged."""
 
-    With ``confirm`` a clean placement is played once more with the object nudged (``nudged``: a few mm
-    and a degree off, about the difference between a copy and the world it copies, which a marginal
-    grasp does not survive); one that does not survive it is the fallback. After it comes a grasp that
-    placed the object but knocked a neighbour over: a last resort, for the task to try only when no
-    other object has a clean grasp (the neighbour may stand where every grasp of this one tips it).
-    report(rank, rehearsal, confirming): called after each one (logs); a rehearsal that raises is
-    reported with the exception and skipped."""
-    done, marginal, tipping = [], None, None
+    rank: int
+    confirming: bool = False
 
-    def play(rank, world, confirming):
-        try:
-            r = rehearse(scene, world, palm, object_id, grasps[rank], config, hand=hand)
-        except Exception as e:  # noqa: BLE001 -- a broken rehearsal must not stop the task
-            if report is not None:
-                report(rank, e, confirming)
-            return None
-        done.append(r)
-        if report is not None:
-            report(rank, r, confirming)
-        return r
 
-    grasps = list(grasps)
-    for rank in range(min(len(grasps), max(0, int(limit)))):
-        r = play(rank, objects, False)
-        if r is None:
-            continue
-        if r.ok:
-            if not confirm:
-                return rank, False, done
-            again = play(rank, nudged(objects, object_id), True)
+_MISSING = object()
+
+
+class RankedChoice:
+    """The rule that picks a grasp from rehearsals of the ranked grasps, fed results in any order.
+
+    Played one at a time, best first, the rule is: the first grasp whose rehearsal is ok and (with
+    ``confirm``) ok again with the object nudged (``nudged``: a few mm and a degree off, about the
+    difference between a copy and the world it copies, which a marginal grasp does not survive) wins;
+    else the first that was ok but not nudged (marginal); else the first that placed its object but
+    knocked a neighbour over, as a last resort for the task to try only when no other object has a clean
+    grasp. At most ``limit`` grasps. A rehearsal that failed to run (None) is skipped.
+
+    ``wanted()`` lists the rehearsals that rule may still need, in the order it would play them, so
+    parallel workers can play ahead; ``decision()`` is the rule's answer once every rehearsal it needs is
+    in, the same whatever order they came in."""
+
+    def __init__(self, n_grasps: int, limit: int = REHEARSALS, confirm: bool = True):
+        self.n = min(int(n_grasps), max(0, int(limit)))
+        self.confirm = bool(confirm)
+        self.results: dict = {}   # Job -> Rehearsal, or None for one that failed to run
+
+    def record(self, job: Job, result) -> None:
+        self.results[job] = result
+
+    def _walk(self):
+        """(decided, (rank or None, last resort), jobs still possibly needed in play order)."""
+        wanted, marginal, tipping = [], None, None
+        for rank in range(self.n):
+            main = self.results.get(Job(rank), _MISSING)
+            if main is _MISSING:
+                wanted.append(Job(rank))
+                if self.confirm:
+                    wanted.append(Job(rank, True))
+                continue
+            if main is None:
+                continue
+            if main.ok:
+                if not self.confirm:
+                    return not wanted, (rank, False), wanted
+                again = self.results.get(Job(rank, True), _MISSING)
+                if again is _MISSING:
+                    wanted.append(Job(rank, True))
+                    continue
+                if again is not None and again.ok:
+                    return not wanted, (rank, False), wanted
+                if marginal is None:
+                    marginal = rank
+            elif tipping is None and main.placed and not main.disturbed:
+                tipping = rank
+        if marginal is not None:
+            return not wanted, (marginal, False), wanted
+        return not wanted, (tipping, tipping is not None), wanted
+
+    def wanted(self) -> list:
+        return self._walk()[2]
+
+    def decision(self):
+        """(rank to try or None, whether it is a last resort), or None while undecided."""
+        decided, choice, _ = self._walk()
+        return choice if decided else None
+
+    def used(self) -> list:
+        """(job, rehearsal) of the rehearsals the rule looks at, in play order (logs and summaries):
+        the ones played ahead for nothing are left out."""
+        out = []
+        for rank in range(self.n):
+            main = self.results.get(Job(rank), _MISSING)
+            if main is _MISSING:
+                break
+            out.append((Job(rank), main))
+            if main is None or not main.ok:
+                continue
+            if not self.confirm:
+                break
+            again = self.results.get(Job(rank, True), _MISSING)
+            if again is _MISSING:
+                break
+            out.append((Job(rank, True), again))
             if again is not None and again.ok:
-                return rank, False, done
-            if marginal is None:
-                marginal = rank
-        elif tipping is None and r.placed and not r.disturbed:
-            tipping = rank
-    if marginal is not None:
-        return marginal, False, done
-    return tipping, tipping is not None, done
+                break
+        return out

@@ -172,7 +172,7 @@ class TaskConfig:
     rest_speed: float = 0.02       # m/s: a released object slower than this is at rest
     sigma_open: float = 0.0
     sigma_closed: float = 1.0
-    planner_timeout: float = 20.0  # wall s for one planner reply
+    planner_timeout: float = 20.0  # wall s without a sign of progress on a planner request
     planner_retries: int = 3       # further tries after a timeout or an error, then fail
     planner_retry_delay: float = 2.0   # wall s between tries
     sim_timeout: float = 10.0      # wall s without sim time advancing while working: fail
@@ -409,13 +409,12 @@ class ShelfTask:
         object of the round has a grasp."""
         self._replies.append((request_id, list(grasps or []), error, list(labels or []), bool(last_resort)))
 
-    def extend_plan_wait(self, request_id: int, seconds: float) -> None:
-        """The planner answered request_id, but the reply needs up to ``seconds`` (wall) more before it
-        comes to on_plan (the node rehearses its grasps): the wait for it ends that much after now
-        instead of planner_timeout after the request. A dead planner still times out as before."""
-        if (self._pending is not None and self._pending.request_id == request_id and self._obs is not None
-                and math.isfinite(seconds) and seconds > 0.0):
-            self._pending_wall = self._obs.wall + float(seconds) - self.cfg.planner_timeout
+    def plan_progress(self, request_id: int, wall: float) -> None:
+        """A sign of progress on request_id at wall time ``wall`` (the planner at work, a rehearsal worker
+        stepping): planner_timeout counts from the newest one, so only a silent peer times out, however
+        long the work takes."""
+        if self._pending is not None and self._pending.request_id == request_id and math.isfinite(wall):
+            self._pending_wall = max(self._pending_wall, float(wall))
 
     # ---- the step ---------------------------------------------------------------------------------
     def update(self, obs: Observation) -> Command:
@@ -619,8 +618,8 @@ class ShelfTask:
                 oid = self._pending.object_id
                 self._pending = None
                 if self._planner_tries > self.cfg.planner_retries:
-                    self._fail(obs, f'planner did not answer for {oid} in {self.cfg.planner_timeout:.0f} s, '
-                                    f'{self._planner_tries} times: stopping')
+                    self._fail(obs, f'planner silent for {self.cfg.planner_timeout:.0f} s on {oid} (no reply '
+                                    f'and no sign of progress), {self._planner_tries} times: stopping')
                     return None
                 self._queue.insert(0, oid)
                 self._retry_at = obs.wall   # a timeout already waited long enough

@@ -7,7 +7,6 @@ import json
 import pathlib
 import queue
 import sys
-import threading
 import time
 
 import rclpy
@@ -19,14 +18,15 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, String
+from std_msgs.msg import Float64, Header, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg, step_command
 from softhand_sim.poses import Pose, PoseError
 from softhand_sim.scenes import build_scene
-from softhand_task.rehearsal import REHEARSAL_SIM_LIMIT, REHEARSALS, rehearse_ranked
+from softhand_task.rehearsal import REHEARSALS
+from softhand_task.rehearsal_pool import STALL_TIMEOUT, RankedRehearsals, RehearsalPool, default_workers
 from softhand_task.shelf_task import (
     FINAL_STATES,
     Observation,
@@ -67,9 +67,15 @@ class TaskNode(Node):
     Observes the simulator (sim time, the wrist pose, the objects in its scene), asks the planner for
     ranked grasps, steers the wrist along the state machine's targets and commands the synergy.
 
-    With ``rehearse`` > 0 the planner's best grasps are first played, one by one, in a private copy of
-    the world (softhand_task.rehearsal, on a worker thread) and only the first one the copy placed in
-    the box is offered to the state machine.
+    With ``rehearse`` > 0 the planner's best grasps are first played in private copies of the world
+    (softhand_task.rehearsal) on ``rehearsal_workers`` worker processes (softhand_task.rehearsal_pool)
+    and only the one the serial rule picks (the best-ranked that placed the object, and again nudged)
+    is offered to the state machine. Rehearsals nobody will use (the request timed out, the task ended)
+    are cancelled.
+
+    Timeouts detect dead peers only: ``planner_timeout`` runs from the planner's or a rehearsal
+    worker's last sign of progress (planner_progress, the workers' reports), ``sim_timeout`` from the
+    simulator's last state; the work itself is bounded in sim time and steps.
 
     With ``lockstep`` the node drives a lock-step sim_node: one update per state the simulator
     publishes (the wrist pose and the scene of one stamp), answered by one step_command; while the
@@ -80,11 +86,13 @@ class TaskNode(Node):
 
     Parameters: seed (the scene seed, recorded in the summary), scene,
     autostart, max_attempts, hand, tick_rate, lockstep, planner_service, planner_timeout,
-    planner_retries, sim_timeout, rehearse, rehearse_confirm, summary_path, exit_on_finish.
+    planner_retries, sim_timeout, rehearse, rehearse_confirm, rehearsal_workers, summary_path,
+    exit_on_finish.
     Publishers: state (std_msgs/String, latched), /diagnostics (diagnostic_msgs/DiagnosticArray),
     wrist_pose_command (geometry_msgs/PoseStamped), synergy_command (std_msgs/Float64),
     step_command (sensor_msgs/JointState, lock-step only).
-    Subscriptions: wrist_pose (geometry_msgs/PoseStamped), scene (visualization_msgs/MarkerArray).
+    Subscriptions: wrist_pose (geometry_msgs/PoseStamped), scene (visualization_msgs/MarkerArray),
+    planner_progress (std_msgs/Header: the planner at work on a request).
     Services: start (std_srvs/Trigger). Client: filter_grasps (nav_msgs/GetPlan; the planner's database
     grasps of the object, filtered against the scene's fixtures, world frame, ranked).
     """
@@ -111,7 +119,9 @@ class TaskNode(Node):
             'name of the planner\'s nav_msgs/GetPlan service (filter_grasps: database grasps free in the '
             'scene; plan_grasps: raw MVBB candidates)', read_only=True))
         self.declare_parameter('planner_timeout', 20.0, _desc(
-            'wall seconds to wait for one planner reply', read_only=True, lo=0.5, hi=600.0))
+            'wall seconds without a sign of progress (a reply, a planner_progress message, a rehearsal '
+            'worker\'s report) after which a planner request counts as lost', read_only=True, lo=0.5,
+            hi=600.0))
         self.declare_parameter('planner_retries', 3, _desc(
             'further planner tries after a timeout or an error before the task fails', read_only=True,
             lo=0, hi=100, integer=True))
@@ -127,6 +137,9 @@ class TaskNode(Node):
         self.declare_parameter('rehearse_confirm', True, _desc(
             'play a grasp that placed its object once more with the object nudged 3 mm and 1.5 deg '
             '(softhand_task.rehearsal.nudged) and prefer the grasps that survive it', read_only=True))
+        self.declare_parameter('rehearsal_workers', 0, _desc(
+            'worker processes that play rehearsals side by side (0 = the cores less one, at least one)',
+            read_only=True, lo=0, hi=64, integer=True))
         self.declare_parameter('summary_path', '', _desc(
             'write the JSON summary of the run here when the task ends ("" = do not)', read_only=True))
         self.declare_parameter('exit_on_finish', True, _desc(
@@ -142,6 +155,7 @@ class TaskNode(Node):
         self.rehearse_confirm = bool(gp('rehearse_confirm').value)
         self.hand = str(gp('hand').value)
         self.lockstep = bool(gp('lockstep').value)
+        self.workers = int(gp('rehearsal_workers').value) or default_workers()
         cfg = TaskConfig(max_attempts=int(gp('max_attempts').value),
                          planner_timeout=float(gp('planner_timeout').value),
                          planner_retries=int(gp('planner_retries').value),
@@ -159,6 +173,7 @@ class TaskNode(Node):
         self.step_pub = self.create_publisher(JointState, 'step_command', 10)
         self.create_subscription(PoseStamped, 'wrist_pose', self._on_wrist, 10)
         self.create_subscription(MarkerArray, 'scene', self._on_scene, SCENE_QOS)
+        self.create_subscription(Header, 'planner_progress', self._on_planner_progress, 10)
         self.create_service(Trigger, 'start', self._on_start)
         self.planner = self.create_client(GetPlan, str(gp('planner_service').value))
 
@@ -172,8 +187,16 @@ class TaskNode(Node):
         self._sigma = 0.0
         self.snapshots = []   # at every state change: sim time, state, wrist pose, synergy, object poses
         self._summary_written = False
-        self.rehearsals = []  # every rehearsal: object, grasp rank, outcome, sim and wall seconds
+        self.rehearsals = []  # every rehearsal the choice looked at: object, rank, outcome, sim and wall s
+        self.choices = []     # per planner reply: object, the rank chosen (1 = the planner's best) or None
         self._replies = queue.Queue()   # (request id, grasps, labels, error, last resort), rehearsed
+        self.pool = RehearsalPool(self.workers, stall_timeout=max(STALL_TIMEOUT, cfg.planner_timeout)) \
+            if self.rehearse else None
+        self._rehearsing = None         # (request, labels, RankedRehearsals, wall start) of the reply in work
+        self._asked: dict = {}          # request id -> (object, wall time asked): the planner's part
+        # where the time goes: wall and sim seconds planning, rehearsing and in the real attempts
+        self.times = {'planning_wall_s': 0.0, 'rehearsing_wall_s': 0.0, 'rehearsal_sim_s': 0.0,
+                      'rehearsals_run': 0}
         # lock-step: stamps (ns) of the newest wrist pose and scene, the state answered last, the
         # request the world waits for, the observation of the last update
         self._wrist_ns: int | None = None
@@ -225,6 +248,12 @@ class TaskNode(Node):
                 self._lockstep_tick()
         return response
 
+    def _on_planner_progress(self, msg: Header):
+        """The planner reports work on a request (goal stamp and object): a sign of life."""
+        rid = self.task.awaiting_plan
+        if rid is not None and self._asked.get(rid, (None,))[0] == msg.frame_id:
+            self.task.plan_progress(rid, time.monotonic())
+
     def _sim_time(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
@@ -267,6 +296,7 @@ class TaskNode(Node):
         """Free-running: an update on the wall clock, its command on the command topics."""
         if self.exit_status is not None:
             return
+        self._step_rehearsal()
         self._deliver_replies()
         self._maybe_autostart()
         cmd = self._advance(Observation(self._sim_time(), time.monotonic(), self.palm, dict(self.objects)))
@@ -318,6 +348,7 @@ class TaskNode(Node):
         observation."""
         if self.exit_status is not None:
             return
+        self._step_rehearsal()
         if self._awaiting is None:
             self._lockstep_tick()
             return
@@ -350,8 +381,10 @@ class TaskNode(Node):
         future = self.planner.call_async(msg)
         rid = req.request_id
         objects = dict(obs.objects)   # every object where the request saw it: what a rehearsal copies
+        self._asked[rid] = (req.object_id, time.monotonic())
 
         def done(f):
+            self.times['planning_wall_s'] += time.monotonic() - self._asked[rid][1]
             try:
                 res = f.result()
             except Exception as e:  # a failed call is an answer too: the machine retries or fails
@@ -365,37 +398,83 @@ class TaskNode(Node):
                     continue
                 fid = ps.header.frame_id
                 labels.append(fid if fid and fid != WORLD else '')
-            if self.rehearse and grasps:
-                # the reply waits for its rehearsals: each is bounded by REHEARSAL_SIM_LIMIT of sim time,
-                # which a copy of the world runs faster than real time
-                n = min(self.rehearse, len(grasps))
-                self.task.extend_plan_wait(rid, n * REHEARSAL_SIM_LIMIT + self.task.cfg.planner_timeout)
-                threading.Thread(target=self._rehearse, args=(req, objects, grasps, labels),
-                                 name='rehearsal', daemon=True).start()
+            if self.pool is not None and grasps and self.task.awaiting_plan == rid:
+                self._start_rehearsal(req, objects, grasps, labels)
             else:
+                if not grasps:
+                    self.choices.append({'object': req.object_id, 'rank': None})
                 self._replies.put((rid, grasps, labels, None, False))
 
         future.add_done_callback(done)
 
-    def _rehearse(self, req, objects, grasps, labels):
-        """Worker thread: rehearse the best grasps in turn (softhand_task.rehearsal.rehearse_ranked);
-        hand the one to try (or none) to the state machine through the reply queue."""
+    # ---- rehearsals ---------------------------------------------------------------------------------
+    def _start_rehearsal(self, req, objects, grasps, labels):
+        """Play the reply's best grasps on the pool (softhand_task.rehearsal_pool.RankedRehearsals)."""
+        self._cancel_rehearsal()
+
         def report(rank, r, confirming):
             label = (labels[rank] or f'#{rank + 1}') + (' nudged' if confirming else '')
             if isinstance(r, Exception):
                 self.get_logger().error(f'rehearsal of {req.object_id} {label} failed: {r}')
                 return
-            self.rehearsals.append({'object': req.object_id, 'grasp': label, 'outcome': r.outcome,
-                                    'sim_s': round(r.sim_time, 2), 'wall_s': round(r.wall_time, 2)})
             self.get_logger().info(f'rehearsal {req.object_id} {label}: {r.outcome} '
                                    f'({r.sim_time:.1f} s sim in {r.wall_time:.1f} s)')
 
-        k, last_resort, _ = rehearse_ranked(self.scene_name, objects, req.palm, req.object_id, grasps,
-                                            self.task.cfg, limit=self.rehearse, hand=self.hand,
-                                            confirm=self.rehearse_confirm, report=report)
+        work = RankedRehearsals(self.pool, self.scene_name, objects, req.palm, req.object_id, grasps,
+                                self.task.cfg, limit=self.rehearse, hand=self.hand,
+                                confirm=self.rehearse_confirm, report=report)
+        self._rehearsing = (req, labels, grasps, work, time.monotonic())
+
+    def _step_rehearsal(self):
+        """Move the rehearsals along; their progress keeps the request alive; hand the choice over."""
+        if self._rehearsing is None:
+            return
+        req, labels, grasps, work, wall0 = self._rehearsing
+        if self.task.awaiting_plan != req.request_id or self.task.finished:
+            self._cancel_rehearsal()        # timed out, superseded or ended: nobody needs it
+            return
+        done = work.step()
+        for _, text in self.pool.events:
+            self.get_logger().warning(text)
+        self.pool.events.clear()
+        self.task.plan_progress(req.request_id, work.progress_wall)
+        if not done:
+            return
+        self._rehearsing = None
+        self._account(work, wall0)
+        for job, r in work.used():
+            if r is None:
+                continue
+            self.rehearsals.append({'object': req.object_id, 'rank': job.rank + 1,
+                                    'grasp': (labels[job.rank] or f'#{job.rank + 1}')
+                                    + (' nudged' if job.confirming else ''),
+                                    'nudged': job.confirming, 'outcome': r.outcome,
+                                    'sim_s': round(r.sim_time, 2), 'wall_s': round(r.wall_time, 2)})
+        k, last_resort = work.choice()
+        self.choices.append({'object': req.object_id, 'rank': None if k is None else k + 1,
+                             'last_resort': last_resort})
         chosen, chosen_labels = ([grasps[k]], [f'{labels[k] or f"#{k + 1}"} rehearsed']) if k is not None \
             else ([], [])
         self._replies.put((req.request_id, chosen, chosen_labels, None, last_resort))
+
+    def _account(self, work, wall0):
+        self.times['rehearsing_wall_s'] += time.monotonic() - wall0
+        self.times['rehearsal_sim_s'] += work.sim_time
+        self.times['rehearsals_run'] += work.played
+
+    def _cancel_rehearsal(self):
+        if self._rehearsing is not None:
+            work, wall0 = self._rehearsing[3], self._rehearsing[4]
+            work.cancel()
+            self._account(work, wall0)
+            self._rehearsing = None
+
+    def close(self):
+        """Stop the rehearsal workers (at shutdown)."""
+        self._cancel_rehearsal()
+        if self.pool is not None:
+            self.pool.close()
+            self.pool = None
 
     # ---- outputs ----------------------------------------------------------------------------------
     def _snapshot(self, t: float):
@@ -423,11 +502,23 @@ class TaskNode(Node):
         values = {'state': task.state.value, 'score': task.score, 'placed': len(task.placed()),
                   'objects': len(task.records), 'current_object': task.current_object,
                   'attempts': attempts, 'sim_time': round(self._elapsed_sim(), 2),
-                  'wall_time': round(time.monotonic() - self.wall0, 2)}
+                  'wall_time': round(time.monotonic() - self.wall0, 2), **self.time_budget()}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(arr)
+
+    def time_budget(self) -> dict:
+        """Wall and sim seconds spent planning (the planner's replies), rehearsing (the pool) and in the
+        real attempts (the rest of the task's time), and the rehearsal workers."""
+        t = self.times
+        wall = time.monotonic() - self.wall0 if self.task.started else 0.0
+        return {'planning_wall_s': round(t['planning_wall_s'], 2),
+                'rehearsing_wall_s': round(t['rehearsing_wall_s'], 2),
+                'rehearsal_sim_s': round(t['rehearsal_sim_s'], 2), 'rehearsals_run': t['rehearsals_run'],
+                'attempts_wall_s': round(max(0.0, wall - t['planning_wall_s'] - t['rehearsing_wall_s']), 2),
+                'attempts_sim_s': round(self._elapsed_sim(), 2),
+                'rehearsal_workers': self.workers if self.pool is not None else 0}
 
     def _elapsed_sim(self) -> float:
         return 0.0 if self.sim0 is None else max(0.0, self._sim_time() - self.sim0)
@@ -439,10 +530,11 @@ class TaskNode(Node):
                 'seed': self.seed, 'sim_time': round(self._elapsed_sim(), 3),
                 'task_wall_s': round(time.monotonic() - self.wall0, 3),
                 'transitions': [list(x) for x in task.transitions], 'rehearsals': list(self.rehearsals),
-                'snapshots': self.snapshots}
+                'choices': list(self.choices), 'time': self.time_budget(), 'snapshots': self.snapshots}
 
     def _on_finished(self):
         self._finished_at = time.monotonic()
+        self._cancel_rehearsal()
         s = self.summary()
         self.get_logger().info(f'score {s["score"]}: {s["placed"]} of {len(s["objects"])} objects in the box')
         self.write_summary(s)
@@ -488,6 +580,7 @@ def main(args=None):
         if node is not None:
             if node.task.state != State.WAIT:
                 node.write_summary()   # interrupted (Ctrl-C, the profile stopping): what happened so far
+            node.close()
             node.destroy_node()
         rclpy.try_shutdown()
     return status

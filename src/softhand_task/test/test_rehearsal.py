@@ -1,5 +1,7 @@
 """Rehearsal: an attempt played in a copy of the world predicts the real outcome, the same inputs give
-the same result, and a grasp that closes on air is rejected with the reason the task would give."""
+the same result (in a fresh world or one reused after other rehearsals), a grasp that closes on air is
+rejected with the reason the task would give, and the ranked rule picks the serial choice whatever
+order the results come in."""
 
 import numpy as np
 import pytest
@@ -11,7 +13,7 @@ from softhand_sim.objects import get_object
 from softhand_sim.poses import Pose
 from softhand_sim.scenes import build_scene
 from softhand_task.demo import DEMO_DB
-from softhand_task.rehearsal import rehearse
+from softhand_task.rehearsal import Job, RankedChoice, Rehearsal, WorldCache, rehearse
 
 
 @pytest.fixture(scope='module')
@@ -27,81 +29,123 @@ def soap():
     return {'soap_bar': pose}, [g.pose for g in free[:4]], scene.hand_start
 
 
-def test_a_good_grasp_places_the_object_and_is_deterministic(soap):
+@pytest.fixture(scope='module')
+def worlds():
+    cache = WorldCache()
+    yield cache
+    cache.close()
+
+
+def test_a_good_grasp_places_the_object_and_is_deterministic(soap, worlds):
     objects, grasps, palm = soap
     results = []
-    for g in grasps:            # the task node's loop: the first that places the object is the one
-        results.append(rehearse('shelf', objects, palm, 'soap_bar', g))
+    for g in grasps:            # the serial rule: the first that places the object is the one
+        results.append(rehearse(worlds, objects, palm, 'soap_bar', g))
         if results[-1].ok:
             break
     a = results[-1]
     assert a.placed and a.ok and a.reason == 'placed', results
-    b = rehearse('shelf', objects, palm, 'soap_bar', grasps[len(results) - 1])
+    assert worlds.builds == 1                       # one world for every rehearsal of the scene
+    # the same rehearsal in the reused world (after others ran in it) and in a fresh one
+    b = rehearse(worlds, objects, palm, 'soap_bar', grasps[len(results) - 1])
+    fresh = WorldCache()
+    try:
+        c = rehearse(fresh, objects, palm, 'soap_bar', grasps[len(results) - 1])
+        pose_c = fresh.world('shelf', 'softhand', objects).object_poses()[0].as_list()
+    finally:
+        fresh.close()
+    pose_b = worlds.world('shelf', 'softhand', objects).object_poses()[0].as_list()
     assert (b.placed, b.reason, b.sim_time) == (a.placed, a.reason, a.sim_time)
+    assert (c.placed, c.reason, c.sim_time) == (a.placed, a.reason, a.sim_time)
+    assert pose_b == pose_c                         # bit for bit
 
 
-def test_a_grasp_on_air_is_rejected_with_the_tasks_reason(soap):
+def test_a_grasp_on_air_is_rejected_with_the_tasks_reason(soap, worlds):
     objects, grasps, palm = soap
     grasp = grasps[0]
     high = Pose(grasp.position + [0.0, 0.0, 0.12], grasp.quaternion)   # 12 cm above the soap bar
-    r = rehearse('shelf', objects, palm, 'soap_bar', high)
+    r = rehearse(worlds, objects, palm, 'soap_bar', high)
     assert not r.placed and not r.ok
     assert 'not lifted' in r.reason or 'dropped' in r.reason, r.reason
 
 
-def test_bad_input_is_a_clear_error(soap):
+def test_bad_input_is_a_clear_error(soap, worlds):
     objects, grasps, palm = soap
     with pytest.raises(ValueError, match='not among'):
-        rehearse('shelf', objects, palm, 'book', grasps[0])
+        rehearse(worlds, objects, palm, 'book', grasps[0])
 
 
-def test_rehearse_ranked_prefers_a_clean_grasp_and_falls_back_to_one_that_tips_a_neighbour(monkeypatch):
-    """The ranking of rehearsals (the rehearsal itself is tested above): the first clean placement wins;
-    a placement that knocked a neighbour over is taken only when no other was clean; a rehearsal that
-    raises is reported and skipped; at most ``limit`` are played."""
-    from softhand_task import rehearsal as R
-
-    def fake(outcomes):
-        it = iter(outcomes)
-
-        def play(*args, **kwargs):
-            o = next(it)
-            if isinstance(o, Exception):
-                raise o
-            placed, toppled = o
-            return R.Rehearsal('a', placed, 'placed' if placed else 'dropped', (), 1.0, 0.1,
-                               ('book',) if toppled else ())
-        return play
-
+def test_progress_is_reported_and_a_cancel_stops_the_rehearsal(soap, worlds):
+    from softhand_task.rehearsal import Cancelled
+    objects, grasps, palm = soap
     seen = []
-    monkeypatch.setattr(R, 'rehearse', fake([(False, False), (True, True), (True, False)]))
-    k, last, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g0', 'g1', 'g2'], confirm=False,
-                                      report=lambda rank, r, confirming: seen.append((rank, r.outcome)))
-    assert k == 2 and not last and len(done) == 3
-    assert seen[1] == (1, 'placed; knocked book over')
-    monkeypatch.setattr(R, 'rehearse', fake([(True, True), RuntimeError('boom'), (False, False)]))
-    errors = []
 
-    def report(rank, r, confirming):
-        if isinstance(r, Exception):
-            errors.append(rank)
-    k, last, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g0', 'g1', 'g2'], confirm=False,
-                                      report=report)
-    assert k == 0 and last and errors == [1] and len(done) == 2   # only the tipping one placed: last resort
-    monkeypatch.setattr(R, 'rehearse', fake([(False, False)] * 5))
-    k, last, done = R.rehearse_ranked('shelf', {}, None, 'a', ['g'] * 5, limit=3, confirm=False)
-    assert k is None and not last and len(done) == 3
+    def progress(t):
+        seen.append(t)
+        if t >= 1.0:
+            raise Cancelled
+    with pytest.raises(Cancelled):
+        rehearse(worlds, objects, palm, 'soap_bar', grasps[0], on_progress=progress)
+    assert seen and seen[-1] == pytest.approx(1.0, abs=0.011) and seen == sorted(seen)
+
+
+def _r(placed, toppled=False, disturbed=()):
+    return Rehearsal('a', placed, 'placed' if placed else 'dropped', disturbed, 1.0, 0.1,
+                     ('book',) if toppled else ())
+
+
+def _choose(results, n, **kw):
+    """Feed the rule the results it asks for, in play order; (decision, jobs played)."""
+    rule, played = RankedChoice(n, **kw), []
+    while rule.decision() is None:
+        job = rule.wanted()[0]
+        rule.record(job, results[job])
+        played.append(job)
+    return rule.decision(), played
+
+
+def test_ranked_rule_prefers_a_clean_grasp_and_falls_back_to_one_that_tips_a_neighbour():
+    """The ranked rule (the rehearsal itself is tested above): the first clean placement wins; one that
+    knocked a neighbour over is taken only when no other was clean (last resort); a rehearsal that
+    failed to run (None) is skipped; at most ``limit`` are played."""
+    J = Job
+    res = {J(0): _r(False), J(1): _r(True, True), J(2): _r(True)}
+    assert _choose(res, 3, confirm=False) == ((2, False), [J(0), J(1), J(2)])
+    res = {J(0): _r(True, True), J(1): None, J(2): _r(False)}
+    assert _choose(res, 3, confirm=False)[0] == (0, True)          # only the tipping one placed
+    res = {J(k): _r(False) for k in range(5)}
+    assert _choose(res, 5, limit=3, confirm=False) == ((None, False), [J(0), J(1), J(2)])
     # confirming: a clean placement that fails nudged is a fallback, ahead of a tipping one
-    monkeypatch.setattr(R, 'rehearse', fake([(True, True), (True, False), (False, False), (True, False),
-                                             (True, False)]))
-    k, last, done = R.rehearse_ranked('shelf', {'a': Pose((1.0, 0.0, 0.5))}, None, 'a', ['g0', 'g1', 'g2'])
-    assert k == 2 and not last and len(done) == 5          # g1 failed nudged, g2 held twice
-    monkeypatch.setattr(R, 'rehearse', fake([(True, True), (True, False), (False, False), (False, False)]))
-    k, last, _ = R.rehearse_ranked('shelf', {'a': Pose((1.0, 0.0, 0.5))}, None, 'a', ['g0', 'g1', 'g2'])
-    assert k == 1 and not last                             # marginal before tipping
-    moved = R.nudged({'a': Pose((1.0, 0.0, 0.5)), 'b': Pose((0.9, 0.0, 0.5))}, 'a')
+    res = {J(0): _r(True, True), J(1): _r(True), J(1, True): _r(False), J(2): _r(True), J(2, True): _r(True)}
+    (k, last), played = _choose(res, 3)
+    assert (k, last) == (2, False) and played == [J(0), J(1), J(1, True), J(2), J(2, True)]
+    res = {J(0): _r(True, True), J(1): _r(True), J(1, True): _r(False), J(2): _r(False)}
+    assert _choose(res, 3)[0] == (1, False)                          # marginal before tipping
+
+
+def test_ranked_rule_gives_the_serial_choice_in_any_order_of_results():
+    """Results coming in any order (parallel workers) give the serial rule's choice; the rule asks for
+    the confirming rehearsal of a grasp right after the grasp's own (played ahead on a second worker)."""
+    import itertools
+    J = Job
+    res = {J(0): _r(False), J(0, True): _r(False), J(1): _r(True), J(1, True): _r(False),
+           J(2): _r(True), J(2, True): _r(True), J(3): _r(True), J(3, True): _r(True)}
+    serial, _ = _choose(res, 4)
+    assert serial == (2, False)
+    for order in itertools.permutations(res):
+        rule = RankedChoice(4)
+        for job in order:
+            if rule.decision() is not None:
+                break
+            rule.record(job, res[job])
+        assert rule.decision() == serial, order
+        assert [j for j, _ in rule.used()] == [J(0), J(1), J(1, True), J(2), J(2, True)]
+    assert RankedChoice(4).wanted()[:4] == [J(0), J(0, True), J(1), J(1, True)]
+    from softhand_task.rehearsal import nudged
+    moved = nudged({'a': Pose((1.0, 0.0, 0.5)), 'b': Pose((0.9, 0.0, 0.5))}, 'a')
     assert moved['b'].position.tolist() == [0.9, 0.0, 0.5]
-    assert np.allclose(moved['a'].position, [1.0 + R.CONFIRM_SHIFT, R.CONFIRM_SHIFT, 0.5])
+    from softhand_task.rehearsal import CONFIRM_SHIFT
+    assert np.allclose(moved['a'].position, [1.0 + CONFIRM_SHIFT, CONFIRM_SHIFT, 0.5])
 
 
 def test_tilt_is_tipping_not_a_turn_about_the_vertical():

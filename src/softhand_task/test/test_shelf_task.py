@@ -314,23 +314,26 @@ def test_late_reply_to_an_abandoned_request_is_ignored():
     world.planner_delay = 1.5                # every answer arrives after the timeout
     run(task, world, max_steps=600)
     assert task.state == State.FAILED
-    assert 'planner did not answer' in task.reason
+    assert 'planner silent' in task.reason
     assert len(world.requests) == cfg.planner_retries + 1
 
 
-def test_a_reply_held_back_by_rehearsal_waits_its_extension_only():
+def test_a_slow_reply_with_progress_is_waited_for_and_a_silent_one_is_not():
+    """planner_timeout detects a silent peer: it counts from the last sign of progress, not the request."""
     cfg = TaskConfig(planner_timeout=1.0)
     task, world = ShelfTask(GEOM, cfg), World()
-    world.planner_delay = 3.0                # the reply comes 3 s after the request ...
+    world.planner_delay = 5.0                # the reply comes 5 s after the request ...
     run(task, world, until=lambda t: t._pending is not None)
-    task.extend_plan_wait(task._pending.request_id, 5.0)   # ... announced as held back (rehearsing)
-    task.extend_plan_wait(task._pending.request_id + 7, 99.0)   # another request id: ignored
-    run(task, world, start=False, until=lambda t: t.state != State.SELECT)
+    rid = task._pending.request_id
+    while task.state == State.SELECT and world.wall < 10.0:
+        task.plan_progress(rid, world.wall)      # ... with progress all along (a rehearsal stepping)
+        task.plan_progress(rid + 7, world.wall + 99.0)   # another request's progress: ignored
+        run(task, world, start=False, max_steps=1)
     assert task.state == State.PARKING
     assert len(world.requests) == 1                               # never timed out and asked again
-    # without the extension the same slow reply is given up after planner_timeout
+    # without progress the same slow reply is given up after planner_timeout
     task2, world2 = ShelfTask(GEOM, cfg), World()
-    world2.planner_delay = 3.0
+    world2.planner_delay = 5.0
     run(task2, world2, until=lambda t: len(world2.requests) > 1)
     assert len(world2.requests) == 2
 
@@ -341,7 +344,7 @@ def test_planner_never_answers_fails_within_a_bound():
     world.planner_silent = 10 ** 6
     run(task, world, max_steps=100000)
     assert task.state == State.FAILED
-    assert 'planner did not answer for a' in task.reason
+    assert 'planner silent for 3 s on a' in task.reason
     assert world.wall <= (cfg.planner_retries + 1) * cfg.planner_timeout + 0.5
     assert task.records['a'].result == 'not tried'
 
