@@ -7,14 +7,13 @@ service, so a second service (database grasps filtered for a scene, issue 6) is 
 
 from __future__ import annotations
 
-import collections
 import math
 import threading
 import time
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PoseStamped
+from geometry_msgs.msg import Point, PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
@@ -25,10 +24,10 @@ from visualization_msgs.msg import Marker, MarkerArray
 from softhand_planner import grasp_poses, mvbb
 from softhand_planner.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
 from softhand_sim.approach import ApproachRule
-from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg, run_node
+from softhand_sim.node_common import SceneObjects, pose_from_msg, pose_to_msg, run_node
 from softhand_sim.poses import Pose, rotation_angle
 
-SCENE_HISTORY = 200   # scene messages kept (2 s of a lock-step simulator's, 20 s of a free one's)
+SCENE_HISTORY = 200   # object_poses kept (2 s of a lock-step simulator's, 4 s of a free one's)
 
 
 def _goal(request: GetPlan.Request, object_id: str, what: str):
@@ -56,8 +55,8 @@ class PlannerNode(Node):
     successful database grasps (``grasp_db``) whose hand is collision-free in ``scene`` (open and closed at
     ``closed_sigma``, closed and raised by the scene's lift, along the approach the task flies:
     softhand_sim.approach with ``approach_distance``), world frame, best first (quality, rotation distance);
-    with ``avoid_objects`` those also clear of the other objects first, as the ``scene`` message of the
-    goal's stamp shows them (the newest at or before it: what the task saw when it asked).
+    with ``avoid_objects`` those also clear of the other objects first, as the ``object_poses`` message
+    of the goal's stamp shows them (the newest at or before it: what the task saw when it asked).
     ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
     a mesh/URDF path), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
     (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
@@ -70,8 +69,9 @@ class PlannerNode(Node):
     box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
     world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma, clearance, avoid_objects,
     object_clearance.
-    Subscriptions: ``scene`` (visualization_msgs/MarkerArray, sim_node's): the objects' poses, whose
-    other objects filter_grasps treats as obstacles (their MVBB boxes) with ``avoid_objects``.
+    Subscriptions: ``scene`` (visualization_msgs/MarkerArray, sim_node's: the objects' ids) and
+    ``object_poses`` (geometry_msgs/PoseArray: their poses), whose other objects filter_grasps treats as
+    obstacles (their MVBB boxes) with ``avoid_objects``.
     """
 
     def __init__(self, **kwargs):
@@ -134,33 +134,28 @@ class PlannerNode(Node):
         self._markers = self.create_publisher(MarkerArray, 'planner_markers', latched)
         self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._progress = self.create_publisher(Header, 'planner_progress', 10)
-        self._scenes = collections.deque(maxlen=SCENE_HISTORY)   # (stamp ns, object id -> world pose)
-        self.create_subscription(MarkerArray, 'scene', self._on_scene,
-                                 QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self._scene = SceneObjects(history=SCENE_HISTORY)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(MarkerArray, 'scene', self._on_scene, reliable)
+        self.create_subscription(PoseArray, 'object_poses', self._on_object_poses, reliable)
         self.create_service(GetPlan, 'plan_grasps', self._on_plan_grasps)
         self.create_service(GetPlan, 'filter_grasps', self._on_filter_grasps)
         self.get_logger().info(f'planner_node ready (hand {self._hand.name})')
 
     def _on_scene(self, msg: MarkerArray) -> None:
-        objs = objects_from_scene(msg)
-        if objs:
-            stamp = next(m.header.stamp for m in msg.markers if m.ns == 'objects')
-            with self._lock:
-                self._scenes.append((stamp.sec * 1_000_000_000 + stamp.nanosec, objs))
+        with self._lock:
+            self._scene.on_scene(msg)      # the objects' ids
+
+    def _on_object_poses(self, msg: PoseArray) -> None:
+        with self._lock:
+            self._scene.on_poses(msg)
 
     def scene_objects(self, stamp_ns: int = 0) -> dict:
-        """The objects of the scene message a request is about: the newest stamped at or before
+        """The objects as object_poses showed them for a request: the newest stamped at or before
         stamp_ns (what the task saw when it asked, for a world that has moved on since), the latest
         for an unstamped request (0) or an older stamp than any kept."""
         with self._lock:
-            scenes = list(self._scenes)
-        if not scenes:
-            return {}
-        if stamp_ns > 0:
-            for t, objs in reversed(scenes):
-                if t <= stamp_ns:
-                    return objs
-        return scenes[-1][1]
+            return self._scene.at(stamp_ns)
 
     # ---- parameters ----
     def _on_set_parameters(self, params) -> SetParametersResult:

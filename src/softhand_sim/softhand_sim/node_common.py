@@ -44,6 +44,54 @@ def objects_from_scene(msg, namespace: str = 'objects') -> dict:
     return out
 
 
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+class SceneObjects:
+    """The objects' world poses as sim_node publishes them: their ids from the ``scene`` markers (the
+    marker id k of namespace 'objects' names pose k), their poses from ``object_poses``
+    (geometry_msgs/PoseArray, every control step in lock-step: far cheaper to receive than the
+    markers). Keeps the newest ``history`` stamped poses for requests about an earlier state."""
+
+    def __init__(self, history: int = 1):
+        import collections
+        self.ids: list = []
+        self._history = collections.deque(maxlen=max(1, int(history)))   # (stamp ns, id -> Pose)
+
+    def on_scene(self, msg) -> None:
+        markers = sorted((m for m in msg.markers if m.ns == 'objects' and m.text), key=lambda m: m.id)
+        if markers:
+            self.ids = [m.text for m in markers]
+
+    def on_poses(self, msg):
+        """(stamp ns, id -> Pose) of an object_poses message, or None while the ids are not known or
+        do not match it (a world rebuilt with other objects). Poses that are not valid are left out."""
+        if not self.ids or len(msg.poses) != len(self.ids):
+            return None
+        objs = {}
+        for oid, p in zip(self.ids, msg.poses):
+            try:
+                objs[oid] = pose_from_msg(p)
+            except PoseError:
+                continue
+        entry = (stamp_ns(msg.header.stamp), objs)
+        self._history.append(entry)
+        return entry
+
+    def at(self, stamp: int = 0) -> dict:
+        """The poses stamped at or before ``stamp`` ns (what a request saw), the newest for 0 or a stamp
+        older than any kept; {} before any."""
+        if not self._history:
+            return {}
+        if stamp > 0:
+            for t, objs in reversed(self._history):
+                if t <= stamp:
+                    return objs
+        return self._history[-1][1]
+
+
 # sim_node's lock-step command (sensor_msgs/JointState, as joint commands go in ROS simulators): the
 # controller's answer to the state stamped t, named entries only (none: hold the last commands)
 STEP_SYNERGY = 'synergy'

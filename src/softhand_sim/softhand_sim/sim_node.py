@@ -50,6 +50,8 @@ SERVICE_TIMEOUT = 30.0   # s a service waits for the simulation loop
 COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)   # only the latest counts
 COMMAND_POLL = 0.001     # s between command polls while the paced loop waits
 LOCKSTEP_REPUBLISH = 0.5  # s of wall time between repeats of the state a lock-step loop waits on
+LOCKSTEP_FAST_POLL = 0.0002   # s between polls for the answer in the first LOCKSTEP_FAST_POLL_FOR s
+LOCKSTEP_FAST_POLL_FOR = 0.05
 
 
 def _frange(lo, hi):
@@ -91,7 +93,8 @@ class SimNode(Node):
     Services: reset, pause, step.
 
     Lock-step (``lockstep``): one controller drives the clock. After each control step the node
-    publishes the state (and the scene, every step) stamped t, then waits for a step_command
+    publishes the state (object_poses every step, the wrist pose last) stamped t, then waits for a
+    step_command
     (sensor_msgs/JointState, header.stamp = t; optional entries: synergy, wrist_x .. wrist_qw) and
     applies it before the next step; the state is published again every LOCKSTEP_REPUBLISH s of wall
     time while it waits, for a late controller. The same seed and the same answers give the same run,
@@ -500,9 +503,11 @@ class SimNode(Node):
                 answer = self._take_step_command()
                 if answer is None:
                     if now - self._lockstep_published >= LOCKSTEP_REPUBLISH:
-                        self._publish_step()
+                        self._publish_step(full=True)
                         self._lockstep_published = now
-                    self._stop.wait(COMMAND_POLL)
+                    # an answer is due within milliseconds of the state: poll fast then, slowly after
+                    fresh = now - self._lockstep_published < LOCKSTEP_FAST_POLL_FOR
+                    self._stop.wait(LOCKSTEP_FAST_POLL if fresh else COMMAND_POLL)
                     continue
                 self._apply_step_command(*answer)
                 self._one_step()
@@ -517,7 +522,10 @@ class SimNode(Node):
                 self._stop.wait(0.01)
 
     # ---- publishing -----------------------------------------------------------------------------
-    def _publish_step(self) -> None:
+    def _publish_step(self, full: bool = False) -> None:
+        """The state after a control step. Lock-step: object_poses every step (the controller's and the
+        planner's view, cheap to receive), the scene markers at scene_rate and with every repeat
+        (``full``: they name the poses), the wrist pose last, so a controller that has it has the rest."""
         w = self.world
         ns = w.sim_time_ns
         clock = Clock()
@@ -529,24 +537,24 @@ class SimNode(Node):
         _stamp(js.header.stamp, ns)
         self.joint_pub.publish(js)
         em = w.emulator
-        for pub, pose in ((self.wrist_pub, em.base_pose()), (self.grasp_pub, em.grasp_frame_pose())):
-            m = PoseStamped()
-            _stamp(m.header.stamp, ns)
-            m.header.frame_id = WORLD_FRAME
-            pose_to_msg(pose, m.pose)
-            pub.publish(m)
         k = w.steps
         ev = self._every
-        if ev['object_pose_rate'] and k % ev['object_pose_rate'] == 0:
+        if self.lockstep or ev['object_pose_rate'] and k % ev['object_pose_rate'] == 0:
             pa = PoseArray()
             _stamp(pa.header.stamp, ns)
             pa.header.frame_id = WORLD_FRAME
             pa.poses = [pose_to_msg(p) for p in w.object_poses()]
             self.objects_pub.publish(pa)
-        if self.lockstep or ev['scene_rate'] and k % ev['scene_rate'] == 0:
+        if full or ev['scene_rate'] and k % ev['scene_rate'] == 0:
             self._publish_scene()
         if ev['contacts_rate'] and k % ev['contacts_rate'] == 0:
             self._publish_contacts()
+        for pub, pose in ((self.grasp_pub, em.grasp_frame_pose()), (self.wrist_pub, em.base_pose())):
+            m = PoseStamped()
+            _stamp(m.header.stamp, ns)
+            m.header.frame_id = WORLD_FRAME
+            pose_to_msg(pose, m.pose)
+            pub.publish(m)
 
     def _scene_markers(self) -> MarkerArray:
         """The scene's markers, built once per world build; publishing only refreshes stamps and poses."""

@@ -11,7 +11,7 @@ import time
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -22,7 +22,7 @@ from std_msgs.msg import Float64, Header, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from softhand_sim.node_common import objects_from_scene, pose_from_msg, pose_to_msg, step_command
+from softhand_sim.node_common import SceneObjects, pose_from_msg, pose_to_msg, stamp_ns, step_command
 from softhand_sim.poses import Pose, PoseError
 from softhand_sim.scenes import build_scene
 from softhand_task.rehearsal import REHEARSALS
@@ -42,9 +42,6 @@ WORLD = 'world'
 
 LOCKSTEP_RESEND = 0.25   # s of wall time after which a state shown again is answered again
 
-
-def _ns(stamp) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SCENE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)   # as sim_node publishes it
@@ -78,7 +75,7 @@ class TaskNode(Node):
     simulator's last state; the work itself is bounded in sim time and steps.
 
     With ``lockstep`` the node drives a lock-step sim_node: one update per state the simulator
-    publishes (the wrist pose and the scene of one stamp), answered by one step_command; while the
+    publishes (the wrist pose and the object poses of one stamp), answered by one step_command; while the
     planner and the rehearsals work the node does not answer, so the world waits for them. An update is
     then a function of the simulator's state alone, as in softhand_task.rehearsal.drive: the same seed
     gives the same run. Without it the machine ticks tick_rate times a second of wall time against a
@@ -91,8 +88,9 @@ class TaskNode(Node):
     Publishers: state (std_msgs/String, latched), /diagnostics (diagnostic_msgs/DiagnosticArray),
     wrist_pose_command (geometry_msgs/PoseStamped), synergy_command (std_msgs/Float64),
     step_command (sensor_msgs/JointState, lock-step only).
-    Subscriptions: wrist_pose (geometry_msgs/PoseStamped), scene (visualization_msgs/MarkerArray),
-    planner_progress (std_msgs/Header: the planner at work on a request).
+    Subscriptions: wrist_pose (geometry_msgs/PoseStamped), object_poses (geometry_msgs/PoseArray),
+    scene (visualization_msgs/MarkerArray: the objects' ids), planner_progress (std_msgs/Header: the
+    planner at work on a request).
     Services: start (std_srvs/Trigger). Client: filter_grasps (nav_msgs/GetPlan; the planner's database
     grasps of the object, filtered against the scene's fixtures, world frame, ranked).
     """
@@ -173,12 +171,14 @@ class TaskNode(Node):
         self.step_pub = self.create_publisher(JointState, 'step_command', 10)
         self.create_subscription(PoseStamped, 'wrist_pose', self._on_wrist, 10)
         self.create_subscription(MarkerArray, 'scene', self._on_scene, SCENE_QOS)
+        self.create_subscription(PoseArray, 'object_poses', self._on_object_poses, SCENE_QOS)
         self.create_subscription(Header, 'planner_progress', self._on_planner_progress, 10)
         self.create_service(Trigger, 'start', self._on_start)
         self.planner = self.create_client(GetPlan, str(gp('planner_service').value))
 
         self.palm: Pose | None = None
         self.objects: dict = {}
+        self._scene = SceneObjects()
         self.wall0 = time.monotonic()
         self.sim0: float | None = None
         self.exit_status: int | None = None
@@ -200,7 +200,7 @@ class TaskNode(Node):
         # lock-step: stamps (ns) of the newest wrist pose and scene, the state answered last, the
         # request the world waits for, the observation of the last update
         self._wrist_ns: int | None = None
-        self._scene_ns: int | None = None
+        self._poses_ns: int | None = None
         self._answered_ns = -1
         self._last_answer = None      # the step_command sent for _answered_ns, and when
         self._answered_wall = 0.0
@@ -228,15 +228,17 @@ class TaskNode(Node):
         except PoseError as e:
             self.get_logger().warning(f'ignoring a bad wrist_pose: {e}', throttle_duration_sec=5.0)
             return
-        self._wrist_ns = _ns(msg.header.stamp)
+        self._wrist_ns = stamp_ns(msg.header.stamp)
         if self.lockstep:
             self._lockstep_tick()
 
     def _on_scene(self, msg: MarkerArray):
-        objs = objects_from_scene(msg)
-        if objs:
-            self.objects = objs
-            self._scene_ns = next(_ns(m.header.stamp) for m in msg.markers if m.ns == 'objects')
+        self._scene.on_scene(msg)      # the objects' ids; their poses come on object_poses
+
+    def _on_object_poses(self, msg: PoseArray):
+        got = self._scene.on_poses(msg)
+        if got is not None and got[1]:
+            self._poses_ns, self.objects = got
             if self.lockstep:
                 self._lockstep_tick()
 
@@ -312,7 +314,7 @@ class TaskNode(Node):
             self.synergy_pub.publish(Float64(data=float(cmd.synergy)))
 
     def _lockstep_tick(self):
-        """Lock-step: answer the newest complete state (wrist pose and scene of one stamp) once, unless
+        """Lock-step: answer the newest complete state (wrist and object poses of one stamp) once, unless
         the world waits for the planner or for the start."""
         t = self._wrist_ns
         if (t is not None and t == self._answered_ns and self._last_answer is not None
@@ -322,7 +324,7 @@ class TaskNode(Node):
             self.step_pub.publish(self._last_answer)
             self._answered_wall = time.monotonic()
             return
-        if (self.exit_status is not None or self._awaiting is not None or t is None or t != self._scene_ns
+        if (self.exit_status is not None or self._awaiting is not None or t is None or t != self._poses_ns
                 or t <= self._answered_ns or self.palm is None):
             return
         self._deliver_replies()
@@ -558,13 +560,24 @@ class TaskNode(Node):
                 self.get_logger().error(f'could not write the summary to {path}: {e}')
 
 
+def _executor():
+    """rclpy's EventsExecutor where it exists (Jazzy ships it as experimental): in lock-step every
+    control step brings two messages, and the SingleThreadedExecutor's rebuilt wait set per message
+    cost more than the step's physics (seed 0 of the shelf: 90 s of wall time against 74 s)."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return SingleThreadedExecutor()
+    return EventsExecutor()
+
+
 def main(args=None):
     rclpy.init(args=args)
     node = None
     status = 0
     try:
         node = TaskNode()
-        executor = SingleThreadedExecutor()
+        executor = _executor()
         executor.add_node(node)
         while rclpy.ok() and node.exit_status is None:
             executor.spin_once(timeout_sec=0.1)
