@@ -10,6 +10,16 @@ description: >-
   are cached per object and settings; changing a planning parameter clears the cache. Bad requests
   (unknown id, broken mesh, degenerate cloud) return an empty plan and an ERROR diagnostic, never a crash.
 publishers:
+  - name: /planner_progress
+    type: std_msgs/msg/Header
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: when a request arrives and after each stage of its work (database read, each filter pass)
+    frame: the requested object id
+    units: ""
+    description: >-
+      A sign of progress on the request whose goal has this stamp and object (frame_id): clients count
+      their timeout from the newest one, so a slow machine is waited for and only a silent planner
+      times out.
   - name: /planner_markers
     type: visualization_msgs/msg/MarkerArray
     qos: {reliability: reliable, durability: transient_local, depth: 1}
@@ -37,10 +47,19 @@ subscriptions:
     frame: world
     units: m, quaternion (x, y, z, w)
     description: >-
-      sim_node's scene; markers of namespace "objects" give each object's id (text) and world pose. With
-      avoid_objects, filter_grasps ranks first the grasps clear of the MVBB boxes of every other object
-      than the requested one, as the message of the goal's stamp shows them (the newest of the last 200
-      at or before it, what the task saw when it asked; the latest for an unstamped goal).
+      sim_node's scene; markers of namespace "objects" give each object's id (text), marker id k naming
+      pose k of object_poses.
+  - name: /object_poses
+    type: geometry_msgs/msg/PoseArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: expected every step of a lock-step simulator (object_pose_rate when free-running)
+    frame: world
+    units: m, quaternion (x, y, z, w)
+    description: >-
+      The objects' world poses. With avoid_objects, filter_grasps ranks first the grasps clear of the
+      MVBB boxes of every other object than the requested one, as the message of the goal's stamp shows
+      them (the newest of the last 200 at or before it, what the task saw when it asked; the latest for
+      an unstamped goal).
 services:
   - name: /plan_grasps
     type: nav_msgs/srv/GetPlan

@@ -39,7 +39,7 @@ publishers:
   - name: /object_poses
     type: geometry_msgs/msg/PoseArray
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    rate: object_pose_rate (50 Hz of sim time)
+    rate: object_pose_rate (50 Hz of sim time); every control step with lockstep
     frame: world
     units: m
     description: Object frame (centre of mass) poses, in the order of the scene markers of namespace 'objects' (marker id k = pose k).
@@ -53,7 +53,7 @@ publishers:
   - name: /scene
     type: visualization_msgs/msg/MarkerArray
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    rate: scene_rate (10 Hz of sim time; every control step with lockstep), and at start and after every reset
+    rate: scene_rate (10 Hz of sim time), at start, after every reset, and with every repeat of a lock-step state
     frame: world
     units: m
     description: A DELETEALL marker, the fixtures (namespace 'fixtures', CUBE, text = name) and the objects (namespace 'objects', MESH_RESOURCE file:// of the object's visual mesh, text = object id) at their current poses.
@@ -262,5 +262,7 @@ notes: >
   by the physics loop once per control step (depth 1, the latest wins), so command floods cost the
   loop nothing per message. A blown-up step (softhand_sim.emulator.SimulationExploded, or an object
   thrown beyond 100 m) is logged, reported as ERROR on /diagnostics, and the world is rebuilt with the
-  same seed. The task node reads object identities from the scene markers (namespace objects, text =
-  id) and poses from them or from object_poses.
+  same seed. The task node and the planner read object identities from the scene markers (namespace
+  objects, text = id, marker id k = pose k of object_poses) and the poses from object_poses, which a
+  lock-step simulator publishes with every state (a PoseArray costs a subscriber a small part of what
+  the markers cost to receive). In lock-step the wrist pose is published last of a state's messages.

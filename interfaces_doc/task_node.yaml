@@ -34,7 +34,9 @@ publishers:
     units: score in points (+5 per object in the box), times in s
     description: >-
       One status "task_node: shelf task" (level ERROR when failed, else OK; message = state and reason)
-      with values state, score, placed, objects, current_object, attempts, sim_time, wall_time.
+      with values state, score, placed, objects, current_object, attempts, sim_time, wall_time, and
+      where the time went: planning_wall_s, rehearsing_wall_s, rehearsal_sim_s, rehearsals_run,
+      attempts_wall_s, attempts_sim_s, rehearsal_workers.
   - name: /wrist_pose_command
     type: geometry_msgs/msg/PoseStamped
     qos: {reliability: reliable, durability: volatile, depth: 10}
@@ -54,7 +56,7 @@ publishers:
   - name: /step_command
     type: sensor_msgs/msg/JointState
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    rate: "lockstep: one per state of the simulator, none while the planner and the rehearsals work"
+    rate: "lockstep: one per state of the simulator, none while the planner, its retries and the rehearsals work"
     frame: world
     units: "synergy 0..1; wrist_x, wrist_y, wrist_z m; wrist_qx .. wrist_qw quaternion"
     description: >-
@@ -72,12 +74,31 @@ subscriptions:
   - name: /scene
     type: visualization_msgs/msg/MarkerArray
     qos: {reliability: reliable, durability: volatile, depth: 10}
-    rate: expected 10 Hz of sim time (sim_node scene_rate; every step of a lock-step simulator)
+    rate: expected 10 Hz of sim time (sim_node scene_rate) and with every repeat of a lock-step state
     frame: world
     units: m, quaternion (x, y, z, w)
     description: >-
-      The simulator's objects and fixtures; markers of namespace "objects" give each object's id (text)
-      and world pose. The task's results (placed, lost) are decided from these poses only.
+      The simulator's objects and fixtures; markers of namespace "objects" give each object's id (text),
+      marker id k naming pose k of object_poses.
+  - name: /object_poses
+    type: geometry_msgs/msg/PoseArray
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: expected every step of a lock-step simulator (object_pose_rate when free-running)
+    frame: world
+    units: m, quaternion (x, y, z, w)
+    description: >-
+      The objects' world poses in the order of the scene's object markers. A lock-step state is complete
+      with the wrist pose and the object poses of one stamp. The task's results (placed, lost) are
+      decided from these poses only.
+  - name: /planner_progress
+    type: std_msgs/msg/Header
+    qos: {reliability: reliable, durability: volatile, depth: 10}
+    rate: a few per planner request
+    frame: object id
+    units: ""
+    description: >-
+      The planner at work on the request whose object is frame_id: a sign of life from which
+      planner_timeout counts again.
 services:
   - name: /start
     type: std_srvs/srv/Trigger
@@ -144,7 +165,11 @@ parameters:
     range: [0.5, 600.0, 0.0]
     read_only: true
     units: s (wall time)
-    description: Time allowed for one planner reply before the request is sent again.
+    description: >-
+      Time without a sign of progress on a planner request before the request counts as lost and is
+      sent again: a reply, a planner_progress message of the planner, or a progress report of a
+      rehearsal worker (every 0.25 s of its sim time). It detects a dead or hung peer; it never bounds
+      work, which is bounded in sim time (a rehearsal) or in steps (the planner's filter).
   - name: planner_retries
     type: integer
     default: 3
@@ -176,9 +201,10 @@ parameters:
       a private copy of the world (softhand_task.rehearsal: sim_node's SimWorld with every object where the
       scene shows it and the hand where it is, lock-step with the same state machine); the first that
       places the object in the box is the one tried, none = no feasible grasp for that object now. 0 = off
-      (the planner's ranking as it is). Each rehearsal runs at most 45 s of sim time; once the planner
-      has answered, the wait for the reply grows by that much per rehearsal (a dead planner still times out
-      after planner_timeout). Outcomes go to the log and the summary's "rehearsals".
+      (the planner's ranking as it is). Each rehearsal runs at most 45 s of sim time, on
+      rehearsal_workers worker processes side by side; the choice is the one of the serial rule whatever
+      order they finish in, and rehearsals it no longer needs are cancelled. Outcomes go to the log and
+      the summary's "rehearsals", the chosen ranks to its "choices".
   - name: rehearse_confirm
     type: bool
     default: true
@@ -189,6 +215,17 @@ parameters:
       world x and y and turned 1.5 deg (softhand_task.rehearsal.nudged, about the difference between the
       copy and the world it copies); only one that places it again is tried at once, else the first such
       marginal grasp after the others were rehearsed, then one that knocked a neighbour over.
+  - name: rehearsal_workers
+    type: integer
+    default: 0
+    range: [-1, 64, 1]
+    read_only: true
+    units: ""
+    description: >-
+      Worker processes that play rehearsals (softhand_task.rehearsal_pool), each keeping its world
+      between rehearsals; 0 = the cores less one (at least one), -1 = every core (the shelf profile: in
+      lock-step the simulator and the planner wait while rehearsals run). A worker that dies or stays
+      silent is replaced and its rehearsal played again once.
   - name: summary_path
     type: string
     default: ""

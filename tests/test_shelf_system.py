@@ -4,7 +4,10 @@ The verdict comes from the simulator's own scene topic, never from the task's be
 serves the shipped demo grasp database (softhand_task.demo.DEMO_DB) through filter_grasps.
 """
 
+import contextlib
 import json
+import os
+import subprocess
 import time
 
 import pytest
@@ -49,11 +52,24 @@ SIM = {'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1, 'real_time_factor': 
        'lockstep': True}   # as the shelf profile
 
 
-def _run_small_scene(probe, tmp_path):
+@contextlib.contextmanager
+def busy_cores():
+    """A competing busy process on every core (the CPU made scarce, as on a loaded machine)."""
+    procs = [subprocess.Popen(['yes'], stdout=subprocess.DEVNULL) for _ in range(os.cpu_count() or 2)]
+    try:
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def _run_small_scene(probe, tmp_path, loaded=False):
     """One run of the task on the small scene: (summary, the simulator's last object poses)."""
     summary = tmp_path / 'summary.json'
     seen = _watch(probe)
-    with running('softhand_sim', 'sim_node', params=SIM), \
+    with busy_cores() if loaded else contextlib.nullcontext(), \
+            running('softhand_sim', 'sim_node', params=SIM), \
             running('softhand_planner', 'planner_node', params=PLANNER), \
             running('softhand_task', 'task_node', params={'use_sim_time': True, 'autostart': True,
                                                           'max_attempts': 5, 'lockstep': True,
@@ -68,8 +84,10 @@ def _run_small_scene(probe, tmp_path):
     return json.loads(summary.read_text()), objs
 
 
-@pytest.mark.timeout(900)
-def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays(probe, tmp_path):
+@pytest.mark.timeout(1200)
+def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays_under_load(probe, tmp_path):
+    """The second run of the seed has a busy process competing on every core: lock-step and rehearsals
+    bounded in sim time make it the same run, only slower."""
     assert DEMO_DB.exists(), f'the shipped grasp database {DEMO_DB} is missing: run ./softhand demo once'
     (tmp_path / 'a').mkdir()
     (tmp_path / 'b').mkdir()
@@ -80,10 +98,13 @@ def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays(probe
     assert in_box, f'no object in the box by the simulator; task says {s["objects"]}'
     assert s['score'] == 5 * len(in_box)
     assert sorted(r['object'] for r in s['objects'] if r['result'] == 'placed') == in_box
-    # the same seed again, lock-step: the same run, to the transition times and the final poses
-    s2, objs2 = _run_small_scene(probe, tmp_path / 'b')
+    assert s['rehearsals'] and all(c['rank'] is not None for c in s['choices'] if c['object'] in in_box)
+    # the same seed again with the CPU made scarce: the same run, to the transition times and the poses
+    s2, objs2 = _run_small_scene(probe, tmp_path / 'b', loaded=True)
     assert s2['transitions'] == s['transitions']
-    assert [r['outcome'] for r in s2['rehearsals']] == [r['outcome'] for r in s['rehearsals']]
+    key = [(r['object'], r['grasp'], r['outcome'], r['sim_s']) for r in s['rehearsals']]
+    assert [(r['object'], r['grasp'], r['outcome'], r['sim_s']) for r in s2['rehearsals']] == key
+    assert s2['choices'] == s['choices']
     assert s2['sim_time'] == s['sim_time']
     final = {k: p.position.tolist() for k, p in objs.items()}
     assert {k: p.position.tolist() for k, p in objs2.items()} == final

@@ -6,12 +6,13 @@ for the five demo objects) against the provenance the current code would build (
 code version, trial settings) and rebuilds it in place when it is stale, missing objects or incomplete.
 Then starts the `shelf` profile of softhand_task.launcher (simulator, planner on that database, task;
 separate processes on sim time), with the task started at once and writing its summary file; waits
-until the task ends (bounded by --timeout), prints the table (object, grasp used, attempts, result,
-time) and the score, and renders a PNG strip and a GIF of the run with its own pybullet camera from the
-snapshots the task recorded at every state change. No rclpy here: the processes talk over ROS, this
-module only supervises them.
+until the task ends (a watchdog stops nodes that went silent for --stall-timeout: a hang, never a
+slow machine), prints the table (object, grasp used and its rank, attempts, result, time), the score
+and where the time went (planning, rehearsing, attempts), and renders a PNG strip and a GIF of the
+run with its own pybullet camera from the snapshots the task recorded at every state change. No rclpy
+here: the processes talk over ROS, this module only supervises them.
 
-    python -m softhand_task.demo [--json] [--seed N] [--out DIR] [--timeout S] [--db PATH]
+    python -m softhand_task.demo [--json] [--seed N] [--out DIR] [--stall-timeout S] [--db PATH]
     python -m softhand_task.demo --sweep 1-10 [--json]      one run per seed, placed fraction overall
 
 With --json, stdout carries exactly one JSON object (score, placed, objects, wall_s, ...); every log
@@ -47,8 +48,10 @@ class _Tee:
         self.file = open(path, 'w', encoding='utf-8')
         self.echo = echo
         self._buf = ''
+        self.last_output = time.monotonic()
 
     def write(self, text: str):
+        self.last_output = time.monotonic()
         self.file.write(text)
         self._buf += text
         *lines, self._buf = self._buf.split('\n')
@@ -104,10 +107,12 @@ def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
     return info
 
 
-def run_shelf(seed: int, out_dir: pathlib.Path, timeout: float, max_attempts: int = 3,
+def run_shelf(seed: int, out_dir: pathlib.Path, stall_timeout: float, max_attempts: int = 3,
               echo: bool = True, resolve=find_executable,
               grasp_db: pathlib.Path | None = None) -> tuple[int, dict | None, float]:
-    """Run the shelf profile once; (launch status, the task's summary or None, wall seconds)."""
+    """Run the shelf profile once; (launch status, the task's summary or None, wall seconds). The run
+    is stopped only when its nodes print nothing for stall_timeout wall seconds (hung: the task logs
+    every transition and rehearsal), never for taking long."""
     out_dir.mkdir(parents=True, exist_ok=True)
     summary_path = out_dir / f'summary_seed{seed}.json'
     if summary_path.exists():
@@ -117,29 +122,43 @@ def run_shelf(seed: int, out_dir: pathlib.Path, timeout: float, max_attempts: in
     profile = [dataclasses.replace(n, params={**n.params, **extra.get(n.name, {})})
                for n in PROFILES['shelf']]
     tee = _Tee(out_dir / f'launch_seed{seed}.log', echo)
-    # bound the whole run: SIGINT to ourselves makes the launcher stop every node (the task writes
-    # what it has so far)
-    timer = threading.Timer(timeout, lambda: os.kill(os.getpid(), signal.SIGINT))
-    timer.daemon = True
+    # a watchdog, not a budget: SIGINT to ourselves when the nodes went silent makes the launcher stop
+    # every node (the task writes what it has so far)
+    done = threading.Event()
+
+    def watchdog():
+        while not done.wait(1.0):
+            if time.monotonic() - tee.last_output > stall_timeout:
+                print(f'softhand demo: no output from the nodes for {stall_timeout:.0f} s: stopping',
+                      file=sys.stderr)
+                os.kill(os.getpid(), signal.SIGINT)
+                return
+    threading.Thread(target=watchdog, daemon=True).start()
     t0 = time.monotonic()
-    timer.start()
     try:
         rc = launch(profile, [f'seed:={seed}', f'max_attempts:={max_attempts}'], resolve=resolve, out=tee)
     finally:
-        timer.cancel()
+        done.set()
         tee.close()
     wall = time.monotonic() - t0
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
     return rc, summary, wall
 
 
+def chosen_ranks(summary: dict, object_id: str) -> list:
+    """The ranks (1 = the planner's best) of the grasps chosen for an object, one per planner reply
+    that had one."""
+    return [c['rank'] for c in summary.get('choices', []) if c['object'] == object_id and c['rank']]
+
+
 def table(summary: dict) -> str:
-    rows = [('object', 'grasp used', 'rehearsed', 'attempts', 'result', 'time (s)')]
+    rows = [('object', 'grasp used', 'rank', 'rehearsed', 'attempts', 'result', 'time (s)')]
     rehearsals = summary.get('rehearsals', [])
     for r in summary['objects']:
         mine = [x for x in rehearsals if x['object'] == r['object']]
         ok = sum(x['outcome'] == 'placed' for x in mine)
-        rows.append((r['object'], r['grasp'] or '-', f'{ok}/{len(mine)} placed' if mine else '-',
+        ranks = ','.join(str(k) for k in chosen_ranks(summary, r['object'])) or '-'
+        rows.append((r['object'], r['grasp'] or '-', ranks, f'{ok}/{len(mine)} placed' if mine else '-',
                      str(r['attempts']), r['result'], f'{r["time"]:.1f}'))
     widths = [max(len(row[k]) for row in rows) for k in range(len(rows[0]))]
     lines = ['  '.join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
@@ -228,12 +247,13 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
     """One shelf run; the per-run result dict (as --json prints it)."""
     t0 = time.monotonic()
     print(f'softhand demo: shelf task, seed {seed} (log in {out_dir})', file=sys.stderr)
-    rc, summary, _ = run_shelf(seed, out_dir, args.timeout, args.max_attempts, grasp_db=db_path)
+    rc, summary, _ = run_shelf(seed, out_dir, args.stall_timeout, args.max_attempts, grasp_db=db_path)
     if summary is None:
         msg = f'the task wrote no summary (launch status {rc}); see {out_dir}/launch_seed{seed}.log'
         print(f'softhand demo: {msg}', file=sys.stderr)
         return {'score': 0, 'max_score': 0, 'placed': 0, 'objects': [],
-                'wall_s': round(time.monotonic() - t0, 1), 'seed': seed, 'state': 'no summary',
+                'wall_s': round(time.monotonic() - t0, 1), 'time': {}, 'ranks': {}, 'seed': seed,
+                'state': 'no summary',
                 'reason': msg, 'status': rc, 'summary': None}
     png = gif = None
     if pictures:
@@ -244,7 +264,9 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
     n = len(summary['objects'])
     return {'score': summary['score'], 'max_score': 5 * n, 'placed': summary['placed'],
             'objects': summary['objects'], 'wall_s': round(time.monotonic() - t0, 1),
-            'sim_s': summary['sim_time'], 'seed': seed, 'state': summary['state'],
+            'sim_s': summary['sim_time'], 'time': summary.get('time', {}),
+            'ranks': {o['object']: chosen_ranks(summary, o['object']) for o in summary['objects']},
+            'seed': seed, 'state': summary['state'],
             'reason': summary['reason'], 'status': rc, 'png': str(png) if png else None,
             'gif': str(gif) if gif else None, 'summary': summary}
 
@@ -256,7 +278,8 @@ def main(argv=None) -> int:
     ap.add_argument('--sweep', metavar='SEEDS', help='run these seeds one after the other (e.g. 1-10) and '
                     'report the placed fraction; no pictures')
     ap.add_argument('--out', default=str(ROOT / 'log' / 'demo'), help='directory for summary, log, pictures')
-    ap.add_argument('--timeout', type=float, default=480.0, help='wall seconds before a run is stopped')
+    ap.add_argument('--stall-timeout', type=float, default=600.0,
+                    help='stop a run whose nodes printed nothing for this many wall seconds (hung)')
     ap.add_argument('--max-attempts', type=int, default=3, help='grasps tried per object')
     ap.add_argument('--no-pictures', action='store_true', help='skip the PNG strip and GIF')
     ap.add_argument('--db', default=str(DEMO_DB), help='grasp database (default: the shipped %(default)s)')
@@ -265,8 +288,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.seed < 0:
         ap.error('--seed must be >= 0')
-    if not args.timeout > 0:
-        ap.error('--timeout must be > 0')
+    if not args.stall_timeout > 0:
+        ap.error('--stall-timeout must be > 0')
     try:
         seeds = parse_seeds(args.sweep) if args.sweep else [args.seed]
     except ValueError as e:
@@ -315,6 +338,12 @@ def main(argv=None) -> int:
         pics = f'; pictures: {r["png"]}, {r["gif"]}' if r['png'] else ''
         rebuilt = f' (grasp database rebuilt in {db["build_s"]:.0f} s)' if db['rebuilt'] else ''
         print(f'{wall:.0f} s wall{rebuilt}, {r["sim_s"]:.0f} s sim{pics}')
+        tb = r['time']
+        if tb:
+            print(f'time: planning {tb["planning_wall_s"]:.0f} s; rehearsing {tb["rehearsing_wall_s"]:.0f} s '
+                  f'wall for {tb["rehearsal_sim_s"]:.0f} s sim ({tb["rehearsals_run"]} rehearsals, '
+                  f'{tb["rehearsal_workers"]} workers); attempts {tb["attempts_wall_s"]:.0f} s wall for '
+                  f'{tb["attempts_sim_s"]:.0f} s sim')
     return 0 if r['state'] == 'done' else 1
 
 

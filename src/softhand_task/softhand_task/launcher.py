@@ -55,9 +55,11 @@ PROFILES = {
         # clearance: the shelf boards are the objects' supports, touched as the trial's plane was
         NodeProcess('softhand_planner', 'planner_node', 'planner', {**_SIM_TIME, 'clearance': '-0.003'},
                     accepts=frozenset({'seed', 'hand', 'grasp_db'})),
-        NodeProcess('softhand_task', 'task_node', 'task', {**_SIM_TIME, 'lockstep': 'true'},
+        # every core for the rehearsals: in lock-step the simulator and the planner wait while they run
+        NodeProcess('softhand_task', 'task_node', 'task', {**_SIM_TIME, 'lockstep': 'true',
+                                                          'rehearsal_workers': '-1'},
                     accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse', 'rehearse_confirm',
-                                       'lockstep'}),
+                                       'lockstep', 'rehearsal_workers'}),
                     ends_profile=True),
     ],
     # Hand-in-hand: a person drives the hand in the basket scene with the keyboard (issue 4).

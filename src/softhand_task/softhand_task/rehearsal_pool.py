@@ -32,13 +32,17 @@ STALL_TIMEOUT = 60.0    # wall s without a report from a busy worker before it c
 RETRIES = 1             # a job whose worker was lost is given to another worker this often
 
 
-def default_workers() -> int:
-    """The cores this process may use, less one for the rest of the graph, at least one."""
+def available_cores() -> int:
+    """The cores this process may run on (its affinity: fewer under taskset)."""
     try:
-        cores = len(os.sched_getaffinity(0))
+        return len(os.sched_getaffinity(0))
     except AttributeError:   # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, cores - 1)
+        return os.cpu_count() or 1
+
+
+def default_workers() -> int:
+    """The cores less one for the rest of the graph, at least one."""
+    return max(1, available_cores() - 1)
 
 
 @dataclass
@@ -351,4 +355,4 @@ def rehearse_ranked(pool: RehearsalPool, scene: str, objects: dict, palm, object
 
 
 __all__ = ['JobStatus', 'PROGRESS_EVERY', 'STALL_TIMEOUT', 'RankedRehearsals', 'RehearsalPool',
-           'default_workers', 'rehearse_ranked']
+           'available_cores', 'default_workers', 'rehearse_ranked']

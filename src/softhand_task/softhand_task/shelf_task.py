@@ -489,6 +489,12 @@ class ShelfTask:
         return self._pending.request_id if self._pending is not None else None
 
     @property
+    def waits_for_planner(self) -> bool:
+        """In SELECT with a planner request out or a retry due: nothing to do until the planner answers
+        (a lock-step node holds the world meanwhile)."""
+        return self.state == State.SELECT and (self._pending is not None or self._retry_at is not None)
+
+    @property
     def current_object(self) -> str:
         return self._attempt.object_id if self._attempt is not None else ''
 

@@ -26,7 +26,13 @@ from softhand_sim.node_common import SceneObjects, pose_from_msg, pose_to_msg, s
 from softhand_sim.poses import Pose, PoseError
 from softhand_sim.scenes import build_scene
 from softhand_task.rehearsal import REHEARSALS
-from softhand_task.rehearsal_pool import STALL_TIMEOUT, RankedRehearsals, RehearsalPool, default_workers
+from softhand_task.rehearsal_pool import (
+    STALL_TIMEOUT,
+    RankedRehearsals,
+    RehearsalPool,
+    available_cores,
+    default_workers,
+)
 from softhand_task.shelf_task import (
     FINAL_STATES,
     Observation,
@@ -136,8 +142,9 @@ class TaskNode(Node):
             'play a grasp that placed its object once more with the object nudged 3 mm and 1.5 deg '
             '(softhand_task.rehearsal.nudged) and prefer the grasps that survive it', read_only=True))
         self.declare_parameter('rehearsal_workers', 0, _desc(
-            'worker processes that play rehearsals side by side (0 = the cores less one, at least one)',
-            read_only=True, lo=0, hi=64, integer=True))
+            'worker processes that play rehearsals side by side (0 = the cores less one, at least one; '
+            '-1 = every core, for a lock-step graph that waits while they run)',
+            read_only=True, lo=-1, hi=64, integer=True))
         self.declare_parameter('summary_path', '', _desc(
             'write the JSON summary of the run here when the task ends ("" = do not)', read_only=True))
         self.declare_parameter('exit_on_finish', True, _desc(
@@ -153,7 +160,7 @@ class TaskNode(Node):
         self.rehearse_confirm = bool(gp('rehearse_confirm').value)
         self.hand = str(gp('hand').value)
         self.lockstep = bool(gp('lockstep').value)
-        self.workers = int(gp('rehearsal_workers').value) or default_workers()
+        self.workers = _worker_count(int(gp('rehearsal_workers').value))
         cfg = TaskConfig(max_attempts=int(gp('max_attempts').value),
                          planner_timeout=float(gp('planner_timeout').value),
                          planner_retries=int(gp('planner_retries').value),
@@ -183,6 +190,7 @@ class TaskNode(Node):
         self.sim0: float | None = None
         self.exit_status: int | None = None
         self._last_state = None
+        self._logged = 0      # transitions logged
         self._finished_at = None
         self._sigma = 0.0
         self.snapshots = []   # at every state change: sim time, state, wrist pose, synergy, object poses
@@ -204,7 +212,6 @@ class TaskNode(Node):
         self._answered_ns = -1
         self._last_answer = None      # the step_command sent for _answered_ns, and when
         self._answered_wall = 0.0
-        self._awaiting: int | None = None
         self._last_obs: Observation | None = None
         self._publish_state()
         self.create_timer(1.0 / float(gp('tick_rate').value),
@@ -264,11 +271,17 @@ class TaskNode(Node):
         while not self._replies.empty():
             rid, grasps, labels, error, last_resort = self._replies.get()
             self.task.on_plan(rid, grasps, error=error, labels=labels, last_resort=last_resort)
-            if rid == self._awaiting:
-                self._awaiting = None
+
+    def _world_waits(self) -> bool:
+        """Lock-step: the world waits while the machine waits for the planner (a request out, its
+        rehearsals, or a retry due after an error): no sim time passes on the wall clock's account."""
+        return self.task.waits_for_planner and self._replies.empty()
 
     def _maybe_autostart(self):
         if self.autostart and self.task.state == State.WAIT and not self.task.started:
+            if (not self.planner.service_is_ready()
+                    and time.monotonic() - self.wall0 < self.task.cfg.planner_timeout):
+                return   # the planner is still starting: a first request would fail and wait a retry
             self.task.start()
             self.wall0 = time.monotonic()
 
@@ -286,6 +299,9 @@ class TaskNode(Node):
             self._ask_planner(cmd.request, obs)
         if cmd.synergy is not None:
             self._sigma = float(cmd.synergy)
+        for t, a, b, why in self.task.transitions[self._logged:]:   # a line per step of the machine
+            self.get_logger().info(f'{t:7.2f} s  {a} -> {b}: {why}')
+        self._logged = len(self.task.transitions)
         if self.task.state != self._last_state:
             self._snapshot(obs.t)
             self._publish_state()
@@ -324,7 +340,7 @@ class TaskNode(Node):
             self.step_pub.publish(self._last_answer)
             self._answered_wall = time.monotonic()
             return
-        if (self.exit_status is not None or self._awaiting is not None or t is None or t != self._poses_ns
+        if (self.exit_status is not None or self._world_waits() or t is None or t != self._poses_ns
                 or t <= self._answered_ns or self.palm is None):
             return
         self._deliver_replies()
@@ -341,28 +357,17 @@ class TaskNode(Node):
         self._last_answer = step_command(t, cmd.synergy if cmd is not None else None, wrist)
         self._answered_wall = time.monotonic()
         self.step_pub.publish(self._last_answer)
-        if cmd is not None and cmd.request is not None:
-            self._awaiting = cmd.request.request_id
 
     def _lockstep_idle(self):
-        """Lock-step, on the wall clock: hand the planner's reply over and answer the state that waited
-        for it; while none came, let the machine check its (wall-time) planner timeout on the last
-        observation."""
+        """Lock-step, on the wall clock: move the rehearsals along; while the world waits for the
+        planner let the machine check its planner timeout and retries on the last observation; else
+        answer the newest state."""
         if self.exit_status is not None:
             return
         self._step_rehearsal()
-        if self._awaiting is None:
-            self._lockstep_tick()
-            return
-        if not self._replies.empty():
-            self._deliver_replies()
-        elif self._last_obs is not None:
-            cmd = self._advance(dataclasses.replace(self._last_obs, wall=time.monotonic()))
-            if cmd is not None and cmd.request is not None:
-                self._awaiting = cmd.request.request_id   # a retry after a timeout
-            elif self.task.awaiting_plan is None:
-                self._awaiting = None                     # given up (or failed): the world goes on
-        if self._awaiting is None:
+        if self._world_waits() and self._last_obs is not None:
+            self._advance(dataclasses.replace(self._last_obs, wall=time.monotonic()))
+        if not self._world_waits():
             self._lockstep_tick()
 
     def _ask_planner(self, req, obs: Observation):
@@ -558,6 +563,11 @@ class TaskNode(Node):
                 tmp.replace(path)
             except OSError as e:
                 self.get_logger().error(f'could not write the summary to {path}: {e}')
+
+
+def _worker_count(value: int) -> int:
+    """rehearsal_workers: 0 = the cores less one (at least one), -1 = every core, else as given."""
+    return default_workers() if value == 0 else available_cores() if value < 0 else value
 
 
 def _executor():
