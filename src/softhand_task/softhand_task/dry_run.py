@@ -68,10 +68,15 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
         spent['rehearsing_wall_s'] += time.perf_counter() - t0
         spent['rehearsal_sim_s'] += work.sim_time
         spent['rehearsals_run'] += work.played
+        trial = {g.candidate_index: g for g in stored[request.object_id]}
         for job, r in work.used():
             outcome = r.outcome if r is not None else 'failed to run'
+            g = trial[kept[job.rank].candidate_index]   # what the grasp's trial measured
             rehearsals.append({'object': request.object_id, 'rank': job.rank + 1, 'nudged': job.confirming,
-                               'outcome': outcome, 'sim_s': round(r.sim_time, 2) if r else 0.0})
+                               'outcome': outcome, 'ok': bool(r is not None and r.ok),
+                               'sim_s': round(r.sim_time, 2) if r else 0.0,
+                               'candidate': g.candidate_index, 'quality': g.quality,
+                               'lift_margin': g.lift_margin, 'slip': g.slip, 'shake': g.shake_survived})
             if log is not None:
                 log(f'rehearsal {request.object_id} #{job.rank + 1}{" nudged" if job.confirming else ""} of '
                     f'{len(grasps)}: {outcome}')

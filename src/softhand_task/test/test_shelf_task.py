@@ -364,6 +364,19 @@ def test_planner_errors_are_retried_after_a_delay_then_fail():
     assert len(world2.requests) == cfg.planner_retries + 1
 
 
+def test_the_machine_waits_for_the_planner_through_a_retry_delay():
+    """waits_for_planner (a lock-step node holds the world meanwhile) from the request through an error
+    and the retry delay until the reply, and no longer once an attempt starts."""
+    cfg = TaskConfig(planner_retry_delay=0.5)
+    task, world = ShelfTask(GEOM, cfg), World()
+    world.planner_errors = 1
+    seen = []
+    run(task, world, until=lambda t: seen.append((t.state, t.waits_for_planner)) or t.state == State.PARKING)
+    waiting = [w for st, w in seen if st == State.SELECT]
+    assert len(waiting) > 10 and all(waiting[1:])   # from the first request on, through error and retry
+    assert len(world.requests) == 2 and not task.waits_for_planner
+
+
 def test_simulator_reset_is_noticed():
     task, world = ShelfTask(GEOM), World()
     run(task, world, until=lambda t: t.state == State.MOVING)

@@ -63,6 +63,8 @@ def main(argv=None) -> int:
     ap.add_argument('--db', default=str(DEMO_DB), help='grasp database (default: the demo\'s)')
     ap.add_argument('--verbose', action='store_true', help='every rehearsal and every object left behind')
     ap.add_argument('--json', action='store_true', help='one JSON object on stdout')
+    ap.add_argument('--details', metavar='FILE', help='write every run (rehearsals with the trial '
+                    'measurements of their grasps, transitions, final poses) to this JSON file')
     args = ap.parse_args(argv)
     try:
         seeds = parse_seeds(args.seeds)
@@ -90,6 +92,9 @@ def main(argv=None) -> int:
                  f'[{len(runs)}/{len(seeds)}, {time.perf_counter() - t0:.0f} s]')
         workers = pool.size
     out = summarise(runs, workers)
+    if args.details:
+        with open(args.details, 'w', encoding='utf-8') as f:
+            json.dump(runs, f, indent=1)
     out.update(load_average_start=round(load0, 2), load_average_end=round(os.getloadavg()[0], 2),
                cpu_count=os.cpu_count(), wall_s=round(time.perf_counter() - t0, 1))
     if args.json:
