@@ -64,11 +64,12 @@ def test_filter_grasps_bad_requests(graph):
 
 
 def test_filter_grasps_uses_the_scene_of_the_requests_stamp(graph):
-    """Neighbours come from the scene message of the goal's stamp (the newest at or before it), so a
-    world that moved on after the task asked does not change the answer; unstamped: the latest."""
+    """Neighbours come from the object_poses message of the goal's stamp (the newest at or before it;
+    the ids from the scene markers), so a world that moved on after the task asked does not change the
+    answer; unstamped: the latest."""
     import time
 
-    from geometry_msgs.msg import PoseStamped
+    from geometry_msgs.msg import PoseArray, PoseStamped
     from nav_msgs.srv import GetPlan
     from visualization_msgs.msg import Marker, MarkerArray
 
@@ -76,27 +77,32 @@ def test_filter_grasps_uses_the_scene_of_the_requests_stamp(graph):
     from softhand_sim.poses import Pose
 
     node, client_node = graph
-    pub = client_node.create_publisher(MarkerArray, 'scene', 10)
+    ids = ('soap_bar', 'cracker_box')
+    scene_pub = client_node.create_publisher(MarkerArray, 'scene', 10)
+    poses_pub = client_node.create_publisher(PoseArray, 'object_poses', 10)
 
-    def scene(sec, neighbour):
-        arr = MarkerArray()
-        for k, (oid, pose) in enumerate((('soap_bar', OBJECT), ('cracker_box', neighbour))):
-            m = Marker(ns='objects', id=k, text=oid)
-            m.header.stamp.sec = sec
-            pose_to_msg(pose, m.pose)
-            arr.markers.append(m)
+    def poses(sec, neighbour):
+        arr = PoseArray(poses=[pose_to_msg(OBJECT), pose_to_msg(neighbour)])
+        arr.header.stamp.sec = sec
         return arr
 
     away = Pose(OBJECT.position + np.array([0.0, 1.5, 0.0]), OBJECT.quaternion)
     end = time.monotonic() + 20.0
-    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+    while (scene_pub.get_subscription_count() == 0 or poses_pub.get_subscription_count() == 0) \
+            and time.monotonic() < end:
         time.sleep(0.05)
-    pub.publish(scene(1, away))        # t = 1 s: the neighbour far away
-    pub.publish(scene(2, OBJECT))      # t = 2 s: where the soap bar is (every grasp hits it)
+    scene_pub.publish(MarkerArray(markers=[Marker(ns='objects', id=k, text=oid)
+                                           for k, oid in enumerate(ids)]))
+    end = time.monotonic() + 20.0
+    while node._scene.ids != list(ids):
+        assert time.monotonic() < end, 'the planner never saw the scene markers'
+        time.sleep(0.05)
+    poses_pub.publish(poses(1, away))        # t = 1 s: the neighbour far away
+    poses_pub.publish(poses(2, OBJECT))      # t = 2 s: where the soap bar is (every grasp hits it)
     end = time.monotonic() + 20.0
     while 'cracker_box' not in node.scene_objects(3_000_000_000) or \
             node.scene_objects(3_000_000_000)['cracker_box'].position[1] > OBJECT.position[1] + 0.1:
-        assert time.monotonic() < end, 'the planner never saw the scene messages'
+        assert time.monotonic() < end, 'the planner never saw the object poses'
         time.sleep(0.05)
 
     cli = client_node.create_client(GetPlan, 'filter_grasps')
@@ -118,4 +124,5 @@ def test_filter_grasps_uses_the_scene_of_the_requests_stamp(graph):
     assert ask(2) == 0        # the neighbour on the object
     assert ask(0) == 0        # unstamped: the latest scene
     assert ask(5) == 0        # newer than any kept: the newest not after it
-    client_node.destroy_publisher(pub)
+    client_node.destroy_publisher(scene_pub)
+    client_node.destroy_publisher(poses_pub)

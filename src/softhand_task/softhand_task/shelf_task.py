@@ -416,6 +416,11 @@ class ShelfTask:
         if self._pending is not None and self._pending.request_id == request_id and math.isfinite(wall):
             self._pending_wall = max(self._pending_wall, float(wall))
 
+    def abort(self, obs: Observation, reason: str) -> None:
+        """End the task as failed for a reason the node saw (a peer gone silent)."""
+        if self.state not in FINAL_STATES:
+            self._fail(obs, reason)
+
     # ---- the step ---------------------------------------------------------------------------------
     def update(self, obs: Observation) -> Command:
         if not isinstance(obs, Observation) or not math.isfinite(obs.t) or not math.isfinite(obs.wall):

@@ -365,10 +365,17 @@ class TaskNode(Node):
         if self.exit_status is not None:
             return
         self._step_rehearsal()
+        now = time.monotonic()
         if self._world_waits() and self._last_obs is not None:
-            self._advance(dataclasses.replace(self._last_obs, wall=time.monotonic()))
+            self._advance(dataclasses.replace(self._last_obs, wall=now))
         if not self._world_waits():
             self._lockstep_tick()
+            # no new state since the last answer: the simulator is gone (the world does not wait on us)
+            timeout = self.task.cfg.sim_timeout
+            if (self._last_obs is not None and not self._world_waits() and not self.task.finished
+                    and now - self._answered_wall > timeout):
+                self.task.abort(self._last_obs, f'no state from the simulator for {timeout:.0f} s: stopping')
+                self._advance(dataclasses.replace(self._last_obs, wall=now))
 
     def _ask_planner(self, req, obs: Observation):
         if not self.planner.service_is_ready():

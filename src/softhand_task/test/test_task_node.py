@@ -10,7 +10,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from geometry_msgs.msg import PoseStamped  # noqa: E402
+from geometry_msgs.msg import PoseArray, PoseStamped  # noqa: E402
 from nav_msgs.srv import GetPlan  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
@@ -24,10 +24,12 @@ from softhand_sim.scenes import H_FORWARD  # noqa: E402
 from softhand_task.task_node import LATCHED, pose_from_msg, pose_to_msg  # noqa: E402
 
 pytestmark = pytest.mark.ros
+SOAP = Pose((0.95, 0.0, 0.53))   # the fake scene's one object
 
 
 class FakeSimAndPlanner:
-    """Publishes /clock, wrist_pose and a one-object scene; serves filter_grasps with a fixed answer."""
+    """Publishes /clock, wrist_pose, a one-object scene and its object_poses; serves filter_grasps with a
+    fixed answer."""
 
     def __init__(self, grasps=(), serve=True):
         self.ctx = rclpy.context.Context()
@@ -39,6 +41,7 @@ class FakeSimAndPlanner:
         self.clock_pub = n.create_publisher(Clock, '/clock', 10)
         self.wrist_pub = n.create_publisher(PoseStamped, 'wrist_pose', 10)
         self.scene_pub = n.create_publisher(MarkerArray, 'scene', 10)
+        self.poses_pub = n.create_publisher(PoseArray, 'object_poses', 10)
         self.states = []
         self.commands = []
         self.synergy = []
@@ -62,11 +65,18 @@ class FakeSimAndPlanner:
             res.plan.poses.append(ps)
         return res
 
-    def publish_scene(self):
-        m = Marker(ns='objects', text='soap', type=Marker.CUBE, action=Marker.ADD)
+    def publish_scene(self, stamp_ns=None):
+        """The scene markers (the object's id) and object_poses, stamped stamp_ns (default: now)."""
+        sec, ns = divmod(int(round(self.t * 1e9)) if stamp_ns is None else stamp_ns, 1_000_000_000)
+        m = Marker(ns='objects', id=0, text='soap', type=Marker.CUBE, action=Marker.ADD)
         m.header.frame_id = 'world'
-        pose_to_msg(Pose((0.95, 0.0, 0.53)), m.pose)
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, ns
+        pose_to_msg(SOAP, m.pose)
         self.scene_pub.publish(MarkerArray(markers=[m]))
+        arr = PoseArray(poses=[pose_to_msg(SOAP)])
+        arr.header.frame_id = 'world'
+        arr.header.stamp.sec, arr.header.stamp.nanosec = sec, ns
+        self.poses_pub.publish(arr)
 
     def spin(self, seconds, advance=True):
         end = time.monotonic() + seconds
@@ -244,12 +254,8 @@ def test_lockstep_answers_each_state_once_resends_a_lost_answer_and_waits_for_th
         w.header.frame_id = 'world'
         w.header.stamp.sec, w.header.stamp.nanosec = stamp_sec, stamp_ns
         pose_to_msg(world.wrist, w.pose)
+        world.publish_scene(t_ns)
         world.wrist_pub.publish(w)
-        m = Marker(ns='objects', text='soap', type=Marker.CUBE, action=Marker.ADD)
-        m.header.frame_id = 'world'
-        m.header.stamp.sec, m.header.stamp.nanosec = stamp_sec, stamp_ns
-        pose_to_msg(Pose((0.95, 0.0, 0.53)), m.pose)
-        world.scene_pub.publish(MarkerArray(markers=[m]))
 
     proc, log = _task_node(tmp_path, autostart='true', lockstep='true')
     try:
