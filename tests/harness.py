@@ -26,9 +26,10 @@ from softhand_task.launcher import find_executable
 class NodeProcess:
     """A node started from its installed executable; its output goes to a log file."""
 
-    def __init__(self, package, executable, *ros_args, params=None, remaps=None):
+    def __init__(self, package, executable, *ros_args, params=None, remaps=None, cpus=None):
+        """cpus: run pinned to these cores (taskset's list, e.g. '0'), the CPU made scarce."""
         exe = find_executable(package, executable)
-        cmd = [str(exe)]
+        cmd = ['taskset', '-c', str(cpus), str(exe)] if cpus is not None else [str(exe)]
         extra = []
         for k, v in (params or {}).items():
             extra += ['-p', f'{k}:={_param_text(v)}']

@@ -4,10 +4,7 @@ The verdict comes from the simulator's own scene topic, never from the task's be
 serves the shipped demo grasp database (softhand_task.demo.DEMO_DB) through filter_grasps.
 """
 
-import contextlib
 import json
-import os
-import subprocess
 import time
 
 import pytest
@@ -52,28 +49,16 @@ SIM = {'scene': 'shelf', 'objects': SMALL_SCENE, 'seed': 1, 'real_time_factor': 
        'lockstep': True}   # as the shelf profile
 
 
-@contextlib.contextmanager
-def busy_cores():
-    """A competing busy process on every core (the CPU made scarce, as on a loaded machine)."""
-    procs = [subprocess.Popen(['yes'], stdout=subprocess.DEVNULL) for _ in range(os.cpu_count() or 2)]
-    try:
-        yield
-    finally:
-        for p in procs:
-            p.kill()
-            p.wait()
-
-
-def _run_small_scene(probe, tmp_path, loaded=False):
-    """One run of the task on the small scene: (summary, the simulator's last object poses)."""
+def _run_small_scene(probe, tmp_path, cpus=None):
+    """One run of the task on the small scene, its nodes (and the rehearsal workers the task spawns)
+    pinned to ``cpus`` if given: (summary, the simulator's last object poses)."""
     summary = tmp_path / 'summary.json'
     seen = _watch(probe)
-    with busy_cores() if loaded else contextlib.nullcontext(), \
-            running('softhand_sim', 'sim_node', params=SIM), \
-            running('softhand_planner', 'planner_node', params=PLANNER), \
+    with running('softhand_sim', 'sim_node', params=SIM, cpus=cpus), \
+            running('softhand_planner', 'planner_node', params=PLANNER, cpus=cpus), \
             running('softhand_task', 'task_node', params={'use_sim_time': True, 'autostart': True,
                                                           'max_attempts': 5, 'lockstep': True,
-                                                          'summary_path': str(summary)}) as task:
+                                                          'summary_path': str(summary)}, cpus=cpus) as task:
         rc = _wait_exit(probe, task, 400.0, 'the task to finish')
         assert rc == 0, task.output()[-4000:]
         probe.spin_for(1.0)
@@ -86,8 +71,9 @@ def _run_small_scene(probe, tmp_path, loaded=False):
 
 @pytest.mark.timeout(1200)
 def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays_under_load(probe, tmp_path):
-    """The second run of the seed has a busy process competing on every core: lock-step and rehearsals
-    bounded in sim time make it the same run, only slower."""
+    """The second run of the seed has every node pinned to one core (the CPU made scarce: four
+    processes and the rehearsal worker on one core): lock-step and rehearsals bounded in sim time make
+    it the same run, only slower."""
     assert DEMO_DB.exists(), f'the shipped grasp database {DEMO_DB} is missing: run ./softhand demo once'
     (tmp_path / 'a').mkdir()
     (tmp_path / 'b').mkdir()
@@ -100,7 +86,7 @@ def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays_under
     assert sorted(r['object'] for r in s['objects'] if r['result'] == 'placed') == in_box
     assert s['rehearsals'] and all(c['rank'] is not None for c in s['choices'] if c['object'] in in_box)
     # the same seed again with the CPU made scarce: the same run, to the transition times and the poses
-    s2, objs2 = _run_small_scene(probe, tmp_path / 'b', loaded=True)
+    s2, objs2 = _run_small_scene(probe, tmp_path / 'b', cpus='0')
     assert s2['transitions'] == s['transitions']
     key = [(r['object'], r['grasp'], r['outcome'], r['sim_s']) for r in s['rehearsals']]
     assert [(r['object'], r['grasp'], r['outcome'], r['sim_s']) for r in s2['rehearsals']] == key

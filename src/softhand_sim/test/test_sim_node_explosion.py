@@ -51,23 +51,29 @@ def test_check_twist_frames_and_limits():
 
 @pytest.mark.ros
 def test_blown_up_step_is_reported_and_the_world_reset():
+    import sys
+
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.parameter import Parameter
 
     from softhand_sim.sim_node import SimNode
-
     context = rclpy.context.Context()
     rclpy.init(context=context)
-    node = SimNode(context=context, parameter_overrides=[
-        Parameter('real_time_factor', value=0.0), Parameter('camera_rate', value=0.0),
-        Parameter('scene', value='table'), Parameter('seed', value=2)])
+    # as sim_node's main(): the executor thread gets the GIL back from the free-running physics thread
+    # within 1 ms (with the default 5 ms, after other tests in this process, creating the probe took
+    # minutes while the physics thread ran)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)
     probe = rclpy.create_node('explosion_probe', context=context)
     diags = []
     probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     executor.add_node(probe)
+    node = SimNode(context=context, parameter_overrides=[
+        Parameter('real_time_factor', value=0.0), Parameter('camera_rate', value=0.0),
+        Parameter('scene', value='table'), Parameter('seed', value=2)])
+    executor.add_node(node)
     try:
         end = time.monotonic() + 20
         while node.world.steps < 20 and time.monotonic() < end:
@@ -103,3 +109,4 @@ def test_blown_up_step_is_reported_and_the_world_reset():
         node.destroy_node()
         probe.destroy_node()
         rclpy.try_shutdown(context=context)
+        sys.setswitchinterval(switch)
