@@ -48,7 +48,10 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
     task = ShelfTask(TaskGeometry.from_scene(empty), cfg, hand_points=world.model.extent_points())
     task.start()
     rehearsals, choices = [], []
-    spent = {'rehearsal_sim_s': 0.0, 'rehearsing_wall_s': 0.0, 'rehearsals_run': 0}
+    # sim seconds of the rehearsals the rule looked at (a function of the seed) and of all played,
+    # the ones played ahead on a second worker and cancelled part way included (those depend on timing)
+    spent = {'rehearsal_sim_s': 0.0, 'rehearsal_sim_played_s': 0.0, 'rehearsing_wall_s': 0.0,
+             'rehearsals_run': 0}
 
     def plan(request, poses):
         others = {k: p for k, p in poses.items() if k != request.object_id}
@@ -66,12 +69,13 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
                                 limit=rehearse, confirm=confirm)
         k, last = work.run()
         spent['rehearsing_wall_s'] += time.perf_counter() - t0
-        spent['rehearsal_sim_s'] += work.sim_time
+        spent['rehearsal_sim_played_s'] += work.sim_time
         spent['rehearsals_run'] += work.played
         trial = {g.candidate_index: g for g in stored[request.object_id]}
         for job, r in work.used():
             outcome = r.outcome if r is not None else 'failed to run'
             g = trial[kept[job.rank].candidate_index]   # what the grasp's trial measured
+            spent['rehearsal_sim_s'] += r.sim_time if r is not None else 0.0
             rehearsals.append({'object': request.object_id, 'rank': job.rank + 1, 'nudged': job.confirming,
                                'outcome': outcome, 'ok': bool(r is not None and r.ok),
                                'sim_s': round(r.sim_time, 2) if r else 0.0,
@@ -102,6 +106,7 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
             'final_poses': {k: p.as_list() for k, p in sorted(final.items())},
             'rehearsals': rehearsals, 'choices': choices, 'sim_s': round(sim, 2),
             'rehearsal_sim_s': round(spent['rehearsal_sim_s'], 2),
+            'rehearsal_sim_played_s': round(spent['rehearsal_sim_played_s'], 2),
             'rehearsing_wall_s': round(spent['rehearsing_wall_s'], 1),
             'rehearsals_run': spent['rehearsals_run'],
             'wall_s': round(time.perf_counter() - wall0, 1)}

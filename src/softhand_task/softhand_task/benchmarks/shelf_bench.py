@@ -5,7 +5,8 @@ ROS, rehearsals on a RehearsalPool) and reports:
 - placed_fraction: objects placed in the box over all objects, overall and for the seeds the placement
   and ranking were tuned on (TUNED_SEEDS) apart from the others;
 - median_rank: the median rank (1 = the planner's best) of the grasps the rehearsals chose;
-- rehearsal_sim_s_per_placed: rehearsal sim seconds spent per placed object;
+- rehearsal_sim_s_per_placed: sim seconds of the rehearsals the choices looked at, per placed object
+  (rehearsal_sim_played_s: of all played, the ones played ahead and cancelled part way included);
 - per seed: score, placed, wall seconds, sim seconds, rehearsal sim seconds, rehearsals run;
 - workers: the rehearsal pool's size; load averages at the start and end.
 A run is a function of its seed: the figures other than wall seconds do not depend on the machine's
@@ -44,6 +45,7 @@ def summarise(runs: list, workers: int) -> dict:
            'median_rank': statistics.median(ranks) if ranks else None,
            'rehearsal_sim_s_per_placed': round(sum(r['rehearsal_sim_s'] for r in runs) / placed, 2)
            if placed else None,
+           'rehearsal_sim_played_s': round(sum(r['rehearsal_sim_played_s'] for r in runs), 1),
            'rehearsals_run': sum(r['rehearsals_run'] for r in runs), 'workers': workers,
            'per_seed': [{k: r[k] for k in ('seed', 'score', 'placed', 'wall_s', 'sim_s', 'rehearsal_sim_s',
                                             'rehearsals_run')} for r in runs]}
