@@ -204,7 +204,8 @@ def test_moves_toward_the_grasp(world, tmp_path):
 
 def test_without_a_planner_it_retries_then_fails_cleanly(tmp_path):
     world = FakeSimAndPlanner(serve=False)
-    proc, log = _task_node(tmp_path, autostart='true', planner_retries=2)
+    # autostart waits planner_timeout for the planner's service, then the requests fail and are retried
+    proc, log = _task_node(tmp_path, autostart='true', planner_retries=2, planner_timeout=5.0)
     try:
         world.publish_scene()
         t0 = time.monotonic()
