@@ -88,15 +88,15 @@ def main(argv=None) -> int:
                                  log=(lambda text, s=seed: _log(f'  seed {s}: {text}'))
                                  if args.verbose else None)
             runs.append(r)
+            if args.details:   # after every seed: a long sweep stopped part way keeps what it did
+                with open(args.details, 'w', encoding='utf-8') as f:
+                    json.dump(runs, f, indent=1)
             ranks = ','.join(str(c['rank']) for c in r['choices'])
             _log(f'seed {seed}: {r["placed"]} of {len(r["objects"])} placed, ranks {ranks}, '
                  f'{r["rehearsals_run"]} rehearsals, {r["wall_s"]:.0f} s wall '
                  f'[{len(runs)}/{len(seeds)}, {time.perf_counter() - t0:.0f} s]')
         workers = pool.size
     out = summarise(runs, workers)
-    if args.details:
-        with open(args.details, 'w', encoding='utf-8') as f:
-            json.dump(runs, f, indent=1)
     out.update(load_average_start=round(load0, 2), load_average_end=round(os.getloadavg()[0], 2),
                cpu_count=os.cpu_count(), wall_s=round(time.perf_counter() - t0, 1))
     if args.json:
