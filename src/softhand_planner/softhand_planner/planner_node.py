@@ -24,7 +24,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from softhand_planner import grasp_poses, mvbb
 from softhand_planner.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
 from softhand_sim.approach import ApproachRule
-from softhand_sim.node_common import SceneObjects, pose_from_msg, pose_to_msg, run_node
+from softhand_sim.node_common import SceneObjects, pose_from_msg, pose_to_msg, run_node, stamp_ns
 from softhand_sim.poses import Pose, rotation_angle
 
 SCENE_HISTORY = 200   # object_poses kept (2 s of a lock-step simulator's, 4 s of a free one's)
@@ -247,8 +247,7 @@ class PlannerNode(Node):
             scene = build_scene(self.get_parameter('scene').value, objects=[])
             others = {}
             if self.get_parameter('avoid_objects').value:
-                stamp = request.goal.header.stamp
-                seen = self.scene_objects(stamp.sec * 1_000_000_000 + stamp.nanosec)
+                seen = self.scene_objects(stamp_ns(request.goal.header.stamp))
                 others = {k: p for k, p in seen.items() if k != object_id}
             kept, clear = filter_neighbours_first(
                 self._hand, scene.fixture_boxes(), stored, T_wo, start, neighbours=others,

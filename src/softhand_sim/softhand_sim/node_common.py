@@ -6,6 +6,8 @@ Jazzy's rclpy.init() returns None (no context manager), so the pattern is writte
 
 from __future__ import annotations
 
+import collections
+
 import rclpy
 from rclpy.executors import ExternalShutdownException
 
@@ -56,7 +58,6 @@ class SceneObjects:
     markers). Keeps the newest ``history`` stamped poses for requests about an earlier state."""
 
     def __init__(self, history: int = 1):
-        import collections
         self.ids: list = []
         self._history = collections.deque(maxlen=max(1, int(history)))   # (stamp ns, id -> Pose)
 

@@ -323,7 +323,7 @@ class RankedRehearsals:
         return False
 
     def run(self, poll: float = 0.05):
-        """Block until the choice is made; returns it (the dry run's loop)."""
+        """Block until the choice is made; returns (rank or None, last resort): the dry run's loop."""
         while not self.step(poll):
             pass
         return self._choice
@@ -345,14 +345,5 @@ class RankedRehearsals:
         self._running.clear()
 
 
-def rehearse_ranked(pool: RehearsalPool, scene: str, objects: dict, palm, object_id: str, grasps,
-                    config=None, **options):
-    """(index of the grasp to try or None, whether it is a last resort, [(job, rehearsal), ...]) for
-    ranked grasps, played on the pool: the serial rule's choice (softhand_task.rehearsal.RankedChoice)."""
-    rr = RankedRehearsals(pool, scene, objects, palm, object_id, grasps, config, **options)
-    k, last = rr.run()
-    return k, last, rr.used()
-
-
 __all__ = ['JobStatus', 'PROGRESS_EVERY', 'STALL_TIMEOUT', 'RankedRehearsals', 'RehearsalPool',
-           'available_cores', 'default_workers', 'rehearse_ranked']
+           'available_cores', 'default_workers']

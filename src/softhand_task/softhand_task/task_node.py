@@ -200,7 +200,7 @@ class TaskNode(Node):
         self._replies = queue.Queue()   # (request id, grasps, labels, error, last resort), rehearsed
         self.pool = RehearsalPool(self.workers, stall_timeout=max(STALL_TIMEOUT, cfg.planner_timeout)) \
             if self.rehearse else None
-        self._rehearsing = None         # (request, labels, RankedRehearsals, wall start) of the reply in work
+        self._rehearsing = None         # (request, labels, grasps, RankedRehearsals, wall start) in work
         self._asked: dict = {}          # request id -> (object, wall time asked): the planner's part
         # where the time goes: wall and sim seconds planning, rehearsing and in the real attempts
         self.times = {'planning_wall_s': 0.0, 'rehearsing_wall_s': 0.0, 'rehearsal_sim_s': 0.0,
@@ -478,7 +478,7 @@ class TaskNode(Node):
 
     def _cancel_rehearsal(self):
         if self._rehearsing is not None:
-            work, wall0 = self._rehearsing[3], self._rehearsing[4]
+            *_, work, wall0 = self._rehearsing
             work.cancel()
             self._account(work, wall0)
             self._rehearsing = None
