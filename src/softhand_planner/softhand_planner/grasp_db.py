@@ -253,8 +253,12 @@ class GraspDB:
     # -- opening -------------------------------------------------------------------------------------
     def _open(self, check: bool) -> None:
         con = self._con
-        app_id = con.execute('PRAGMA application_id').fetchone()[0]
-        tables = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        con.execute('BEGIN')   # one snapshot: a second builder may be initialising the file
+        try:
+            app_id = con.execute('PRAGMA application_id').fetchone()[0]
+            tables = [r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        finally:
+            con.execute('COMMIT')
         if app_id == 0 and not tables:
             if self.readonly:
                 raise GraspDBError(f'{self.path} is an empty database; build one with `grasp_db build`')
@@ -277,13 +281,26 @@ class GraspDB:
             if res != ['ok']:
                 raise GraspDBError(f'{self.path} is damaged (SQLite quick_check: {"; ".join(res[:3])})')
         if not self.readonly:
-            con.execute('PRAGMA journal_mode = WAL')
-            con.execute('PRAGMA synchronous = NORMAL')
+            self._use_wal()
+
+    def _use_wal(self) -> None:
+        # Switching a new file to WAL needs its exclusive lock, and SQLite returns "locked" at once,
+        # without the busy handler, when waiting could deadlock with a second builder's transaction:
+        # retry while that peer is still making progress (its lock is held for one short write).
+        deadline = time.monotonic() + BUSY_TIMEOUT_MS / 1e3
+        while True:
+            try:
+                self._con.execute('PRAGMA journal_mode = WAL')
+                break
+            except sqlite3.OperationalError as exc:
+                if 'locked' not in str(exc) or time.monotonic() > deadline:
+                    raise
+                time.sleep(0.01)
+        self._con.execute('PRAGMA synchronous = NORMAL')
 
     def _initialise(self) -> None:
         con = self._con
-        con.execute('PRAGMA journal_mode = WAL')
-        con.execute('PRAGMA synchronous = NORMAL')
+        self._use_wal()
         con.execute('BEGIN IMMEDIATE')
         try:
             # a second builder may have initialised the file while we waited for the lock
