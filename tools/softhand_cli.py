@@ -75,8 +75,8 @@ def _junit_counts(paths) -> dict:
 
 
 def cmd_test(args) -> int:
-    """Package unit tests through `colcon test` (colcon.meta gives their pytest arguments), then the
-    system tests in tests/ with pytest. Fails when any test fails or when no test ran."""
+    """Package unit tests through `colcon test` (colcon.meta gives their pytest arguments) and, beside
+    them, the system tests in tests/ with pytest. Fails when any test fails or when no test ran."""
     os.chdir(ROOT)
     extra = list(args.args)
     results = ROOT / 'build' / 'softhand-test-results'
@@ -84,17 +84,31 @@ def cmd_test(args) -> int:
     for old in results.glob('*.xml'):
         old.unlink()
 
-    print('== package tests (colcon test) ==', flush=True)
-    colcon = [str(pathlib.Path(sys.executable).parent / 'colcon'), '--log-base', 'log', 'test',
-              '--event-handlers', 'console_direct+']
-    if extra:
-        colcon += ['--pytest-args', *extra]
-    rc_colcon = subprocess.call(colcon)
-
-    print('== system tests (tests/) ==', flush=True)
+    # The system tests spend much of their time waiting on DDS and on lock-step peers, the package
+    # tests mostly on one core: the two streams run side by side (each test in its own ROS domain),
+    # the system tests' output kept in a file and printed after the package tests'.
     junit = results / 'system.xml'
-    rc_sys = subprocess.call([sys.executable, '-m', 'pytest', 'tests', '-v', '-rfEs',
-                              f'--junitxml={junit}', *extra])
+    system_log = results / 'system.log'
+    print(f'== system tests (tests/) started beside the package tests; output: {system_log} ==',
+          flush=True)
+    with open(system_log, 'wb') as log:
+        system = subprocess.Popen([sys.executable, '-m', 'pytest', 'tests', '-v', '-rfEs',
+                                   f'--junitxml={junit}', *extra], stdout=log, stderr=subprocess.STDOUT)
+        print('== package tests (colcon test) ==', flush=True)
+        colcon = [str(pathlib.Path(sys.executable).parent / 'colcon'), '--log-base', 'log', 'test',
+                  '--event-handlers', 'console_direct+']
+        if extra:
+            colcon += ['--pytest-args', *extra]
+        try:
+            rc_colcon = subprocess.call(colcon)
+            rc_sys = system.wait()
+        except BaseException:
+            system.kill()
+            raise
+    print('== system tests (tests/) ==', flush=True)
+    sys.stdout.flush()
+    sys.stdout.buffer.write(system_log.read_bytes())
+    sys.stdout.flush()
 
     xmls = [ROOT / 'build' / p / 'pytest.xml' for p in PACKAGES] + [junit]
     c = _junit_counts(p for p in xmls if p.exists())
