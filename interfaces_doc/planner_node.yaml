@@ -3,7 +3,7 @@ package: softhand_planner
 executable: planner_node
 description: >-
   MVBB grasp planning (paper Sect. 6) as a service. For a library object (or a mesh/URDF path) it
-  samples a surface cloud, decomposes it into minimum volume bounding boxes (softhand_planner.mvbb),
+  samples a surface cloud, decomposes it into minimum volume bounding boxes (softhand_planner.candidates.mvbb),
   generates hand poses per box (x along the longest side, z by the paper's rule, 5 mm outside the face,
   mirrored pose, collision-free x_t/alpha_t variations checked with python-fcl against the object mesh
   using the hand model's open collision geometry) and returns them ranked, in the world frame. Results
@@ -64,7 +64,7 @@ services:
   - name: /plan_grasps
     type: nav_msgs/srv/GetPlan
     description: >-
-      Request: goal.header.frame_id = object id (a softhand_sim.objects id such as "cracker_box",
+      Request: goal.header.frame_id = object id (a softhand_sim.world.objects id such as "cracker_box",
       "pb_mug", "random_042", or a path to an OBJ/STL/PLY/DAE/URDF file), goal.pose = the object frame's
       pose in world_frame (origin at the object's centre of mass), start.pose = the current palm (grasp
       frame H) pose in world_frame, optional (a zero quaternion means unset). Response: plan.header.frame_id
@@ -75,13 +75,13 @@ services:
   - name: /filter_grasps
     type: nav_msgs/srv/GetPlan
     description: >-
-      The online scene filter (issue 6, softhand_planner.scene_filter). Request as for plan_grasps, but
+      The online scene filter (softhand_planner.scene.scene_filter). Request as for plan_grasps, but
       goal.header.frame_id must be a library object id stored in the grasp database (grasp_db). Response:
       plan.poses = the object's successful database grasps (current provenance; a database built for
       another mesh or hand is refused as stale) moved to world_frame by goal.pose, keeping only those
       whose hand does not touch the fixture boxes of `scene`, open and closed (the configuration the trial
       stored, else the free closure at closed_sigma) at the grasp, closed and raised by the scene's lift
-      (the shelf: 5 cm, the 4 cm lip and 1 cm), and open along the approach the task flies (softhand_sim.approach:
+      (the shelf: 5 cm, the 4 cm lip and 1 cm), and open along the approach the task flies (softhand_planner.scene.approach:
       1 cm steps back along H's z up to approach_distance; in the shelf also level in from in front of it,
       and a grasp from above slid in under the shelf's top, 3 cm above it, then down). Best first by quality - rotation_weight x rotation distance to start.pose / pi
       (interfaces_doc/grasp_quality.md). Empty when nothing is free, the object is not in the database or
@@ -93,7 +93,7 @@ parameters:
     default: softhand
     read_only: true
     units: ""
-    description: Hand name (softhand_sim.hands) whose open collision geometry and T_base_grasp are used.
+    description: Hand name (softhand_sim.hand) whose open collision geometry and T_base_grasp are used.
   - name: world_frame
     type: string
     default: world
@@ -204,7 +204,7 @@ parameters:
     default: shelf
     read_only: false
     units: ""
-    description: Scene (softhand_sim.scenes table, shelf or basket) whose fixture boxes filter_grasps checks against.
+    description: Scene (softhand_sim.world.scenes table, shelf or basket) whose fixture boxes filter_grasps checks against.
   - name: approach_distance
     type: double
     default: 0.1

@@ -2,11 +2,11 @@ node: sim_node
 package: softhand_sim
 executable: sim_node
 description: >
-  The simulated hand and its world (pybullet, softhand_sim.emulator) over ROS 2. The physics runs in
+  The simulated hand and its world (pybullet, softhand_sim.emulator.hand_emulator) over ROS 2. The physics runs in
   its own thread, one control step (10 x 1 ms substeps) at a time, paced to the wall clock times
   real_time_factor (0 = as fast as possible); every step it publishes /clock, joint_states and the
-  palm pose. Scenes (softhand_sim.scenes) are the table, the competition shelf with its box, and the
-  hand-in-hand basket with four target boxes; objects come from softhand_sim.objects.
+  palm pose. Scenes (softhand_sim.world.scenes) are the table, the competition shelf with its box, and the
+  hand-in-hand basket with four target boxes; objects come from softhand_sim.world.objects.
 publishers:
   - name: /clock
     type: rosgraph_msgs/msg/Clock
@@ -130,7 +130,7 @@ parameters:
     default: softhand
     read_only: true
     units: ""
-    description: Hand model (softhand_sim.hands - softhand, threefinger).
+    description: Hand model (softhand_sim.hand - softhand, threefinger).
   - name: scene
     type: string
     default: basket
@@ -142,7 +142,7 @@ parameters:
     default: ""
     read_only: true
     units: ""
-    description: Comma-separated object ids (softhand_sim.objects); empty = the scene's default set.
+    description: Comma-separated object ids (softhand_sim.world.objects); empty = the scene's default set.
   - name: seed
     type: integer
     default: 0
@@ -260,7 +260,7 @@ notes: >
   Bad input never stops the simulation: each rejected, normalised or clamped command is counted in
   /diagnostics and named in a warning throttled to one per 2 s per kind of problem. Commands are taken
   by the physics loop once per control step (depth 1, the latest wins), so command floods cost the
-  loop nothing per message. A blown-up step (softhand_sim.emulator.SimulationExploded, or an object
+  loop nothing per message. A blown-up step (softhand_sim.emulator.hand_emulator.SimulationExploded, or an object
   thrown beyond 100 m) is logged, reported as ERROR on /diagnostics, and the world is rebuilt with the
   same seed. The task node and the planner read object identities from the scene markers (namespace
   objects, text = id, marker id k = pose k of object_poses) and the poses from object_poses, which a

@@ -3,7 +3,7 @@ package: softhand_task
 executable: task_node
 description: >-
   The pick-from-shelf task (IROS 2016 simulation task 2, paper Sect. 7.2 online phase). A thin adapter
-  around the plain-Python state machine softhand_task.shelf_task: it observes the simulator (sim time,
+  around the plain-Python state machine softhand_task.machine.shelf_task: it observes the simulator (sim time,
   the wrist pose, the objects of its scene), asks the planner for ranked grasps of the front-most object
   that has one, steers the wrist along straight min-jerk paths (park and turn in front of the shelf,
   align, approach: level into the shelf and along the palm normal, or for a grasp from above slid in
@@ -131,7 +131,7 @@ parameters:
     default: softhand
     read_only: true
     units: ""
-    description: The hand model (softhand_sim.hands) whose grasp frame H the planner's grasps are of.
+    description: The hand model (softhand_sim.hand) whose grasp frame H the planner's grasps are of.
   - name: tick_rate
     type: double
     default: 50.0
@@ -198,7 +198,7 @@ parameters:
     units: ""
     description: >-
       Before an attempt, the planner's best grasps (up to this many, best first) are played one by one in
-      a private copy of the world (softhand_task.rehearsal: sim_node's SimWorld with every object where the
+      a private copy of the world (softhand_task.rehearsal.rehearse: sim_node's SimWorld with every object where the
       scene shows it and the hand where it is, lock-step with the same state machine); the first that
       places the object in the box is the one tried, none = no feasible grasp for that object now. 0 = off
       (the planner's ranking as it is). Each rehearsal runs at most 45 s of sim time, on
@@ -212,7 +212,7 @@ parameters:
     units: ""
     description: >-
       A grasp whose rehearsal placed the object is played once more with the object nudged 3 mm along
-      world x and y and turned 1.5 deg (softhand_task.rehearsal.nudged, about the difference between the
+      world x and y and turned 1.5 deg (softhand_task.rehearsal.rehearse.nudged, about the difference between the
       copy and the world it copies); only one that places it again is tried at once, else the first such
       marginal grasp after the others were rehearsed, then one that knocked a neighbour over.
   - name: rehearsal_workers
@@ -222,7 +222,7 @@ parameters:
     read_only: true
     units: ""
     description: >-
-      Worker processes that play rehearsals (softhand_task.rehearsal_pool), each keeping its world
+      Worker processes that play rehearsals (softhand_task.rehearsal.pool), each keeping its world
       between rehearsals; 0 = the cores less one (at least one), -1 = every core (the shelf profile: in
       lock-step the simulator and the planner wait while rehearsals run). A worker that dies or stays
       silent is replaced and its rehearsal played again once.

@@ -18,9 +18,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
-from softhand_sim.interface_spec import LiveNode
-from softhand_sim.testing import stop_process
-from softhand_task.launcher import find_executable
+from softhand_sim.ros.domain import stop_process
+from softhand_sim.ros.interface_spec import LiveNode
+from softhand_task.launch.launcher import find_executable
 
 
 class NodeProcess:
@@ -142,6 +142,24 @@ def _param_value(v):
             T.PARAMETER_STRING_ARRAY: lambda: list(v.string_array_value)}.get(v.type, lambda: None)()
 
 
+_RCLPY_ENDPOINTS = ('/rosout', '/parameter_events')
+
+
+def _own_endpoints(snap) -> bool:
+    """Whether a snapshot holds an endpoint the node made itself (not rclpy's log, parameter events or
+    parameter services)."""
+    if snap is None:
+        return False
+    pubs, subs, srvs = snap
+    return (any(name not in _RCLPY_ENDPOINTS for name, _ in pubs + subs)
+            or any('/' + name.rsplit('/', 1)[-1] not in _PARAMETER_SERVICES for name, _ in srvs))
+
+
+_PARAMETER_SERVICES = ('/describe_parameters', '/get_parameter_types', '/get_parameters',
+                       '/get_type_description', '/list_parameters', '/set_parameters',
+                       '/set_parameters_atomically')
+
+
 def live_interface(probe: Probe, node_name: str, namespace: str = '/', settle: float = 2.0,
                    timeout: float = 30.0) -> LiveNode:
     """Read a node's endpoints, their QoS and its parameters from the graph.
@@ -167,8 +185,8 @@ def live_interface(probe: Probe, node_name: str, namespace: str = '/', settle: f
         snap = snapshot()
         if snap != last:
             last, since = snap, time.monotonic()
-        elif snap is not None and time.monotonic() - since >= settle:
-            break
+        elif _own_endpoints(snap) and time.monotonic() - since >= settle:
+            break   # a node that is still being built (a busy machine) shows rclpy's endpoints only
         probe.spin_for(0.1)
     if last is None:
         raise TimeoutError(f'node {node_name} was seen but its endpoints could not be read in {timeout} s')

@@ -5,8 +5,8 @@ import pathlib
 import pytest
 
 from harness import Probe, live_interface, running
-from softhand_sim.interface_spec import LiveNode, compare, load_spec, render_markdown
-from softhand_task.launcher import find_executable
+from softhand_sim.ros.interface_spec import LiveNode, compare, load_spec, render_markdown
+from softhand_task.launch.launcher import find_executable
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SPECS = load_spec(ROOT / 'interfaces_doc')

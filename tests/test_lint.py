@@ -1,6 +1,7 @@
 """Lint is part of the suite: ruff over the whole workspace (settings in pyproject.toml)."""
 
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -15,15 +16,29 @@ def test_ruff_is_clean():
 
 
 def test_pure_cores_do_not_import_rclpy():
-    """The algorithm modules stay testable without ROS (nav2 / ros2 demos style)."""
+    """rclpy only in each package's ros/ room (and benchmarks that drive nodes): the cores stay testable
+    without ROS (nav2 / ros2 demos style)."""
     offenders = []
     for path in (ROOT / 'src').glob('*/*/**/*.py'):
         package_dir = path.relative_to(ROOT / 'src').parts[1]
         if package_dir != path.relative_to(ROOT / 'src').parts[0]:   # tests and setup.py may use rclpy
             continue
-        if path.stem.endswith('_node') or path.stem.startswith('teleop_') or path.stem == 'node_common':
+        rooms = path.relative_to(ROOT / 'src').parts[2:-1]
+        if rooms[:1] in (('ros',), ('benchmarks',)):   # the ROS face, and benchmarks that drive nodes
             continue
         text = path.read_text()
         if 'import rclpy' in text or 'from rclpy' in text:
             offenders.append(str(path.relative_to(ROOT)))
     assert not offenders, f'rclpy imported outside node modules: {offenders}'
+
+
+def test_pybullet_only_behind_the_engine_boundary():
+    """pybullet is imported by softhand_sim's engine/ room alone (a second engine goes beside it)."""
+    offenders = []
+    for path in (ROOT / 'src').glob('*/*/**/*.py'):
+        parts = path.relative_to(ROOT / 'src').parts
+        if parts[1] != parts[0] or parts[2] == 'engine':   # tests and setup.py may use pybullet
+            continue
+        if re.search(r'^\s*(import pybullet|from pybullet\w* import)', path.read_text(), re.M):
+            offenders.append(str(path.relative_to(ROOT)))
+    assert not offenders, f'pybullet imported outside softhand_sim/engine: {offenders}'

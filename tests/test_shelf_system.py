@@ -1,7 +1,7 @@
 """The shelf task end to end with real node processes (sim_node, planner_node, task_node) over DDS.
 
 The verdict comes from the simulator's own scene topic, never from the task's belief. The planner
-serves the shipped demo grasp database (softhand_task.demo.DEMO_DB) through filter_grasps.
+serves the shipped demo grasp database (softhand_task.launch.demo.DEMO_DB) through filter_grasps.
 """
 
 import json
@@ -12,11 +12,11 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from harness import Probe, running
-from softhand_sim.node_common import objects_from_scene
-from softhand_sim.scenes import build_scene
-from softhand_task.demo import DEMO_DB
-from softhand_task.shelf_task import TaskGeometry
-from softhand_task.task_node import LATCHED, SCENE_QOS
+from softhand_sim.ros.common import objects_from_scene
+from softhand_sim.world.scenes import build_scene
+from softhand_task.launch.demo import DEMO_DB
+from softhand_task.machine.shelf_task import TaskGeometry
+from softhand_task.ros.task_node import LATCHED, SCENE_QOS
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 

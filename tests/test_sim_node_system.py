@@ -1,4 +1,4 @@
-"""sim_node as a separate process (`python -m softhand_sim.sim_node`), checked over real DDS (issue 4)."""
+"""sim_node as a separate process (`python -m softhand_sim.ros.sim_node`), checked over real DDS."""
 
 from __future__ import annotations
 
@@ -24,11 +24,11 @@ from std_srvs.srv import SetBool, Trigger
 
 from harness import Probe
 from softhand_sim.benchmarks.teleop_bench import FLOOD_SCRIPT
-from softhand_sim.hand_model import load_hand_model
-from softhand_sim.hands import hand_urdf_path
+from softhand_sim.hand import hand_urdf_path
+from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose
-from softhand_sim.scenes import build_scene
-from softhand_sim.testing import stop_process
+from softhand_sim.ros.domain import stop_process
+from softhand_sim.world.scenes import build_scene
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 BEST_EFFORT = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -49,8 +49,8 @@ def _env():
 
 @contextlib.contextmanager
 def sim_process(**params):
-    """Start `python -m softhand_sim.sim_node` with parameters; SIGINT it at the end."""
-    cmd = [sys.executable, '-m', 'softhand_sim.sim_node', '--ros-args']
+    """Start `python -m softhand_sim.ros.sim_node` with parameters; SIGINT it at the end."""
+    cmd = [sys.executable, '-m', 'softhand_sim.ros.sim_node', '--ros-args']
     for k, v in {'camera_rate': 0.0, **params}.items():
         cmd += ['-p', f'{k}:={v}']
     log = tempfile.NamedTemporaryFile('w+b', prefix='sim_node-', suffix='.log', delete=False)
@@ -157,7 +157,10 @@ def test_synergy_wrist_clock_pause_step_reset(probe):
         assert all(s % STEP_NS == 0 for s in stamps)
         assert sum(b - a == STEP_NS for a, b in zip(stamps, stamps[1:])) >= 0.9 * (len(stamps) - 1)
         clock_set = {_ns(m.clock) for m in clock.msgs}
-        assert sum(_ns(m.header.stamp) in clock_set for m in js.msgs[-30:]) >= 25
+        js_stamps = [_ns(m.header.stamp) for m in js.msgs[-30:]]
+        assert all(s % STEP_NS == 0 for s in js_stamps) and js_stamps == sorted(set(js_stamps))
+        # /clock is best effort: a busy machine may drop some, never most
+        assert sum(s in clock_set for s in js_stamps) >= len(js_stamps) // 2
 
         # synergy 0 -> 1: the free closure q_rest + D sigma the model predicts
         _wait_connected(probe, syn_pub)
@@ -393,7 +396,7 @@ def test_lockstep_steps_once_per_answer_and_replays_identically(probe):
     """sim_node lockstep: no step without a step_command answering the last state, exactly one per
     answer (stale and future stamps do nothing), its synergy and wrist pose applied; the same answers
     after the same seed give the same states."""
-    from softhand_sim.node_common import step_command
+    from softhand_sim.ros.common import step_command
 
     def run(seed):
         with sim_process(scene='shelf', seed=seed, lockstep=True, real_time_factor=1.0) as proc:

@@ -6,7 +6,7 @@ import sys
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'src' / 'softhand_sim'))
 
-from softhand_sim.interface_spec import load_spec, render_markdown  # noqa: E402
+from softhand_sim.ros.interface_spec import load_spec, render_markdown  # noqa: E402
 
 
 def main() -> int:

@@ -26,7 +26,7 @@ BENCHMARKS = {
 
 
 def cmd_run(args) -> int:
-    from softhand_task.launcher import find_executable
+    from softhand_task.launch.launcher import find_executable
 
     try:
         exe = find_executable(args.package, args.executable)
@@ -38,7 +38,7 @@ def cmd_run(args) -> int:
 
 
 def cmd_launch(args) -> int:
-    from softhand_task.launcher import PROFILES, launch
+    from softhand_task.launch.launcher import PROFILES, launch
 
     if args.profile not in PROFILES:
         print(f'softhand launch: unknown profile {args.profile!r}; profiles: {", ".join(sorted(PROFILES))}',
@@ -57,7 +57,7 @@ def cmd_bench(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    return subprocess.call([sys.executable, '-m', 'softhand_task.demo', *args.args])
+    return subprocess.call([sys.executable, '-m', 'softhand_task.launch.demo', *args.args])
 
 
 def _junit_counts(paths) -> dict:

@@ -19,8 +19,8 @@ setup(
     extras_require={'test': ['pytest', 'pytest-timeout']},
     entry_points={
         'console_scripts': [
-            'planner_node = softhand_planner.planner_node:main',
-            'grasp_db = softhand_planner.grasp_db_cli:main',
+            'planner_node = softhand_planner.ros.planner_node:main',
+            'grasp_db = softhand_planner.database.cli:main',
         ],
     },
 )

@@ -19,9 +19,9 @@ setup(
     extras_require={'test': ['pytest', 'pytest-timeout']},
     entry_points={
         'console_scripts': [
-            'sim_node = softhand_sim.sim_node:main',
-            'teleop_keyboard = softhand_sim.teleop_keyboard:main',
-            'teleop_joy = softhand_sim.teleop_joy:main',
+            'sim_node = softhand_sim.ros.sim_node:main',
+            'teleop_keyboard = softhand_sim.ros.teleop_keyboard:main',
+            'teleop_joy = softhand_sim.ros.teleop_joy:main',
         ],
     },
 )

@@ -19,7 +19,7 @@ setup(
     extras_require={'test': ['pytest', 'pytest-timeout']},
     entry_points={
         'console_scripts': [
-            'task_node = softhand_task.task_node:main',
+            'task_node = softhand_task.ros.task_node:main',
         ],
     },
 )

@@ -1,7 +1,5 @@
-from softhand_sim.testing import configure_pytest, reserve_ros_domain
+"""Each test process takes its own ROS domain (markers: pyproject.toml)."""
+
+from softhand_sim.ros.domain import reserve_ros_domain
 
 reserve_ros_domain()
-
-
-def pytest_configure(config):
-    configure_pytest(config)

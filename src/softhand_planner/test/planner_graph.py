@@ -10,8 +10,8 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.srv import GetPlan
 from rclpy.executors import MultiThreadedExecutor
 
-from softhand_planner.planner_node import PlannerNode
-from softhand_sim.node_common import pose_to_msg
+from softhand_planner.ros.planner_node import PlannerNode
+from softhand_sim.ros.common import pose_to_msg
 
 
 @contextlib.contextmanager

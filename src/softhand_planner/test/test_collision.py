@@ -6,10 +6,10 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from softhand_planner import collision
-from softhand_sim import objects as o
-from softhand_sim.hand_model import CollisionShape, load_hand_model
+from softhand_planner.candidates import collision
+from softhand_sim.hand.model import CollisionShape, load_hand_model
 from softhand_sim.poses import Pose
+from softhand_sim.world import objects as o
 
 YAW_30 = Pose((0, 0, 0), (0, 0, 0.2588190, 0.9659258)).rotation()
 TOUCH = 1e-3    # m: poses closer than this to touching are left out of the agreement (tessellation)

@@ -5,7 +5,7 @@ import threading
 
 import pytest
 
-from softhand_planner.grasp_db import (
+from softhand_planner.database.grasp_db import (
     GraspDB,
     GraspDBError,
     Provenance,

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import pytest
 
-from softhand_planner.grasp_db import GraspDB
-from softhand_planner.grasp_db_builder import BuildError, TrialConfig, build, trial_seed
+from softhand_planner.database.builder import BuildError, TrialConfig, build, trial_seed
+from softhand_planner.database.grasp_db import GraspDB
 from softhand_sim.poses import Pose
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -133,7 +133,7 @@ _SCRIPT = textwrap.dedent('''
     import sys
     sys.path.insert(0, {here!r})
     import test_grasp_db_builder as t
-    from softhand_planner.grasp_db_builder import build
+    from softhand_planner.database.builder import build
     if __name__ == '__main__':   # spawned pool workers import this file too
         kw = dict(t.KW, factory=t.DigestTrialFactory(delay={delay}))
         build(sys.argv[1], ['soap', 'drill'], workers=2, max_candidates=15, **kw)

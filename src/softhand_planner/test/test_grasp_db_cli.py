@@ -13,9 +13,9 @@ import time
 import pytest
 from test_grasp_db_builder import DigestTrialFactory, grid_candidates  # noqa: I001 (test helper)
 
-from softhand_planner.grasp_db import GraspDB
-from softhand_planner.grasp_db_builder import TrialConfig, build, code_version
-from softhand_planner.grasp_db_cli import main
+from softhand_planner.database.builder import TrialConfig, build, code_version
+from softhand_planner.database.cli import main
+from softhand_planner.database.grasp_db import GraspDB
 
 
 def _fake_build(path, objects=('soap_bar', 'book'), code=None, n=4):
@@ -94,7 +94,7 @@ def test_real_build_killed_and_resumed_by_the_cli(tmp_path, capsys):
     killed, whole = tmp_path / 'killed.sqlite', tmp_path / 'whole.sqlite'
     args = ['--objects', 'mug', '--max-candidates', '3', '--workers', '1', '--no-progress', '--no-shake']
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    cmd = [sys.executable, '-m', 'softhand_planner.grasp_db_cli', 'build', '--db', str(killed), *args]
+    cmd = [sys.executable, '-m', 'softhand_planner.database.cli', 'build', '--db', str(killed), *args]
     proc = subprocess.Popen(cmd, env=env, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     try:

@@ -6,10 +6,10 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from softhand_planner import collision, grasp_poses, mvbb
-from softhand_sim import objects as o
-from softhand_sim.hand_model import load_hand_model
+from softhand_planner.candidates import collision, grasp_poses, mvbb
+from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose
+from softhand_sim.world import objects as o
 
 
 @pytest.fixture(scope='module')
@@ -188,8 +188,8 @@ def test_a_tall_box_from_above_gets_the_pinch_and_it_holds(hand):
     the paper's x_H cannot lie across it. The pinch face puts z_H down onto the top, x_H along the
     158 mm side and the fingers across the 60 mm one; it leads the candidates a default build tries,
     and with the box's thin side under the finger roots it holds in a real trial."""
-    from softhand_planner.grasp_db_builder import planner_candidates
-    from softhand_sim.grasp_trial import grasp_trial
+    from softhand_planner.database.builder import planner_candidates
+    from softhand_sim.emulator.grasp_trial import grasp_trial
 
     obj = o.get_object('cracker_box')
     rest = obj.rest_pose().matrix()

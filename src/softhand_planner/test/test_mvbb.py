@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from softhand_planner import mvbb
-from softhand_sim import objects as o
+from softhand_planner.candidates import mvbb
 from softhand_sim.poses import Pose
+from softhand_sim.world import objects as o
 
 B, T = o._box, o._translation
 SHAPES = {

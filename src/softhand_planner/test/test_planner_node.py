@@ -9,8 +9,8 @@ rclpy = pytest.importorskip('rclpy')
 from planner_graph import call_get_plan, planner_graph  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from softhand_sim.node_common import pose_from_msg  # noqa: E402
 from softhand_sim.poses import Pose  # noqa: E402
+from softhand_sim.ros.common import pose_from_msg  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

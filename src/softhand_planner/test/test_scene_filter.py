@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from softhand_planner.grasp_db import StoredGrasp
-from softhand_planner.scene_filter import SceneFilter, SceneFilterError, obb_overlap
-from softhand_sim.approach import ApproachRule
-from softhand_sim.hand_model import load_hand_model
+from softhand_planner.database.grasp_db import StoredGrasp
+from softhand_planner.scene.approach import ApproachRule
+from softhand_planner.scene.scene_filter import SceneFilter, SceneFilterError, obb_overlap
+from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose
-from softhand_sim.scenes import H_DOWN, H_FORWARD, shelf_scene
+from softhand_sim.world.scenes import H_DOWN, H_FORWARD, shelf_scene
 
 
 @pytest.fixture(scope='module')
@@ -117,7 +117,7 @@ def test_bad_input(hand, shelf):
 
 def test_batched_closed_hand_matches_the_model(hand):
     """The per-grasp closed hand (batched forward kinematics) equals the model's own geometry."""
-    from softhand_planner.scene_filter import _BatchedHandBoxes
+    from softhand_planner.scene.scene_filter import _BatchedHandBoxes
 
     inv = np.linalg.inv(hand.T_base_grasp)
     qs = [hand.free_closure(s) for s in (0.0, 0.4, 1.0)]
@@ -149,7 +149,7 @@ def test_closed_hand_checked_in_the_stored_configuration(hand, shelf):
 
 
 def test_a_neighbour_blocks_the_grasp_it_stands_in(hand, shelf):
-    from softhand_planner.scene_filter import object_obstacles
+    from softhand_planner.scene.scene_filter import object_obstacles
     # a cracker box standing 8 cm to the left of the free grasp, where the open hand's side reaches
     box_pose = Pose((0.95, 0.08, 0.5 + 0.105 + 0.002))
     grasps = [stored(2, FREE, 0.5)]

@@ -9,8 +9,8 @@ from planner_graph import call_get_plan, planner_graph  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from test_scene_filter import FREE, LIP, OBJECT, WALL  # noqa: E402
 
-from softhand_planner.grasp_db_builder import TrialConfig, build  # noqa: E402
-from softhand_sim.node_common import pose_from_msg  # noqa: E402
+from softhand_planner.database.builder import TrialConfig, build  # noqa: E402
+from softhand_sim.ros.common import pose_from_msg  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -73,8 +73,8 @@ def test_filter_grasps_uses_the_scene_of_the_requests_stamp(graph):
     from nav_msgs.srv import GetPlan
     from visualization_msgs.msg import Marker, MarkerArray
 
-    from softhand_sim.node_common import pose_to_msg
     from softhand_sim.poses import Pose
+    from softhand_sim.ros.common import pose_to_msg
 
     node, client_node = graph
     ids = ('soap_bar', 'cracker_box')

@@ -4,10 +4,10 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from softhand_sim import physics
-from softhand_sim.emulator import HandEmulator, SimulationExploded
-from softhand_sim.hand_model import load_hand_model
-from softhand_sim.hands import softhand, write_urdf
+from softhand_sim.emulator.hand_emulator import HandEmulator, SimulationExploded
+from softhand_sim.engine import physics
+from softhand_sim.hand import softhand, write_urdf
+from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose
 
 TILTED = Pose((0.0, 0.0, 0.6), pb.getQuaternionFromEuler([0.4, -1.1, 0.3]))

@@ -3,7 +3,7 @@ import math
 import pytest
 
 from softhand_sim.benchmarks.emulator_bench import box, cylinder, grid, pybullet_mug, side_grasp
-from softhand_sim.grasp_trial import GraspTrialWorld, TrialResult, TrialSettings, grasp_trial
+from softhand_sim.emulator.grasp_trial import GraspTrialWorld, TrialResult, TrialSettings, grasp_trial
 from softhand_sim.poses import Pose
 
 GOOD = side_grasp(0.033, 0.0, toward_fingers=0.045)

@@ -2,8 +2,8 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from softhand_sim.hand_model import HandModelError, load_hand_model
-from softhand_sim.hands import hand_urdf_path, softhand, write_urdf
+from softhand_sim.hand import hand_urdf_path, softhand, write_urdf
+from softhand_sim.hand.model import HandModelError, load_hand_model
 from softhand_sim.poses import Pose
 
 

@@ -3,8 +3,8 @@ import re
 import pybullet as pb
 import pytest
 
-from softhand_sim.hand_model import load_hand_model
-from softhand_sim.hands import HAND_NAMES, hand_urdf_path, softhand, write_urdf
+from softhand_sim.hand import HAND_NAMES, hand_urdf_path, softhand, write_urdf
+from softhand_sim.hand.model import load_hand_model
 
 
 @pytest.fixture(autouse=True)

@@ -5,7 +5,7 @@ import pybullet as p
 import pytest
 import trimesh
 
-from softhand_sim import objects as o
+from softhand_sim.world import objects as o
 
 
 def test_library_has_the_required_objects():

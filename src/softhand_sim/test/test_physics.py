@@ -4,7 +4,7 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from softhand_sim import physics
+from softhand_sim.engine import physics, spawn
 from softhand_sim.poses import Pose
 
 
@@ -28,10 +28,10 @@ def test_contact_forces_with_friction_sign_rule_balance_gravity(client, slope_de
     friction, as the emulator computes them) must cancel its weight, whichever body is A."""
     a, yaw = math.radians(slope_deg), math.radians(yaw_deg)
     tilt = Pose((0, 0, 0), pb.getQuaternionFromEuler([a, 0.0, yaw]))
-    ramp = physics.spawn_primitive(client, 'box', (0.6, 0.6, 0.02), 0.0, tilt, friction=1.0)
+    ramp = spawn.spawn_primitive(client, 'box', (0.6, 0.6, 0.02), 0.0, tilt, friction=1.0)
     n = tilt.rotation()[:, 2]
     mass = 0.3
-    box = physics.spawn_primitive(client, 'box', (0.05, 0.05, 0.05), mass,
+    box = spawn.spawn_primitive(client, 'box', (0.05, 0.05, 0.05), mass,
                                   Pose(0.036 * n, tilt.quaternion), friction=1.0)
     for _ in range(400):
         physics.step(client)

@@ -7,8 +7,8 @@ import pybullet as p
 import pytest
 import trimesh
 
-from softhand_sim import scenes
 from softhand_sim.poses import Pose
+from softhand_sim.world import scenes
 
 
 class BoxObject:
@@ -184,7 +184,7 @@ def test_spawned_scene_settles_in_pybullet(name):
 
 @pytest.mark.parametrize('name', scenes.SCENE_NAMES)
 def test_default_library_scenes_place_for_several_seeds(name):
-    """The scenes' default sets from softhand_sim.objects (the five competition objects on the shelf,
+    """The scenes' default sets from softhand_sim.world.objects (the five competition objects on the shelf,
     ten in the basket) place collision-free for several seeds."""
     for seed in range(3):
         sc = scenes.build_scene(name, seed=seed)

@@ -8,8 +8,8 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from softhand_sim.emulator.sim_world import CommandError, Workspace, check_pose, check_synergy, check_twist
 from softhand_sim.poses import Pose
-from softhand_sim.sim_world import CommandError, Workspace, check_pose, check_synergy, check_twist
 
 
 def test_check_synergy():
@@ -57,7 +57,7 @@ def test_blown_up_step_is_reported_and_the_world_reset():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.parameter import Parameter
 
-    from softhand_sim.sim_node import SimNode
+    from softhand_sim.ros.sim_node import SimNode
     context = rclpy.context.Context()
     rclpy.init(context=context)
     # as sim_node's main(): the executor thread gets the GIL back from the free-running physics thread

@@ -4,7 +4,7 @@ their limits and a palm-down pick of a tennis ball from the basket lands it in a
 import numpy as np
 import pytest
 
-from softhand_sim.sim_world import SimWorld
+from softhand_sim.emulator.sim_world import SimWorld
 
 OBJECTS = ['tennis_ball', 'foam_brick', 'rubiks_cube']
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from softhand_sim.synergy import AdaptiveSynergy, SynergyError
+from softhand_sim.hand.synergy import AdaptiveSynergy, SynergyError
 
 # the 2016 SoftHand transmission: thumb_abd 1.3, index -0.2, middle 0.001, ring 0.2, little 0.4, 14 flexions
 R_2016 = [1.3, -0.2, 0.001, 0.2, 0.4] + [1.0] * 14

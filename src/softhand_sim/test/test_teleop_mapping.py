@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from softhand_sim.teleop_mapping import JoyConfig, JoyTeleop, KeyboardTeleop
+from softhand_sim.teleop.mapping import JoyConfig, JoyTeleop, KeyboardTeleop
 
 
 def test_keyboard_moves_like_teleop_twist_keyboard():

@@ -13,7 +13,7 @@ from geometry_msgs.msg import TwistStamped
 from sensor_msgs.msg import Joy
 from std_msgs.msg import Float64
 
-from softhand_sim.testing import stop_process
+from softhand_sim.ros.domain import stop_process
 
 PKG = pathlib.Path(__file__).resolve().parents[1]
 
@@ -56,7 +56,7 @@ def ros():
 
 def test_keyboard_node_publishes_twists_and_synergy(ros):
     node, got, wait = ros
-    proc = _start('softhand_sim.teleop_keyboard', 'speed:=0.2', 'key_timeout:=0.3', stdin=subprocess.PIPE)
+    proc = _start('softhand_sim.ros.teleop_keyboard', 'speed:=0.2', 'key_timeout:=0.3', stdin=subprocess.PIPE)
     try:
         wait(lambda: node.count_publishers('/wrist_twist_command') > 0 and
              node.count_publishers('/synergy_command') > 0, 20, 'the keyboard node')
@@ -86,7 +86,7 @@ def test_keyboard_node_publishes_twists_and_synergy(ros):
 
 def test_joy_node_maps_configured_axes(ros):
     node, got, wait = ros
-    proc = _start('softhand_sim.teleop_joy', 'axes:=[0, -1, -1, -1, -1, 2]',
+    proc = _start('softhand_sim.ros.teleop_joy', 'axes:=[0, -1, -1, -1, -1, 2]',
                   'scales:=[0.5, 0.0, 0.0, 0.0, 0.0, -1.0]', 'close_button:=3', 'synergy_rate:=2.0')
     pub = node.create_publisher(Joy, '/joy', 10)
     try:

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from softhand_sim import physics
-from softhand_sim.emulator import HandEmulator
-from softhand_sim.hand_model import load_hand_model
+from softhand_sim.emulator.hand_emulator import HandEmulator
+from softhand_sim.engine import physics
+from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose, rotation_angle
 
 START = Pose((0.0, 0.0, 0.6))

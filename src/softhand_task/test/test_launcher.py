@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from softhand_task.launcher import PROFILES, NodeProcess, launch, parse_overrides
+from softhand_task.launch.launcher import PROFILES, NodeProcess, launch, parse_overrides
 
 
 def _script(tmp_path, name, body):

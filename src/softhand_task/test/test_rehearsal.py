@@ -6,14 +6,14 @@ order the results come in."""
 import numpy as np
 import pytest
 
-from softhand_planner.grasp_db import GraspDB
-from softhand_planner.scene_filter import SceneFilter
-from softhand_sim.hand_model import load_hand_model
-from softhand_sim.objects import get_object
+from softhand_planner.database.grasp_db import GraspDB
+from softhand_planner.scene.scene_filter import SceneFilter
+from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose
-from softhand_sim.scenes import build_scene
-from softhand_task.demo import DEMO_DB
-from softhand_task.rehearsal import Job, RankedChoice, Rehearsal, WorldCache, rehearse
+from softhand_sim.world.objects import get_object
+from softhand_sim.world.scenes import build_scene
+from softhand_task.launch.demo import DEMO_DB
+from softhand_task.rehearsal.rehearse import Job, RankedChoice, Rehearsal, WorldCache, rehearse
 
 
 @pytest.fixture(scope='module')
@@ -76,7 +76,7 @@ def test_bad_input_is_a_clear_error(soap, worlds):
 
 
 def test_progress_is_reported_and_a_cancel_stops_the_rehearsal(soap, worlds):
-    from softhand_task.rehearsal import Cancelled
+    from softhand_task.rehearsal.rehearse import Cancelled
     objects, grasps, palm = soap
     seen = []
 
@@ -141,17 +141,17 @@ def test_ranked_rule_gives_the_serial_choice_in_any_order_of_results():
         assert rule.decision() == serial, order
         assert [j for j, _ in rule.used()] == [J(0), J(1), J(1, True), J(2), J(2, True)]
     assert RankedChoice(4).wanted()[:4] == [J(0), J(0, True), J(1), J(1, True)]
-    from softhand_task.rehearsal import nudged
+    from softhand_task.rehearsal.rehearse import nudged
     moved = nudged({'a': Pose((1.0, 0.0, 0.5)), 'b': Pose((0.9, 0.0, 0.5))}, 'a')
     assert moved['b'].position.tolist() == [0.9, 0.0, 0.5]
-    from softhand_task.rehearsal import CONFIRM_SHIFT
+    from softhand_task.rehearsal.rehearse import CONFIRM_SHIFT
     assert np.allclose(moved['a'].position, [1.0 + CONFIRM_SHIFT, CONFIRM_SHIFT, 0.5])
 
 
 def test_tilt_is_tipping_not_a_turn_about_the_vertical():
     import math
 
-    from softhand_task.rehearsal import TOPPLE_ANGLE, tilt
+    from softhand_task.rehearsal.rehearse import TOPPLE_ANGLE, tilt
     still = Pose((1.0, 0.0, 0.5))
     turned = Pose((1.0, 0.1, 0.5), (0.0, 0.0, math.sin(1.0), math.cos(1.0)))       # 115 deg about z
     tipped = Pose((1.0, 0.0, 0.5), (math.sin(0.35), 0.0, 0.0, math.cos(0.35)))      # 40 deg about x

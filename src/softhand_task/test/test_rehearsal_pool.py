@@ -8,8 +8,8 @@ import time
 import pytest
 
 from softhand_sim.poses import Pose
-from softhand_sim.scenes import build_scene
-from softhand_task.rehearsal_pool import RehearsalPool, default_workers
+from softhand_sim.world.scenes import build_scene
+from softhand_task.rehearsal.pool import RehearsalPool, default_workers
 
 ON_AIR = ('not lifted', 'dropped')   # what a grasp that closes on air fails with
 

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from softhand_sim.poses import Pose
-from softhand_sim.scenes import H_FORWARD, build_scene
-from softhand_task.shelf_task import (
+from softhand_sim.world.scenes import H_FORWARD, build_scene
+from softhand_task.machine.shelf_task import (
     Command,
     Observation,
+    PlanReply,
     ShelfTask,
     State,
     TaskConfig,
@@ -79,10 +80,10 @@ class World:
                 self.pending.remove((due, req))
                 if self.planner_errors > 0:
                     self.planner_errors -= 1
-                    task.on_plan(req.request_id, None, error='service /plan_grasps not available')
+                    task.on_plan(PlanReply(req.request_id, error='service /plan_grasps not available'))
                 else:
-                    task.on_plan(req.request_id, self.grasps(req.object_id),
-                                 last_resort=req.object_id in self.last_resort)
+                    task.on_plan(PlanReply(req.request_id, tuple(self.grasps(req.object_id)),
+                                           last_resort=req.object_id in self.last_resort))
         if cmd.palm_target is not None and self.follow:
             self.palm = cmd.palm_target
         if cmd.synergy is not None:
@@ -515,8 +516,8 @@ def test_a_drop_after_leaving_the_grasp_goes_on_out_never_back_into_the_shelf(wh
 
 
 def _hand_points():
-    from softhand_sim.hand_model import load_hand_model
-    from softhand_sim.hands import hand_urdf_path
+    from softhand_sim.hand import hand_urdf_path
+    from softhand_sim.hand.model import load_hand_model
     return load_hand_model(hand_urdf_path('softhand')).extent_points()
 
 
@@ -542,7 +543,7 @@ def test_a_front_grasp_rises_only_where_the_hand_has_room_under_the_shelf_top():
     """The planner checked the closed hand raised by lip_clear: a front grasp rises that much without
     hand points, and with them as far as the whole hand's top stays under the shelf's top (a tall
     object's grasp: no higher than lip_clear), never less than lip_clear."""
-    from softhand_task.shelf_task import LIFT_TOLERANCE
+    from softhand_task.machine.shelf_task import LIFT_TOLERANCE
     cfg = TaskConfig()
     pts = _hand_points()
 
@@ -564,8 +565,8 @@ def test_a_front_grasp_rises_only_where_the_hand_has_room_under_the_shelf_top():
 
 def test_a_top_grasp_with_the_hands_points_rises_to_its_back_under_the_shelf_top():
     """From above the hand's back (its points, not the palm_back constant) sets the room."""
-    from softhand_sim.scenes import H_DOWN
-    from softhand_task.shelf_task import LIFT_TOLERANCE
+    from softhand_sim.world.scenes import H_DOWN
+    from softhand_task.machine.shelf_task import LIFT_TOLERANCE
     cfg, pts = TaskConfig(), _hand_points()
     back = float(np.max(pts @ Pose((0, 0, 0), H_DOWN).rotation()[2]))   # above H, palm down
     assert 0.015 < back < cfg.palm_back
@@ -580,8 +581,8 @@ def test_a_top_grasp_with_the_hands_points_rises_to_its_back_under_the_shelf_top
 def test_a_top_grasp_slides_in_under_the_shelf_top_and_lifts_no_higher_than_it_allows():
     """Palm down on the top of a tall object: the hand comes level from in front of the shelf 3 cm above
     the grasp, goes down, lifts at most to palm_back under the shelf's top, and leaves level."""
-    from softhand_sim.approach import SLIDE_DROP
-    from softhand_sim.scenes import H_DOWN
+    from softhand_planner.scene.approach import SLIDE_DROP
+    from softhand_sim.world.scenes import H_DOWN
 
     cfg = TaskConfig()
     task, world = ShelfTask(GEOM, cfg), World(objects={'a': np.array([0.95, 0.0, 0.70])})

@@ -20,8 +20,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
 from softhand_sim.poses import Pose  # noqa: E402
-from softhand_sim.scenes import H_FORWARD  # noqa: E402
-from softhand_task.task_node import LATCHED, pose_from_msg, pose_to_msg  # noqa: E402
+from softhand_sim.world.scenes import H_FORWARD  # noqa: E402
+from softhand_task.ros.task_node import LATCHED, pose_from_msg, pose_to_msg  # noqa: E402
 
 pytestmark = pytest.mark.ros
 SOAP = Pose((0.95, 0.0, 0.53))   # the fake scene's one object
@@ -112,7 +112,7 @@ class FakeSimAndPlanner:
 def _task_node(tmp_path, **params):
     # the fake world is no physical scene: nothing to rehearse in (rehearsal has its own tests)
     params.setdefault('rehearse', 0)
-    args = [sys.executable, '-m', 'softhand_task.task_node', '--ros-args', '-p', 'use_sim_time:=true',
+    args = [sys.executable, '-m', 'softhand_task.ros.task_node', '--ros-args', '-p', 'use_sim_time:=true',
             '-p', f'summary_path:={tmp_path / "summary.json"}']
     for k, v in params.items():
         args += ['-p', f'{k}:={v}']
@@ -226,7 +226,7 @@ def test_lockstep_answers_each_state_once_resends_a_lost_answer_and_waits_for_th
 
     from sensor_msgs.msg import JointState
 
-    from softhand_sim.node_common import parse_step_command
+    from softhand_sim.ros.common import parse_step_command
 
     world = FakeSimAndPlanner(grasps=[Pose((0.92, 0.0, 0.53), H_FORWARD)], serve=False)
     answers = []

@@ -29,8 +29,8 @@ def _log(*a):
 
 
 def bench_speed(tmp: str, object_id: str, n: int, progress: bool) -> dict:
-    from softhand_planner.grasp_db import GraspDB
-    from softhand_planner.grasp_db_builder import build
+    from softhand_planner.database.builder import build
+    from softhand_planner.database.grasp_db import GraspDB
 
     out = {}
     tables = []
@@ -54,8 +54,8 @@ def bench_speed(tmp: str, object_id: str, n: int, progress: bool) -> dict:
 
 
 def bench_success(db_path: str, objects, per_object: int, workers: int, progress: bool) -> dict:
-    from softhand_planner.grasp_db import GraspDB
-    from softhand_planner.grasp_db_builder import build
+    from softhand_planner.database.builder import build
+    from softhand_planner.database.grasp_db import GraspDB
 
     rep = build(db_path, objects, workers=workers, max_candidates=per_object, progress=progress)
     with GraspDB(db_path) as db:
@@ -72,12 +72,12 @@ def bench_success(db_path: str, objects, per_object: int, workers: int, progress
 def bench_filter(tmp: str, object_id: str, repeats: int) -> dict:
     import numpy as np
 
-    from softhand_planner import grasp_poses
-    from softhand_planner.grasp_db import GraspDB, Provenance
-    from softhand_planner.scene_filter import SceneFilter
-    from softhand_sim.hand_model import load_hand_model
-    from softhand_sim.objects import get_object
-    from softhand_sim.scenes import shelf_scene
+    from softhand_planner.candidates import grasp_poses
+    from softhand_planner.database.grasp_db import GraspDB, Provenance
+    from softhand_planner.scene.scene_filter import SceneFilter
+    from softhand_sim.hand.model import load_hand_model
+    from softhand_sim.world.objects import get_object
+    from softhand_sim.world.scenes import shelf_scene
 
     hand = load_hand_model('softhand')
     obj = get_object(object_id)
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
         if 'speed' not in args.skip:
             result.update(bench_speed(tmp, args.speed_object, args.speed_trials, progress))
         if 'success' not in args.skip:
-            from softhand_sim.objects import list_objects
+            from softhand_sim.world.objects import list_objects
             objects = list(args.objects or list_objects())
             db = args.db or f'{tmp}/success.sqlite'
             result.update(bench_success(db, objects, args.per_object, 2, progress))

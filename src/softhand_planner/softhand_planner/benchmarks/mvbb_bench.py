@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from softhand_planner import mvbb
+from softhand_planner.candidates import mvbb
 
 REPEAT = 7          # timed runs per cloud size below 50k (the best is reported)
 
@@ -61,7 +61,8 @@ def _time(fn, repeat, cpu: list | None = None):
 
 
 def run(object_name: str = 'power_drill', n_objects: int | None = None) -> dict:
-    from softhand_sim.objects import get_object, list_objects, stdout_to_stderr
+    from softhand_sim.engine import stdout_to_stderr
+    from softhand_sim.world.objects import get_object, list_objects
 
     obj = get_object(object_name)
     res = {'object': object_name}
@@ -82,8 +83,8 @@ def run(object_name: str = 'power_drill', n_objects: int | None = None) -> dict:
                naive_same_boxes=bool(same))
     print(f'naive 2k: {naive_t * 1e3:.0f} ms (same boxes: {same})', file=sys.stderr)
 
-    from softhand_planner import grasp_poses
-    from softhand_sim.hand_model import load_hand_model
+    from softhand_planner.candidates import grasp_poses
+    from softhand_sim.hand.model import load_hand_model
 
     with stdout_to_stderr():
         hand = load_hand_model('softhand')

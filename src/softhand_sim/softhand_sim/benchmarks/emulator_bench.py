@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softhand_sim import physics
+from softhand_sim.engine import physics, spawn
 from softhand_sim.poses import Pose
 
 
@@ -44,8 +44,8 @@ class TrialObject:
     def spawn(self, client_id: int, pose: Pose, friction: float | None = None) -> int:
         mu = self.friction if friction is None else friction
         if self.kind == 'urdf':
-            return physics.load_urdf_object(client_id, self.path, pose, self.mass, (3e-4, 3e-4, 2e-4), mu)
-        return physics.spawn_primitive(client_id, self.kind, self.size, self.mass, pose, mu)
+            return spawn.load_urdf_object(client_id, self.path, pose, self.mass, (3e-4, 3e-4, 2e-4), mu)
+        return spawn.spawn_primitive(client_id, self.kind, self.size, self.mass, pose, mu)
 
 
 def cylinder(radius: float = 0.03, height: float = 0.12, mass: float = 0.2) -> TrialObject:
@@ -59,11 +59,10 @@ def box(size=(0.05, 0.05, 0.12), mass: float = 0.2) -> TrialObject:
 
 
 def pybullet_mug(mass: float = 0.15) -> TrialObject:
-    import pybullet_data
-    path = os.path.join(pybullet_data.getDataPath(), 'objects', 'mug.urdf')
+    path = os.path.join(spawn.data_path(), 'objects', 'mug.urdf')
     cid = physics.make_client()
     try:
-        body = physics.load_urdf_object(cid, path, Pose())
+        body = spawn.load_urdf_object(cid, path, Pose())
         (_, _, zmin), _ = physics.aabb(cid, body)
     finally:
         physics.disconnect(cid)
@@ -103,8 +102,8 @@ def _log(msg: str) -> None:
 
 def bench_free(hand: str) -> dict:
     """Free closure in the air (palm tilted): real-time factor and the error against q_rest + D sigma."""
-    from softhand_sim.emulator import HandEmulator
-    from softhand_sim.hand_model import load_hand_model
+    from softhand_sim.emulator.hand_emulator import HandEmulator
+    from softhand_sim.hand.model import load_hand_model
     model = load_hand_model(hand)
     cid = physics.make_client()
     try:
@@ -155,7 +154,7 @@ def _held_trial(world, obj, grasp) -> dict:
 
 
 def _held_world(hand: str, **kw):
-    from softhand_sim.grasp_trial import GraspTrialWorld, TrialSettings
+    from softhand_sim.emulator.grasp_trial import GraspTrialWorld, TrialSettings
     return GraspTrialWorld(hand, settings=TrialSettings(still_time=10.0, hold_time=0.5), **kw)
 
 
@@ -212,7 +211,7 @@ def bench_compare(hand: str, repeats: int = 2) -> dict:
 
 
 def bench_grid(hand: str) -> dict:
-    from softhand_sim.grasp_trial import GraspTrialWorld
+    from softhand_sim.emulator.grasp_trial import GraspTrialWorld
     placements = grid(pybullet_mug())
     rows = []
     t0, c0 = time.perf_counter(), time.process_time()

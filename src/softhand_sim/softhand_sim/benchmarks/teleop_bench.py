@@ -1,6 +1,6 @@
 """Teleoperation benchmark: command-to-state latency of sim_node over DDS, and its real-time factor.
 
-Starts `python -m softhand_sim.sim_node` as a separate process (basket scene, camera off) and a probe
+Starts `python -m softhand_sim.ros.sim_node` as a separate process (basket scene, camera off) and a probe
 in this process. Latency = wall time from publishing a command to the first message that reflects it:
 a synergy command -> the first joint_states whose synergy joint moved toward the new value by
 SYNERGY_MOVED; a wrist twist or a wrist pose command -> the first wrist_pose whose palm moved by
@@ -25,7 +25,7 @@ import subprocess
 import sys
 import time
 
-from softhand_sim.testing import stop_process
+from softhand_sim.ros.domain import stop_process
 
 TARGET_P95_MS = 20.0
 SYNERGY_MOVED = 1e-3   # rad of the synergy joint
@@ -67,7 +67,7 @@ def _env():
 
 
 def _start_sim(rtf: float):
-    cmd = [sys.executable, '-m', 'softhand_sim.sim_node', '--ros-args', '-p', f'real_time_factor:={rtf}',
+    cmd = [sys.executable, '-m', 'softhand_sim.ros.sim_node', '--ros-args', '-p', f'real_time_factor:={rtf}',
            '-p', 'camera_rate:=0.0', '-p', 'scene:=basket']
     return subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             stdin=subprocess.DEVNULL)
@@ -240,7 +240,7 @@ def _rates_side_by_side(probe, rounds, window, sim):
 
 
 def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
-    from softhand_sim.testing import reserve_ros_domain
+    from softhand_sim.ros.domain import reserve_ros_domain
 
     reserve_ros_domain()
     probe = _Probe()

@@ -1,7 +1,7 @@
 """Shelf benchmark: `./softhand bench shelf --json [--seeds A-B]` (softhand_task.benchmarks.shelf_bench).
 
-Runs the shelf task for a range of seeds with the dry-run parts (softhand_task.dry_run: lock-step, no
-ROS, rehearsals on a RehearsalPool) and reports:
+Runs the shelf task for a range of seeds with the dry-run parts (softhand_task.rehearsal.dry_run: lock-step,
+no ROS, rehearsals on a RehearsalPool) and reports:
 - placed_fraction: objects placed in the box over all objects, overall and for the seeds the placement
   and ranking were tuned on (TUNED_SEEDS) apart from the others;
 - median_rank: the median rank (1 = the planner's best) of the grasps the rehearsals chose;
@@ -57,7 +57,7 @@ def summarise(runs: list, workers: int) -> dict:
 
 
 def main(argv=None) -> int:
-    from softhand_task.demo import DEMO_DB, parse_seeds
+    from softhand_task.launch.demo import DEMO_DB, parse_seeds
     ap = argparse.ArgumentParser(prog='softhand bench shelf', description=__doc__.splitlines()[0])
     ap.add_argument('--seeds', default='1-30', help='N, N-M or a comma list (default 1-30)')
     ap.add_argument('--workers', type=int, default=0, help='rehearsal worker processes (0: cores less one)')
@@ -74,10 +74,9 @@ def main(argv=None) -> int:
         ap.error(str(e))
     if args.workers < 0:
         ap.error('--workers must be >= 0')
-    from softhand_sim.objects import stdout_to_stderr
-    from softhand_task import dry_run
-    from softhand_task.rehearsal import REHEARSALS
-    from softhand_task.rehearsal_pool import RehearsalPool
+    from softhand_sim.engine import stdout_to_stderr
+    from softhand_task.rehearsal.pool import RehearsalPool
+    from softhand_task.rehearsal.rehearse import REHEARSALS, dry_run
     load0 = os.getloadavg()[0]
     runs = []
     t0 = time.perf_counter()

@@ -1,0 +1,1 @@
+"""Grasp candidates (paper Sect. 6): MVBB decomposition of an object, hand poses per box, collision checks."""

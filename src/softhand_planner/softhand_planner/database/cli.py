@@ -1,0 +1,223 @@
+"""grasp_db: build, inspect and export the grasp database (`./softhand run softhand_planner grasp_db ...`).
+
+  grasp_db build [--objects ID ... | --set default|demo] [--db PATH] [--workers N | --scheduler ADDR]
+  grasp_db stats [--db PATH] [--json]
+  grasp_db export --format csv|json --out FILE [--object ID] [--db PATH]
+  grasp_db sheet --object ID --out FILE.png [--n 6] [--db PATH]
+  grasp_db check [--objects ID ... | --set ...] [--db PATH]     exit 0 fresh, 3 stale/missing
+  grasp_db prune [--db PATH]                                     delete stale rows
+
+The database defaults to $SOFTHAND_GRASP_DB, else $XDG_DATA_HOME/softhand/grasps.sqlite, else
+~/.local/share/softhand/grasps.sqlite. `build --out PATH` is the same as `--db PATH`. A build with the
+same objects, hand, seed and candidate count stores the same rows on any machine and engine (the
+wall_time column aside), so a small database can ship with the repository and be checked with `check`.
+No rclpy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+
+from softhand_planner.database.builder import (
+    DEFAULT_MAX_CANDIDATES,
+    BuildError,
+    TrialConfig,
+    build,
+    expected_provenance,
+)
+from softhand_planner.database.grasp_db import (
+    GraspDB,
+    GraspDBError,
+    UnknownObjectError,
+    check_provenance,
+    default_db_path,
+)
+
+# The demo's five shelf objects (competition.md), as named in the object library.
+DEMO_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book')
+EXIT_STALE = 3
+
+
+def object_set(name: str) -> list:
+    """'demo' (the five shelf objects) or 'default' (every object listed by the object library)."""
+    if name == 'demo':
+        return list(DEMO_OBJECTS)
+    if name == 'default':
+        from softhand_sim.world.objects import list_objects
+        return list(list_objects())
+    raise BuildError(f"unknown object set {name!r}; sets: default, demo")
+
+
+def _objects(args) -> list:
+    return list(args.objects) if args.objects else object_set(args.set)
+
+
+def _config(args) -> TrialConfig:
+    return TrialConfig(hand=args.hand, shake=not args.no_shake)
+
+
+def cmd_build(args) -> int:
+    path = args.out or args.db
+    rep = build(path, _objects(args), config=_config(args), seed=args.seed, workers=args.workers,
+                scheduler=args.scheduler, max_candidates=args.max_candidates, progress=not args.no_progress)
+    with GraspDB(path) as db:
+        if args.prune_stale:
+            db.prune_stale()
+        stats = {s['object_id']: s for s in db.stats(args.hand)}
+    print(f'{rep.db_path}: {rep.trials_run} trials run, {rep.trials_skipped} already stored, '
+          f'{rep.successes} successes, {rep.trials_per_s:.2f} trials/s ({rep.engine}, {rep.workers} workers)')
+    for oid in rep.objects:
+        s = stats.get(oid)
+        if s:
+            print(f'  {oid:24s} {s["successes"]:4d}/{s["trials"]:<4d} {100 * s["success_rate"]:5.1f} %')
+        elif oid in rep.no_candidates:
+            print(f'  {oid:24s} no collision-free candidate from the planner: nothing to simulate')
+    for oid, k, msg in rep.errors:
+        print(f'  error: {oid} candidate {k}: {msg} (not stored; a re-run retries it)', file=sys.stderr)
+    return 1 if rep.errors else 0
+
+
+def cmd_stats(args) -> int:
+    with GraspDB(args.db, readonly=True) as db:
+        rows = db.stats(args.hand)
+        stale = db.stale_count()
+    if args.json:
+        print(json.dumps({'db': str(args.db), 'objects': rows, 'stale_rows': stale}, indent=1))
+        return 0
+    if not rows:
+        print(f'{args.db}: no trials stored' + (f' for hand {args.hand!r}' if args.hand else ''))
+        return 0
+    print(f'{"object":24s} {"hand":12s} {"trials":>6s} {"ok":>5s} {"rate":>7s} {"best q":>7s}')
+    n = s = 0
+    for r in rows:
+        print(f'{r["object_id"]:24s} {r["hand_id"]:12s} {r["trials"]:6d} {r["successes"]:5d} '
+              f'{100 * r["success_rate"]:6.1f}% {r["best_quality"]:7.3f}')
+        n += r['trials']
+        s += r['successes']
+    with_success = sum(1 for r in rows if r['successes'])
+    print(f'{len(rows)} objects ({with_success} with a success), {n} trials, {s} successes '
+          f'({100 * s / max(1, n):.1f} %), {stale} stale rows')
+    return 0
+
+
+def cmd_export(args) -> int:
+    with GraspDB(args.db, readonly=True) as db:
+        if args.object:
+            db.current(args.object, args.hand)   # a clear error for an unknown object
+        rows = db.rows(args.object, args.hand if args.object else None)
+    if args.format == 'json':
+        text = json.dumps(rows, indent=1)
+        if args.out == '-':
+            print(text)
+        else:
+            with open(args.out, 'w') as f:
+                f.write(text + '\n')
+    else:
+        f = sys.stdout if args.out == '-' else open(args.out, 'w', newline='')
+        try:
+            if rows:
+                w = csv.DictWriter(f, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
+        finally:
+            if f is not sys.stdout:
+                f.close()
+    print(f'{len(rows)} rows exported' + ('' if args.out == '-' else f' to {args.out}'), file=sys.stderr)
+    return 0
+
+
+def cmd_sheet(args) -> int:
+    from softhand_planner.database.contact_sheet import contact_sheet
+
+    with GraspDB(args.db, readonly=True) as db:
+        out = contact_sheet(db, args.object, args.hand, args.out, n=args.n, size=args.size,
+                            successful_only=not args.all)
+    print(f'contact sheet written to {out}')
+    return 0
+
+
+def cmd_check(args) -> int:
+    expected = expected_provenance(_objects(args), config=_config(args), seed=args.seed)
+    with GraspDB(args.db, readonly=True) as db:
+        rep = check_provenance(db, expected)
+    print(f'{args.db}: {rep.summary()}')
+    return 0 if rep.fresh else EXIT_STALE
+
+
+def cmd_prune(args) -> int:
+    with GraspDB(args.db) as db:
+        n = db.prune_stale()
+    print(f'{n} stale rows deleted from {args.db}')
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='grasp_db', description='The softhand grasp database.',
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    sub = p.add_subparsers(dest='cmd', required=True)
+
+    def common(s, objects=False):
+        s.add_argument('--db', default=str(default_db_path()), help='database file (default: %(default)s)')
+        s.add_argument('--hand', default='softhand', help='hand name (default: %(default)s)')
+        if objects:
+            s.add_argument('--objects', nargs='+', metavar='ID', help='object ids (default: the --set)')
+            s.add_argument('--set', default='demo', choices=('demo', 'default'),
+                           help='object set when --objects is not given (default: %(default)s)')
+            s.add_argument('--seed', type=int, default=0)
+            s.add_argument('--no-shake', action='store_true', help='skip the shake test')
+
+    s = sub.add_parser('build', help='simulate and store every candidate not stored yet')
+    common(s, objects=True)
+    s.add_argument('--out', help='database file to write (same as --db)')
+    s.add_argument('--workers', type=int, default=2, help='process pool size; 0 = in this process')
+    s.add_argument('--scheduler', help='Dask scheduler address (tcp://host:8786): build on that cluster')
+    s.add_argument('--max-candidates', type=int, default=DEFAULT_MAX_CANDIDATES, help='per object')
+    s.add_argument('--no-progress', action='store_true')
+    s.add_argument('--prune-stale', action='store_true', help='delete stale rows afterwards')
+    s.set_defaults(func=cmd_build)
+    s = sub.add_parser('stats', help='per-object success rates')
+    common(s)
+    s.set_defaults(hand=None)
+    s.add_argument('--json', action='store_true')
+    s.set_defaults(func=cmd_stats)
+    s = sub.add_parser('export', help='rows of the current provenance as CSV or JSON')
+    common(s)
+    s.add_argument('--format', choices=('csv', 'json'), default='csv')
+    s.add_argument('--out', default='-', help="file, or '-' for stdout")
+    s.add_argument('--object', help='one object only')
+    s.set_defaults(func=cmd_export)
+    s = sub.add_parser('sheet', help="contact-sheet PNG of an object's best grasps")
+    common(s)
+    s.add_argument('--object', required=True)
+    s.add_argument('--out', required=True)
+    s.add_argument('--n', type=int, default=6)
+    s.add_argument('--size', type=int, default=320, help='tile size in pixels')
+    s.add_argument('--all', action='store_true', help='the best trials, failures included')
+    s.set_defaults(func=cmd_sheet)
+    s = sub.add_parser('check', help='is the database fresh for these objects and this code?')
+    common(s, objects=True)
+    s.set_defaults(func=cmd_check)
+    s = sub.add_parser('prune', help='delete stale rows')
+    common(s)
+    s.set_defaults(func=cmd_prune)
+    return p
+
+
+def main(args=None) -> int:
+    parser = _parser()
+    ns = parser.parse_args(args)
+    try:
+        return ns.func(ns)
+    except (GraspDBError, BuildError, UnknownObjectError, LookupError, ValueError) as exc:
+        print(f'grasp_db {ns.cmd}: {exc}', file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print('grasp_db: interrupted; finished trials are stored, a re-run resumes', file=sys.stderr)
+        return 130
+
+
+if __name__ == '__main__':
+    sys.exit(main())

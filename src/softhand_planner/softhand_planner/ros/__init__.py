@@ -1,0 +1,1 @@
+"""The ROS face of the planner: planner_node."""

@@ -1,0 +1,1 @@
+"""Teleoperation mappings (keys and joystick axes to synergy and wrist commands), ROS-free."""

@@ -1,0 +1,1 @@
+"""Scripted start-up: launch profiles of node processes and the demo."""

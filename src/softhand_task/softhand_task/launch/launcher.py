@@ -1,0 +1,212 @@
+"""Scripted startup of the softhand graph: profiles of nodes run as separate processes.
+
+ROS 2 launch is not available with the PyPI wheels, so this module does the part of it the project
+needs: start every node of a profile as its own process (executables resolved through the ament index,
+exactly as `ros2 run` does), prefix their output with the node name, stop them all on Ctrl-C or SIGTERM,
+and stop the rest when a node exits. The exit status is non-zero when a node died (exited non-zero
+without being asked to stop); when a node marked ``ends_profile`` exits, its status is the profile's.
+No rclpy import: this is process supervision only.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import selectors
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class NodeProcess:
+    """One node of a profile: package, executable, parameters and remappings."""
+
+    package: str
+    executable: str
+    name: str
+    params: dict = field(default_factory=dict)
+    # parameter names this node takes from the command line (`./softhand launch shelf seed:=3`)
+    accepts: frozenset = frozenset()
+    # when this node exits the whole profile stops with its exit status (a task that finished)
+    ends_profile: bool = False
+    # a node that reads the keyboard keeps the terminal's standard input
+    needs_stdin: bool = False
+
+    def command(self, exe_path, overrides: dict) -> list:
+        params = {**self.params, **{k: v for k, v in overrides.items() if k in self.accepts}}
+        cmd = [str(exe_path)]
+        if params:
+            cmd += ['--ros-args'] + [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
+        return cmd
+
+
+_SIM_TIME = {'use_sim_time': 'true'}
+
+PROFILES = {
+    # The competition's simulation task 2: simulator, planner and task on sim time.
+    'shelf': [
+        # lock-step: the task answers every state of the simulator, so a seed gives one run
+        NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'shelf', 'real_time_factor': '0.0',
+                                                        'lockstep': 'true'},
+                    accepts=frozenset({'seed', 'real_time_factor', 'gui', 'hand', 'objects', 'lockstep'})),
+        # clearance: the shelf boards are the objects' supports, touched as the trial's plane was
+        NodeProcess('softhand_planner', 'planner_node', 'planner', {**_SIM_TIME, 'clearance': '-0.003'},
+                    accepts=frozenset({'seed', 'hand', 'grasp_db'})),
+        # every core for the rehearsals: in lock-step the simulator and the planner wait while they run
+        NodeProcess('softhand_task', 'task_node', 'task', {**_SIM_TIME, 'lockstep': 'true',
+                                                          'rehearsal_workers': '-1'},
+                    accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse', 'rehearse_confirm',
+                                       'lockstep', 'rehearsal_workers'}),
+                    ends_profile=True),
+    ],
+    # Hand-in-hand: a person drives the hand in the basket scene with the keyboard.
+    'teleop': [
+        NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'basket', 'real_time_factor': '1.0'},
+                    accepts=frozenset({'seed', 'gui', 'hand', 'real_time_factor'})),
+        NodeProcess('softhand_sim', 'teleop_keyboard', 'teleop', {},
+                    accepts=frozenset({'speed', 'turn'}), needs_stdin=True),
+    ],
+    # Drive the hand with any sensor_msgs/Joy source (a joystick driver publishing /joy).
+    'teleop_joy': [
+        NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'basket', 'real_time_factor': '1.0'},
+                    accepts=frozenset({'seed', 'gui', 'hand'})),
+        NodeProcess('softhand_sim', 'teleop_joy', 'teleop_joy', {}),
+    ],
+}
+
+
+def parse_overrides(extra_args) -> dict:
+    """`name:=value` pairs from the command line; anything else is an error."""
+    overrides = {}
+    for a in extra_args or []:
+        if ':=' not in a:
+            raise ValueError(f'launch arguments are name:=value, got {a!r}')
+        k, v = a.split(':=', 1)
+        overrides[k] = v
+    return overrides
+
+
+def find_executable(package: str, executable: str) -> pathlib.Path:
+    """Resolve an executable exactly as `ros2 run` does.
+
+    The first AMENT_PREFIX_PATH entry that registers the package in the ament index is its prefix; the
+    executable is a file of that exact name with the executable bit anywhere under <prefix>/lib/<pkg>/.
+    """
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        prefix = pathlib.Path(get_package_prefix(package))
+    except PackageNotFoundError:
+        raise LookupError(f'package {package!r} not found in AMENT_PREFIX_PATH '
+                         f'({os.environ.get("AMENT_PREFIX_PATH", "")!r})') from None
+    base = prefix / 'lib' / package
+    matches = sorted(p for p in base.rglob(executable)
+                     if p.is_file() and os.access(p, os.X_OK)) if base.is_dir() else []
+    if not matches:
+        available = sorted(p.name for p in base.rglob('*') if p.is_file() and os.access(p, os.X_OK)) \
+            if base.is_dir() else []
+        raise LookupError(f'no executable {executable!r} in package {package!r} '
+                         f'(available: {", ".join(available) or "none"})')
+    if len(matches) > 1:
+        raise LookupError(f'several executables named {executable!r}: '
+                         + ', '.join(map(str, matches)))
+    return matches[0]
+
+
+class _Stop(Exception):
+    pass
+
+
+def launch(profile, extra_args=(), resolve=find_executable, stop_timeout: float = 8.0,
+           out=sys.stdout) -> int:
+    """Run a profile until Ctrl-C, SIGTERM, a node's death, or the exit of an ``ends_profile`` node."""
+    try:
+        overrides = parse_overrides(extra_args)
+    except ValueError as e:
+        print(f'softhand launch: {e}', file=sys.stderr)
+        return 2
+    unknown = set(overrides) - set().union(*(n.accepts for n in profile))
+    if unknown:
+        print(f'softhand launch: no node of this profile takes {", ".join(sorted(unknown))}', file=sys.stderr)
+        return 2
+
+    try:
+        exes = {n.name: resolve(n.package, n.executable) for n in profile}
+    except LookupError as e:
+        print(f'softhand launch: {e} (was the workspace built?)', file=sys.stderr)
+        return 2
+
+    def on_signal(signum, frame):
+        raise _Stop(signal.Signals(signum).name)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    procs: dict[str, subprocess.Popen] = {}
+    sel = selectors.DefaultSelector()
+    status = 0
+    try:
+        for node in profile:
+            cmd = node.command(exes[node.name], overrides)
+            print(f'[launch] {node.name}: {" ".join(cmd)}', file=out, flush=True)
+            p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                 stdin=None if node.needs_stdin else subprocess.DEVNULL,
+                                 bufsize=0, env=os.environ.copy())
+            procs[node.name] = p
+            sel.register(p.stdout, selectors.EVENT_READ, node.name)
+        by_name = {n.name: n for n in profile}
+        buffers = {name: b'' for name in procs}
+        while True:
+            for key, _ in sel.select(timeout=0.2):
+                name = key.data
+                chunk = os.read(key.fileobj.fileno(), 65536)
+                if not chunk:
+                    sel.unregister(key.fileobj)
+                    continue
+                buffers[name] += chunk
+                *lines, buffers[name] = buffers[name].split(b'\n')
+                for line in lines:
+                    out.write(f'[{name}] {line.decode(errors="replace")}\n')
+                out.flush()
+            for name, p in procs.items():
+                rc = p.poll()
+                if rc is None:
+                    continue
+                if by_name[name].ends_profile:
+                    print(f'[launch] {name} finished with status {rc}; stopping the others', file=out)
+                    status = rc
+                else:
+                    print(f'[launch] {name} died with status {rc}; stopping the others', file=out)
+                    status = rc or 1
+                raise _Stop(name)
+    except _Stop as why:
+        if str(why) in ('SIGINT', 'SIGTERM'):
+            print(f'[launch] {why}: stopping all nodes', file=out, flush=True)
+    finally:
+        _stop_all(procs, stop_timeout, out)
+        for s, h in old.items():
+            signal.signal(s, h)
+    return status
+
+
+def _stop_all(procs, timeout, out):
+    alive = [p for p in procs.values() if p.poll() is None]
+    for p in alive:
+        p.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout
+    for p in alive:
+        try:
+            p.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.terminate()
+            try:
+                p.wait(2.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    for name, p in procs.items():
+        rest = p.stdout.read() if p.stdout else b''
+        for line in rest.decode(errors='replace').splitlines():
+            out.write(f'[{name}] {line}\n')
+    out.flush()

@@ -1,0 +1,1 @@
+"""The pick-from-shelf state machine (plain Python, no ROS)."""

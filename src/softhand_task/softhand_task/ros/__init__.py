@@ -1,0 +1,1 @@
+"""The ROS face of the task: task_node."""
