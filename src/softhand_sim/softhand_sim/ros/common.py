@@ -11,6 +11,7 @@ import collections
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -78,6 +79,33 @@ def objects_from_scene(msg, namespace: str = 'objects') -> dict:
         except PoseError:
             continue
     return out
+
+
+class PolledGroup(CallbackGroup):
+    """A callback group no executor runs: executors leave its subscriptions (and their QoS event
+    handlers) out of their wait sets, and the thread that owns them reads them with ``take_latest``.
+    sim_node's physics loop takes its commands so, once per control step: an executor wake-up per
+    message would take the loop's GIL at flood rates (a 1 kHz flood cut the paced rate to 0.75)."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+def take_latest(sub):
+    """The newest message waiting on a subscription (None if none), taken without an executor."""
+    latest = None
+    with sub.handle:
+        while True:
+            got = sub.handle.take_message(sub.msg_type, sub.raw)
+            if got is None:
+                return latest
+            latest = got[0]
 
 
 def stamp_ns(stamp) -> int:

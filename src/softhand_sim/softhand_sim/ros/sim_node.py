@@ -40,12 +40,14 @@ from softhand_sim.emulator.sim_world import (
     check_twist,
 )
 from softhand_sim.ros.common import (
+    PolledGroup,
     descriptor,
     parse_step_command,
     pose_to_msg,
     qos_latched,
     run_node,
     stamp_msg,
+    take_latest,
 )
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -139,27 +141,19 @@ class SimNode(Node):
         self._pose_msg = None
         self._twist_msg = None
         self._twist_wall = 0.0
+        # The physics loop takes the commands itself, once per control step (depth 1: the latest
+        # only), from subscriptions no executor runs (PolledGroup); the callbacks fill the same slots.
+        polled = PolledGroup()
         self._command_subs = [
-            (self.create_subscription(Float64, 'synergy_command', self._on_synergy, COMMAND_QOS),
-             self._on_synergy),
-            (self.create_subscription(PoseStamped, 'wrist_pose_command', self._on_pose, COMMAND_QOS),
-             self._on_pose),
-            (self.create_subscription(TwistStamped, 'wrist_twist_command', self._on_twist, COMMAND_QOS),
-             self._on_twist)]
-        # The physics loop takes the commands itself, once per control step (depth 1: the latest only),
-        # so the executor never wakes for them: a Python executor wake-up per message would take the
-        # loop's GIL at flood rates (measured: a 1 kHz flood cut the paced rate to 0.75). rclpy has no
-        # public "poll-only subscription", so they leave the node's executor list here; if that list
-        # ever changes shape, the callbacks above (store the latest only) are the fallback.
+            (self.create_subscription(Float64, 'synergy_command', self._on_synergy, COMMAND_QOS,
+                                      callback_group=polled), self._on_synergy),
+            (self.create_subscription(PoseStamped, 'wrist_pose_command', self._on_pose, COMMAND_QOS,
+                                      callback_group=polled), self._on_pose),
+            (self.create_subscription(TwistStamped, 'wrist_twist_command', self._on_twist, COMMAND_QOS,
+                                      callback_group=polled), self._on_twist)]
         self._step_msg = None
-        self._step_sub = self.create_subscription(JointState, 'step_command', self._on_step_command, RELIABLE)
-        self._polled = isinstance(getattr(self, '_subscriptions', None), list)
-        if self._polled:
-            for sub in [s for s, _ in self._command_subs] + [self._step_sub]:
-                self._subscriptions.remove(sub)
-                # and their QoS event handlers (message lost etc.), which would wake it per sample
-                for handler in getattr(sub, 'event_handlers', ()):
-                    self.remove_waitable(handler)
+        self._step_sub = self.create_subscription(JointState, 'step_command', self._on_step_command, RELIABLE,
+                                                  callback_group=polled)
         self.create_service(Trigger, 'reset', self._on_reset)
         self.create_service(SetBool, 'pause', self._on_pause)
         self.create_service(Trigger, 'step', self._on_step)
@@ -291,12 +285,11 @@ class SimNode(Node):
     def _take_commands(self) -> bool:
         """Move waiting command messages into the latest-command slots; True if any arrived."""
         got = False
-        if self._polled:
-            for sub, callback in self._command_subs:
-                msg = take_latest(sub)
-                if msg is not None:
-                    callback(msg)
-                    got = True
+        for sub, callback in self._command_subs:
+            msg = take_latest(sub)
+            if msg is not None:
+                callback(msg)
+                got = True
         return got
 
     def _pace(self, due: float, lead: float) -> None:
@@ -448,10 +441,9 @@ class SimNode(Node):
     def _take_step_command(self):
         """The waiting step_command that answers the current state: (synergy, wrist pose) or None.
         Older answers (to a state published again) are dropped; bad ones are counted and warned."""
-        if self._polled:
-            msg = take_latest(self._step_sub)
-            if msg is not None:
-                self._step_msg = msg
+        msg = take_latest(self._step_sub)
+        if msg is not None:
+            self._step_msg = msg
         msg, self._step_msg = self._step_msg, None
         if msg is None:
             return None
@@ -659,22 +651,7 @@ class SimNode(Node):
         self._wake.set()
         if self._thread.is_alive():
             self._thread.join(5.0)
-        if self._polled:
-            for sub, _ in self._command_subs:
-                sub.destroy()
-            self._polled = False
         self.world.close()
-
-
-def take_latest(sub):
-    """The newest message waiting on a subscription (None if none), taken without an executor."""
-    latest = None
-    with sub.handle:
-        while True:
-            got = sub.handle.take_message(sub.msg_type, sub.raw)
-            if got is None:
-                return latest
-            latest = got[0]
 
 
 def main(args=None):
