@@ -61,6 +61,13 @@ def matrix_to_quat(m) -> np.ndarray:
     return -q if q[3] < 0 else q
 
 
+def min_jerk(s: float) -> float:
+    """Min-jerk time scaling 10 s^3 - 15 s^4 + 6 s^5 of s clamped to [0, 1] (zero velocity and
+    acceleration at both ends): the wrist's paths in the emulator and the task's motions and ramps."""
+    s = min(1.0, max(0.0, s))
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
 def rotation_angle(qa, qb) -> float:
     """Angle in radians of the relative rotation between two quaternions (0..pi)."""
     d = abs(float(np.dot(normalize_quaternion(qa), normalize_quaternion(qb))))

@@ -324,8 +324,8 @@ def test_a_slow_reply_with_progress_is_waited_for_and_a_silent_one_is_not():
     cfg = TaskConfig(planner_timeout=1.0)
     task, world = ShelfTask(GEOM, cfg), World()
     world.planner_delay = 5.0                # the reply comes 5 s after the request ...
-    run(task, world, until=lambda t: t._pending is not None)
-    rid = task._pending.request_id
+    run(task, world, until=lambda t: t.awaiting_plan is not None)
+    rid = task.awaiting_plan
     while task.state == State.SELECT and world.wall < 10.0:
         task.plan_progress(rid, world.wall)      # ... with progress all along (a rehearsal stepping)
         task.plan_progress(rid + 7, world.wall + 99.0)   # another request's progress: ignored

@@ -36,7 +36,7 @@ from softhand_sim.poses import Pose
 # Modules whose source decides a trial's outcome; their digest is the code version of a row.
 _TRIAL_MODULES = ('softhand_sim.emulator.grasp_trial', 'softhand_sim.emulator.hand_emulator',
                   'softhand_sim.engine.physics', 'softhand_sim.engine.spawn', 'softhand_sim.hand.synergy',
-                  'softhand_sim.world.objects')
+                  'softhand_sim.poses', 'softhand_sim.world.objects')
 DEFAULT_MAX_CANDIDATES = 40   # per object; the paper's 5 boxes x 40 variations = 200 is the full set
 # variations per box: above the paper's 40, since the added rolls, finger shifts and faces make up to 60
 # base poses of one box, and the paper's x_t / alpha_t variations of them need room too

@@ -150,119 +150,29 @@ class GraspTrialWorld:
         on_step(phase, emulator), if given, is called after every control step; phase is one of
         'settle', 'close', 'lift', 'hold', 'shake' (for measurements such as hold jitter)."""
         wall0 = time.perf_counter()
-        st = self.settings
         self._prepare(obj)
-        em, cid, body = self.emulator, self.cid, self._obj_body
         # restoreState resets pybullet, not the emulator's clock: its wrist paths run on absolute time,
         # so a reused world would differ from a fresh one in the last digits; from 0 it is bit-identical
-        em.reset_clock()
-        obj_pose = obj.rest_pose()
-        base = obj_pose * grasp * Pose.from_matrix(self.model.T_base_grasp).inverse()
-        t_start = em.time
-        acc = {'pen': 0.0}
-
-        def result(success, reason, shake_ok=None, exploded=False, contact_count=0, slip=0.0, closed_q=None):
-            hand_rise = float(em.base_pose().position[2] - base.position[2])
-            rise = float(physics.body_pose(cid, body).position[2] - self._rest_z)
-            return TrialResult(bool(success), rise, hand_rise, rise - (hand_rise - st.threshold), float(slip),
-                               int(contact_count), acc['pen'], em.time - t_start, time.perf_counter() - wall0,
-                               shake_ok, reason, float(em.tendon_force[0]) if em.tendon_force else 0.0,
-                               exploded, closed_q)
-
-        if _hand_lowest_z(self.model, base) < -0.002:
-            return result(False, 'hand_in_ground: the open hand intersects the plane at this grasp')
-        em.set_base_pose(base)
-        em.reset_state()
-        depth = -physics.min_distance(cid, em.body_id, body)
-        if depth > st.max_start_penetration:
-            acc['pen'] = depth
-            return result(False, f'hand_in_object: the open hand overlaps the object by '
-                                 f'{depth * 1000:.1f} mm')
-
-        def steps(duration, stop=None, phase=''):
-            n = max(1, int(round(duration / em.control_dt)))
-            for _ in range(n):
-                em.control_step()
-                if on_step is not None:
-                    on_step(phase, em)
-                cs = physics.contact_points(cid, em.body_id, body)
-                for c in cs:
-                    acc['pen'] = max(acc['pen'], -c[8])
-                if not all(abs(v) < 100.0 for v in physics.body_position(cid, body)):   # NaN fails too
-                    raise SimulationExploded('the object left the world (non-finite or > 100 m)')
-                if stop is not None and stop(cs):
-                    return True
-            return False
-
-        def palm_coords():       # the object's CoM in the palm frame, R^T (p - o), plain tuples per step
-            o, (x, y, z, w) = em.hand.base_pose_raw()
-            p = physics.body_position(cid, body)
-            return np.array(physics.quat_rotate((-x, -y, -z, w), (p[0] - o[0], p[1] - o[1], p[2] - o[2])))
-
+        self.emulator.reset_clock()
+        base = obj.rest_pose() * grasp * Pose.from_matrix(self.model.T_base_grasp).inverse()
+        trial = _Trial(self, base, on_step, wall0)
+        refused = trial.refusal()
+        if refused is not None:
+            return refused
         try:
-            steps(st.settle_time, phase='settle')
-            em.command_synergy(st.sigma)
-            t_close = em.time
-
-            def closed(_cs):
-                if em.time - t_close < st.close_min_time:
-                    return False
-                _, dq = em.underactuated_state()
-                return float(np.abs(dq).max()) < st.still_joint_speed
-            steps(st.close_time, closed, 'close')
-            n_contacts = len(physics.contact_points(cid, em.body_id, body))
-            names, q_now, _, _ = em.joint_state()
-            closed_q = {n: float(v) for n, v in zip(names, q_now) if n not in self.model.actuated}
-            p_grasp = palm_coords()
-            lift = Pose(base.position + [0.0, 0.0, st.lift_height], base.quaternion)
-            em.command_wrist(lift, st.lift_time)
-
-            def lagging(_cs):
-                hand_rise = em.hand.base_pose_raw()[0][2] - base.position[2]
-                rise = physics.body_position(cid, body)[2] - self._rest_z
-                return hand_rise - rise > st.threshold
-            if steps(st.lift_time, lagging, 'lift'):
-                return result(False, 'dropped: the object lagged the hand by more than the threshold',
-                              contact_count=n_contacts, slip=float(np.linalg.norm(palm_coords() - p_grasp)),
-                              closed_q=closed_q)
-            still = {'since': None, 'prev': palm_coords()}
-
-            def held(_cs):
-                if lagging(_cs):
-                    return True
-                p = palm_coords()
-                v = float(np.linalg.norm(p - still['prev'])) / em.control_dt
-                still['prev'] = p
-                if v > st.still_speed:
-                    still['since'] = None
-                elif still['since'] is None:
-                    still['since'] = em.time
-                return still['since'] is not None and em.time - still['since'] >= st.still_time
-            steps(st.hold_time, held, 'hold')
-            # the paper's measurements end here, at the end of the lift and hold (before any shake)
-            slip = float(np.linalg.norm(palm_coords() - p_grasp))
-            r = result(False, '', contact_count=n_contacts, slip=slip, closed_q=closed_q)
-            if r.lift_margin <= 0:
-                r.reason = 'dropped during the hold'
-                return r
-            r.success, r.reason = True, 'held'
-            if shake:
-                ang = float(np.random.default_rng(seed).uniform(0, math.pi))
-                d = np.array([math.cos(ang), math.sin(ang), 0.0]) * st.shake_amplitude
-                half = st.shake_period / 2
-                legs = [(sgn * d, half) for _ in range(st.shake_cycles) for sgn in (1.0, -1.0)]
-                for off, dur in legs + [(0.0 * d, half + 0.1)]:   # back to the lift pose, then settle
-                    em.command_wrist(Pose(lift.position + off, lift.quaternion), half)
-                    if steps(dur, lagging, phase='shake'):
-                        break                       # dropped: the outcome is certain
-                after = result(True, '', closed_q=closed_q)
-                r.shake_survived = bool(after.lift_margin > 0)
-                r.reason = 'held' if r.shake_survived else 'held; dropped during the shake'
-                r.sim_time, r.wall_time = after.sim_time, after.wall_time
+            trial.settle()
+            trial.close_hand()
+            if trial.lift():
+                return trial.result(False, 'dropped: the object lagged the hand by more than the threshold',
+                                    slip=trial.slip())
+            r = trial.hold()
+            if r.success and shake:
+                trial.shake(r, seed)
             return r
         except SimulationExploded as e:
             self._obj_key = None           # rebuild the world for the next trial
-            return result(False, f'exploded: {e}', exploded=True)
+            return trial.result(False, f'exploded: {e}', exploded=True, contact_count=0, slip=0.0,
+                                closed_q=None)
 
     def close(self) -> None:
         if self.emulator is not None:
@@ -275,6 +185,150 @@ class GraspTrialWorld:
 
     def __exit__(self, *exc):
         self.close()
+
+
+class _Trial:
+    """One trial in a GraspTrialWorld, a method per phase: refusal (before simulating), settle,
+    close_hand, lift, hold, shake. Each phase steps the emulator at most its settings' duration and
+    stops early once its outcome is certain."""
+
+    def __init__(self, world: GraspTrialWorld, base: Pose, on_step, wall0: float):
+        self.world, self.st, self.em = world, world.settings, world.emulator
+        self.cid, self.body = world.cid, world._obj_body
+        self.base, self.on_step, self.wall0 = base, on_step, wall0
+        self.t_start = self.em.time
+        self.pen = 0.0                 # deepest penetration of the hand into the object so far
+        self.n_contacts = 0
+        self.closed_q = None
+        self.p_grasp = None            # the object's CoM in the palm frame once closed
+        self.lift_pose = None
+
+    def result(self, success, reason, shake_ok=None, exploded=False, contact_count=None, slip=0.0,
+               closed_q=...) -> TrialResult:
+        em, st = self.em, self.st
+        hand_rise = float(em.base_pose().position[2] - self.base.position[2])
+        rise = float(physics.body_pose(self.cid, self.body).position[2] - self.world._rest_z)
+        return TrialResult(bool(success), rise, hand_rise, rise - (hand_rise - st.threshold), float(slip),
+                           int(self.n_contacts if contact_count is None else contact_count), self.pen,
+                           em.time - self.t_start, time.perf_counter() - self.wall0, shake_ok, reason,
+                           float(em.tendon_force[0]) if em.tendon_force else 0.0, exploded,
+                           self.closed_q if closed_q is ... else closed_q)
+
+    def refusal(self) -> TrialResult | None:
+        """A grasp whose open hand is in the plane or in the object is refused without simulating it."""
+        em = self.em
+        if _hand_lowest_z(self.world.model, self.base) < -0.002:
+            return self.result(False, 'hand_in_ground: the open hand intersects the plane at this grasp',
+                               contact_count=0, closed_q=None)
+        em.set_base_pose(self.base)
+        em.reset_state()
+        depth = -physics.min_distance(self.cid, em.body_id, self.body)
+        if depth > self.st.max_start_penetration:
+            self.pen = depth
+            return self.result(False, f'hand_in_object: the open hand overlaps the object by '
+                                      f'{depth * 1000:.1f} mm', contact_count=0, closed_q=None)
+        return None
+
+    def steps(self, duration, stop=None, phase='') -> bool:
+        """Control steps for ``duration`` s of sim time; True when ``stop(contacts)`` ended them early."""
+        em, cid, body = self.em, self.cid, self.body
+        n = max(1, int(round(duration / em.control_dt)))
+        for _ in range(n):
+            em.control_step()
+            if self.on_step is not None:
+                self.on_step(phase, em)
+            cs = physics.contact_points(cid, em.body_id, body)
+            for c in cs:
+                self.pen = max(self.pen, -c[8])
+            if not all(abs(v) < 100.0 for v in physics.body_position(cid, body)):   # NaN fails too
+                raise SimulationExploded('the object left the world (non-finite or > 100 m)')
+            if stop is not None and stop(cs):
+                return True
+        return False
+
+    def palm_coords(self) -> np.ndarray:
+        """The object's CoM in the palm frame, R^T (p - o), from plain tuples (it runs every step)."""
+        o, (x, y, z, w) = self.em.hand.base_pose_raw()
+        p = physics.body_position(self.cid, self.body)
+        return np.array(physics.quat_rotate((-x, -y, -z, w), (p[0] - o[0], p[1] - o[1], p[2] - o[2])))
+
+    def slip(self) -> float:
+        return float(np.linalg.norm(self.palm_coords() - self.p_grasp))
+
+    def lagging(self, _cs=None) -> bool:
+        """The object lags the hand by more than the threshold: it cannot catch up (a failure)."""
+        hand_rise = self.em.hand.base_pose_raw()[0][2] - self.base.position[2]
+        rise = physics.body_position(self.cid, self.body)[2] - self.world._rest_z
+        return hand_rise - rise > self.st.threshold
+
+    def settle(self) -> None:
+        self.steps(self.st.settle_time, phase='settle')
+
+    def close_hand(self) -> None:
+        """Close at the synergy until the fingers stop; record the contacts and the closed hand."""
+        em, st = self.em, self.st
+        em.command_synergy(st.sigma)
+        t_close = em.time
+
+        def closed(_cs):
+            if em.time - t_close < st.close_min_time:
+                return False
+            _, dq = em.underactuated_state()
+            return float(np.abs(dq).max()) < st.still_joint_speed
+        self.steps(st.close_time, closed, 'close')
+        self.n_contacts = len(physics.contact_points(self.cid, em.body_id, self.body))
+        names, q_now, _, _ = em.joint_state()
+        self.closed_q = {n: float(v) for n, v in zip(names, q_now) if n not in self.world.model.actuated}
+        self.p_grasp = self.palm_coords()
+
+    def lift(self) -> bool:
+        """Raise the hand ``lift_height`` in ``lift_time``; True when the object was dropped."""
+        st = self.st
+        self.lift_pose = Pose(self.base.position + [0.0, 0.0, st.lift_height], self.base.quaternion)
+        self.em.command_wrist(self.lift_pose, st.lift_time)
+        return self.steps(st.lift_time, self.lagging, 'lift')
+
+    def hold(self) -> TrialResult:
+        """Hold until the object has been still in the hand for still_time; the paper's measurements
+        end here, before any shake."""
+        em, st = self.em, self.st
+        still = {'since': None, 'prev': self.palm_coords()}
+
+        def held(_cs):
+            if self.lagging(_cs):
+                return True
+            p = self.palm_coords()
+            v = float(np.linalg.norm(p - still['prev'])) / em.control_dt
+            still['prev'] = p
+            if v > st.still_speed:
+                still['since'] = None
+            elif still['since'] is None:
+                still['since'] = em.time
+            return still['since'] is not None and em.time - still['since'] >= st.still_time
+        self.steps(st.hold_time, held, 'hold')
+        r = self.result(False, '', slip=self.slip())
+        if r.lift_margin <= 0:
+            r.reason = 'dropped during the hold'
+            return r
+        r.success, r.reason = True, 'held'
+        return r
+
+    def shake(self, r: TrialResult, seed: int) -> None:
+        """Shake the held object (shake_cycles of shake_amplitude along a seeded horizontal direction)
+        and set r.shake_survived; success, margin and slip stay as the hold measured them."""
+        st = self.st
+        ang = float(np.random.default_rng(seed).uniform(0, math.pi))
+        d = np.array([math.cos(ang), math.sin(ang), 0.0]) * st.shake_amplitude
+        half = st.shake_period / 2
+        legs = [(sgn * d, half) for _ in range(st.shake_cycles) for sgn in (1.0, -1.0)]
+        for off, dur in legs + [(0.0 * d, half + 0.1)]:   # back to the lift pose, then settle
+            self.em.command_wrist(Pose(self.lift_pose.position + off, self.lift_pose.quaternion), half)
+            if self.steps(dur, self.lagging, phase='shake'):
+                break                       # dropped: the outcome is certain
+        after = self.result(True, '', contact_count=0, slip=0.0)
+        r.shake_survived = bool(after.lift_margin > 0)
+        r.reason = 'held' if r.shake_survived else 'held; dropped during the shake'
+        r.sim_time, r.wall_time = after.sim_time, after.wall_time
 
 
 def grasp_trial(hand, obj, grasp: Pose, *, seed: int = 0, shake: bool = False, client: int | None = None,

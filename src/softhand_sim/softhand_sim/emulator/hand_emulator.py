@@ -29,7 +29,7 @@ import numpy as np
 
 from softhand_sim.engine import physics
 from softhand_sim.hand.model import HandModel, load_hand_model
-from softhand_sim.poses import Pose
+from softhand_sim.poses import Pose, min_jerk
 
 # substeps (1 ms) a joint may stay at pybullet's speed clamp before the state counts as blown up: 50 ms
 # (in the shelf a pinched fingertip hit the clamp for a few substeps and recovered; a blow-up stays)
@@ -48,10 +48,6 @@ class Contact:
     normal: tuple          # world, pointing from the other body toward the hand link
     normal_force: float    # N
     friction_force: tuple  # world friction force on the hand link, N
-
-
-def _min_jerk(x: float) -> float:
-    return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
 def _slerp(q0, q1, angle, s):
@@ -411,7 +407,7 @@ class HandEmulator:
     def _advance_wrist(self) -> None:
         t0, dur, p0, p1, q0, q1, half = self._wrist_path
         x = min(1.0, (self._t + self.physics_dt - t0) / dur)
-        s = _min_jerk(x)
+        s = min_jerk(x)
         pos = [a + s * (b - a) for a, b in zip(p0, p1)]
         orn = _slerp(q0, q1, half, s)
         self._wrist_target = (pos, orn)

@@ -49,8 +49,15 @@ import numpy as np
 
 from softhand_planner.scene.approach import SLIDE_DROP, ApproachRule
 from softhand_sim.hand.model import axis_angle_matrix
-from softhand_sim.poses import Pose, matrix_to_quat, rotation_angle
+from softhand_sim.poses import Pose, matrix_to_quat, min_jerk, rotation_angle
 from softhand_sim.world.scenes import LIP_CLEAR
+from softhand_task.machine.planner_exchange import (
+    GiveUp,
+    NoGraspLeft,
+    PlannerExchange,
+    PlanReply,
+    PlanRequest,
+)
 
 LIFT_TOLERANCE = 0.003   # m a grasp from the front may rise above lip_clear: the shelf profile's planner
                          # clearance (-3 mm) lets the raised hand touch that much
@@ -212,30 +219,6 @@ class Observation:
     sim_reset: bool = False
 
 
-@dataclass(frozen=True)
-class PlanRequest:
-    """Ask the planner for ranked grasps (poses of H in the world) of one object at its pose."""
-
-    request_id: int
-    object_id: str
-    object_pose: Pose
-    palm: Pose | None
-
-
-@dataclass(frozen=True)
-class PlanReply:
-    """The planner's answer to one PlanRequest: ranked grasps (poses of H in the world, may be empty)
-    with their labels, or ``error``, why the call failed (service missing, call failed).
-    ``last_resort``: the grasps knock a neighbour over (a rehearsal saw it), tried only when no other
-    object of the round has a grasp."""
-
-    request_id: int
-    grasps: tuple = ()
-    labels: tuple = ()
-    error: str | None = None
-    last_resort: bool = False
-
-
 @dataclass
 class Command:
     """What the node executes now: H target (None: leave the hand alone), synergy (None: unchanged),
@@ -285,10 +268,9 @@ class ObjectRecord:
                 'result': str(self.result), 'time': round(self.time, 3), 'failures': list(self.failures)}
 
 
-def min_jerk(s: float) -> float:
-    """Min-jerk time scaling 10 s^3 - 15 s^4 + 6 s^5 on [0, 1] (zero velocity and acceleration at ends)."""
-    s = min(1.0, max(0.0, s))
-    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+def ramp(a: float, b: float, s: float) -> float:
+    """From a to b along the min-jerk scaling of s in [0, 1] (the synergy opening and closing)."""
+    return a + (b - a) * min_jerk(s)
 
 
 def slerp(qa, qb, s: float) -> np.ndarray:
@@ -404,16 +386,7 @@ class ShelfTask:
         self._target: Pose | None = None
         self._sigma: float | None = None
         self._attempt: _Attempt | None = None
-        self._queue: list | None = None   # select: objects still to ask the planner about
-        self._no_grasp: list = []     # select: objects with no untried grasp in this round
-        self._last_resort: list = []  # select: (request, grasps, labels) that knock a neighbour over
-        self._pending: PlanRequest | None = None
-        self._pending_sent = False
-        self._pending_wall = 0.0
-        self._planner_tries = 0
-        self._retry_at: float | None = None
-        self._next_id = 1
-        self._replies: list = []
+        self.exchange = PlannerExchange(self.cfg)   # select: the requests, replies and retries
         self._rest_since: float | None = None
         self._last_obj_pos: tuple | None = None   # verifying: (sim time, object position)
         self._wait_wall: float | None = None
@@ -434,14 +407,13 @@ class ShelfTask:
         """The planner's reply to a PlanRequest (handled at the next update)."""
         if not isinstance(reply, PlanReply):
             raise TaskError(f'on_plan() needs a PlanReply, got {reply!r}')
-        self._replies.append(reply)
+        self.exchange.on_reply(reply)
 
     def plan_progress(self, request_id: int, wall: float) -> None:
         """A sign of progress on request_id at wall time ``wall`` (the planner at work, a rehearsal worker
         stepping): planner_timeout counts from the newest one, so only a silent peer times out, however
         long the work takes."""
-        if self._pending is not None and self._pending.request_id == request_id and math.isfinite(wall):
-            self._pending_wall = max(self._pending_wall, float(wall))
+        self.exchange.progress(request_id, wall)
 
     def abort(self, obs: Observation, reason: str) -> None:
         """End the task as failed for a reason the node saw (a peer gone silent)."""
@@ -518,13 +490,13 @@ class ShelfTask:
     @property
     def awaiting_plan(self) -> int | None:
         """The id of the planner request the machine waits for (None: it waits for none)."""
-        return self._pending.request_id if self._pending is not None else None
+        return self.exchange.awaiting
 
     @property
     def waits_for_planner(self) -> bool:
         """In SELECT with a planner request out or a retry due: nothing to do until the planner answers
         (a lock-step node holds the world meanwhile)."""
-        return self.state == State.SELECT and (self._pending is not None or self._retry_at is not None)
+        return self.state == State.SELECT and self.exchange.waiting
 
     @property
     def current_object(self) -> str:
@@ -549,7 +521,7 @@ class ShelfTask:
         self._rest_since = None
         self._path_end_t = None
         if state == State.SELECT:
-            self._queue = None
+            self.exchange.end_round()
         start = self._target if self._target is not None else obs.palm
         self._path = _Path(start, waypoints, self.cfg) if waypoints and start is not None else None
 
@@ -618,73 +590,20 @@ class ShelfTask:
 
     # ---- select -----------------------------------------------------------------------------------
     def _do_select(self, obs):
-        if self._queue is None:   # a new round: every remaining object, front-most first
-            self._queue = self._remaining(obs)
-            self._no_grasp = []
-            self._last_resort = []
-            if not self._queue:
+        ex = self.exchange
+        if ex.queue is None:   # a new round: every remaining object, front-most first
+            ex.new_round(self._remaining(obs))
+            if not ex.queue:
                 self._finish(obs, f'no object left to try: {self._tally()}')
                 return None
-        # planner replies
-        for reply in self._replies:
-            if self._pending is None or reply.request_id != self._pending.request_id:
-                continue   # a late reply to a request already given up: ignored
-            req, grasps, labels, error = self._pending, list(reply.grasps), list(reply.labels), reply.error
-            self._pending = None
-            if error:
-                self._planner_tries += 1
-                self._retry_at = obs.wall + self.cfg.planner_retry_delay
-                if self._planner_tries > self.cfg.planner_retries:
-                    self._fail(obs, f'planner failed {self._planner_tries} times for {req.object_id}: '
-                                    f'{error}')
-                    return None
-                self._queue.insert(0, req.object_id)
-                continue
-            self._planner_tries = 0
-            if reply.last_resort and grasps:
-                self._last_resort.append((req, grasps, labels))   # after every other object
-                continue
-            choice = self._choose(req, grasps, labels, obs)
-            if choice is not None:
-                self._replies = []
-                return None
-            self._no_grasp.append(req.object_id)
-        self._replies = []
-        if self._pending is not None:
-            if obs.wall - self._pending_wall > self.cfg.planner_timeout:
-                self._planner_tries += 1
-                oid = self._pending.object_id
-                self._pending = None
-                if self._planner_tries > self.cfg.planner_retries:
-                    self._fail(obs, f'planner silent for {self.cfg.planner_timeout:.0f} s on {oid} (no reply '
-                                    f'and no sign of progress), {self._planner_tries} times: stopping')
-                    return None
-                self._queue.insert(0, oid)
-                self._retry_at = obs.wall   # a timeout already waited long enough
-            else:
-                return None
-        if self._retry_at is not None and obs.wall < self._retry_at:
-            return None
-        self._retry_at = None
-        while self._queue:
-            oid = self._queue.pop(0)
-            pose = obs.objects.get(oid)
-            if pose is None:
-                continue
-            self._pending = PlanRequest(self._next_id, oid, pose, obs.palm)
-            self._next_id += 1
-            self._pending_wall = obs.wall
-            return self._pending
-        # every remaining object asked: none has a clean untried grasp; one that tips a neighbour then
-        while self._last_resort:
-            req, grasps, labels = self._last_resort.pop(0)
-            if self._choose(req, grasps, labels, obs) is not None:
-                self._last_resort = []
-                return None
-            self._no_grasp.append(req.object_id)
-        why = ', '.join(f'{k} ({self._why_no_grasp(k)})' for k in self._no_grasp)
-        self._no_grasp = []
-        self._finish(obs, f'no feasible grasp for any remaining object: {why}')
+        out = ex.step(obs, lambda req, grasps, labels: self._choose(req, grasps, labels, obs) is not None)
+        if isinstance(out, GiveUp):
+            self._fail(obs, out.reason)
+        elif isinstance(out, NoGraspLeft):
+            why = ', '.join(f'{k} ({self._why_no_grasp(k)})' for k in out.object_ids)
+            self._finish(obs, f'no feasible grasp for any remaining object: {why}')
+        else:
+            return out   # a PlanRequest to send, or None
         return None
 
     def _tally(self) -> str:
@@ -777,7 +696,7 @@ class ShelfTask:
 
     def _do_grasping(self, obs):
         s = min(1.0, self._clock / self.cfg.t_close)
-        self._sigma = self.cfg.sigma_open + (self.cfg.sigma_closed - self.cfg.sigma_open) * min_jerk(s)
+        self._sigma = ramp(self.cfg.sigma_open, self.cfg.sigma_closed, s)
         if self._clock >= self.cfg.t_close + self.cfg.t_hold:
             a = self._attempt
             pos = self._object_pos(obs, a.object_id)
@@ -868,7 +787,7 @@ class ShelfTask:
     def _do_releasing(self, obs):
         s = min(1.0, self._clock / self.cfg.t_open)
         if self._attempt.releases == 0:
-            self._sigma = self.cfg.sigma_closed + (self.cfg.sigma_open - self.cfg.sigma_closed) * min_jerk(s)
+            self._sigma = ramp(self.cfg.sigma_closed, self.cfg.sigma_open, s)
         done, _ = self._arrived(obs)
         if done:
             self._sigma = self.cfg.sigma_open
@@ -952,7 +871,7 @@ class ShelfTask:
 
     def _do_recovering(self, obs):
         s = min(1.0, max(0.0, (self._clock - self._open_from) / self.cfg.t_open))
-        self._sigma = self._recover_sigma + (self.cfg.sigma_open - self._recover_sigma) * min_jerk(s)
+        self._sigma = ramp(self._recover_sigma, self.cfg.sigma_open, s)
         done, _ = self._arrived(obs)
         if done:
             oid = self._attempt.object_id
