@@ -408,35 +408,50 @@ class SimNode(Node):
         self._publish_diagnostics()
         self._lockstep_published = 0.0
 
-    def _run(self) -> None:
-        dt = self.world.control_dt
+    def _loop(self, iteration) -> None:
+        """Run iteration() until stopped; an error is warned (throttled) and the loop goes on, so no
+        bad input or failed publish stops the simulation."""
         while not self._stop.is_set():
             try:
                 self._serve()
-                if self.paused:
+                if self.paused:   # diagnostics go on (they say it is paused)
+                    if time.monotonic() >= self._next_diag:
+                        self._publish_diagnostics()
                     self._wake.wait(0.05)
                     self._wake.clear()
                     continue
-                self._one_step()
-                now = time.monotonic()
-                if now >= self._next_diag:
-                    self._publish_diagnostics()
-                if self._camera_period and now >= self._next_camera:
-                    self._next_camera = now + self._camera_period
-                    self._publish_camera()
-                if self.rtf > 0.0:
-                    if self._anchor is None:
-                        self._anchor = (now, self.world.steps)
-                    due = self._anchor[0] + (self.world.steps - self._anchor[1]) * dt / self.rtf
-                    if due > now:
-                        self._pace(due, dt / self.rtf)
-                    elif now - due > 0.2:   # too far behind to catch up: keep the pace from here
-                        self._anchor = (now, self.world.steps)
+                iteration()
             except Exception as e:  # noqa: BLE001 - keep simulating; the message names the problem
                 if not rclpy.ok(context=self.context) or self._stop.is_set():
                     return
                 self._throttled('loop', f'simulation loop error: {type(e).__name__}: {e}')
                 self._stop.wait(0.01)
+
+    def _housekeeping(self, now: float) -> None:
+        """Diagnostics and camera images when due (wall-time rates)."""
+        if now >= self._next_diag:
+            self._publish_diagnostics()
+        if self._camera_period and now >= self._next_camera:
+            self._next_camera = now + self._camera_period
+            self._publish_camera()
+
+    def _run(self) -> None:
+        """The free-running loop: a step, then pacing to real_time_factor x the wall clock."""
+        self._loop(self._paced_step)
+
+    def _paced_step(self) -> None:
+        dt = self.world.control_dt
+        self._one_step()
+        now = time.monotonic()
+        self._housekeeping(now)
+        if self.rtf > 0.0:
+            if self._anchor is None:
+                self._anchor = (now, self.world.steps)
+            due = self._anchor[0] + (self.world.steps - self._anchor[1]) * dt / self.rtf
+            if due > now:
+                self._pace(due, dt / self.rtf)
+            elif now - due > 0.2:   # too far behind to catch up: keep the pace from here
+                self._anchor = (now, self.world.steps)
 
     def _take_step_command(self):
         """The waiting step_command that answers the current state: (synergy, wrist pose) or None.
@@ -470,36 +485,25 @@ class SimNode(Node):
 
     def _run_lockstep(self) -> None:
         """The loop of a lock-step simulator: a step per step_command that answers the last state."""
-        while not self._stop.is_set():
-            try:
-                self._serve()
-                now = time.monotonic()
-                if now >= self._next_diag:
-                    self._publish_diagnostics()
-                if self.paused:
-                    self._wake.wait(0.05)
-                    self._wake.clear()
-                    continue
-                answer = self._take_step_command()
-                if answer is None:
-                    if now - self._lockstep_published >= LOCKSTEP_REPUBLISH:
-                        self._publish_step(full=True)
-                        self._lockstep_published = now
-                    # an answer is due within milliseconds of the state: poll fast then, slowly after
-                    fresh = now - self._lockstep_published < LOCKSTEP_FAST_POLL_FOR
-                    self._stop.wait(LOCKSTEP_FAST_POLL if fresh else COMMAND_POLL)
-                    continue
-                self._apply_step_command(*answer)
-                self._one_step()
-                self._lockstep_published = time.monotonic()
-                if self._camera_period and now >= self._next_camera:
-                    self._next_camera = now + self._camera_period
-                    self._publish_camera()
-            except Exception as e:  # noqa: BLE001 - keep simulating; the message names the problem
-                if not rclpy.ok(context=self.context) or self._stop.is_set():
-                    return
-                self._throttled('loop', f'simulation loop error: {type(e).__name__}: {e}')
-                self._stop.wait(0.01)
+        self._loop(self._lockstep_iteration)
+
+    def _lockstep_iteration(self) -> None:
+        now = time.monotonic()
+        answer = self._take_step_command()
+        if answer is None:
+            if now >= self._next_diag:
+                self._publish_diagnostics()
+            if now - self._lockstep_published >= LOCKSTEP_REPUBLISH:
+                self._publish_step(full=True)
+                self._lockstep_published = now
+            # an answer is due within milliseconds of the state: poll fast then, slowly after
+            fresh = now - self._lockstep_published < LOCKSTEP_FAST_POLL_FOR
+            self._stop.wait(LOCKSTEP_FAST_POLL if fresh else COMMAND_POLL)
+            return
+        self._apply_step_command(*answer)
+        self._one_step()
+        self._lockstep_published = time.monotonic()
+        self._housekeeping(now)
 
     # ---- publishing -----------------------------------------------------------------------------
     def _publish_step(self, full: bool = False) -> None:
