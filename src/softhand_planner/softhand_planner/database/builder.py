@@ -35,6 +35,7 @@ from softhand_sim.poses import Pose
 
 # Modules whose source decides a trial's outcome; their digest is the code version of a row.
 _TRIAL_MODULES = ('softhand_sim.emulator.grasp_trial', 'softhand_sim.emulator.hand_emulator',
+                  'softhand_sim.emulator.wrist_tracker',
                   'softhand_sim.engine.physics', 'softhand_sim.engine.spawn', 'softhand_sim.hand.synergy',
                   'softhand_sim.poses', 'softhand_sim.world.objects')
 DEFAULT_MAX_CANDIDATES = 40   # per object; the paper's 5 boxes x 40 variations = 200 is the full set

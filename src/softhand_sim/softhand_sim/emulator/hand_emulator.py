@@ -27,9 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from softhand_sim.emulator.wrist_tracker import WristTracker
 from softhand_sim.engine import physics
 from softhand_sim.hand.model import HandModel, load_hand_model
-from softhand_sim.poses import Pose, min_jerk
+from softhand_sim.poses import Pose
 
 # substeps (1 ms) a joint may stay at pybullet's speed clamp before the state counts as blown up: 50 ms
 # (in the shelf a pinched fingertip hit the clamp for a few substeps and recovered; a blow-up stays)
@@ -48,16 +49,6 @@ class Contact:
     normal: tuple          # world, pointing from the other body toward the hand link
     normal_force: float    # N
     friction_force: tuple  # world friction force on the hand link, N
-
-
-def _slerp(q0, q1, angle, s):
-    if angle < 1e-9:
-        return q1
-    so = math.sin(angle)
-    a, b = math.sin((1.0 - s) * angle) / so, math.sin(s * angle) / so
-    q = [a * x + b * y for x, y in zip(q0, q1)]
-    n = math.sqrt(sum(x * x for x in q))
-    return [x / n for x in q]
 
 
 class HandEmulator:
@@ -103,8 +94,6 @@ class HandEmulator:
             raise ValueError('synergy_speed, wrist_speed and wrist_angular_speed must be > 0')
         self.synergy_speed = float(synergy_speed)
         self.wrist_speed, self.wrist_angular_speed = float(wrist_speed), float(wrist_angular_speed)
-        # acceleration limits of the online wrist tracker: full speed within about 0.1 s
-        self.wrist_accel, self.wrist_angular_accel = 10.0 * self.wrist_speed, 10.0 * self.wrist_angular_speed
         base_pose = base_pose or Pose()
         self.hand = physics.HandBody(client_id, model, base_pose, friction, base_servo,
                                      force_limit=base_force_limit, torque_limit=base_torque_limit,
@@ -156,10 +145,7 @@ class HandEmulator:
         self._axis_coef = [[row[k] * w for k, _, _, _, w in self._axes] for row in self._A]
         self._sigma_cmd = [0.0] * self._n_a
         self._t = 0.0
-        self._wrist_path = None
-        self._wrist_goal = None            # online-tracked goal (command_wrist without duration)
-        self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
-        self._wrist_target = (base_pose.position.tolist(), base_pose.quaternion.tolist())
+        self.wrist = WristTracker(base_pose, self.wrist_speed, self.wrist_angular_speed, self.physics_dt)
         self._last_contacts = ()
         self._per_link, self._tau_c = {}, None
         self._g, self._g_age = None, 0
@@ -243,41 +229,18 @@ class HandEmulator:
         at 50 Hz) moves smoothly instead of restarting from rest at every command."""
         if not isinstance(pose, Pose):
             raise TypeError(f'command_wrist needs a Pose, got {type(pose).__name__}')
-        p0, q0 = self._current_wrist_target()
-        p1, q1 = pose.position.tolist(), pose.quaternion.tolist()
-        if sum(a * b for a, b in zip(q0, q1)) < 0:
-            q1 = [-x for x in q1]
-        if duration is None:
-            if self._wrist_path is not None:   # hand over a running path's velocity to the tracker
-                t0, dur, pa, pb, *_ = self._wrist_path
-                x = min(1.0, (self._t - t0) / dur)
-                ds = 30.0 * x * x * (1.0 - x) * (1.0 - x) / dur   # d/dt of the min-jerk profile
-                self._wrist_vel = [ds * (b - a) for a, b in zip(pa, pb)]
-                self._wrist_path = None
-            self._wrist_goal = (p1, q1)
-            return
-        if not (math.isfinite(duration) and duration >= 0):
-            raise ValueError(f'duration must be a finite number >= 0, got {duration}')
-        half = math.acos(max(-1.0, min(1.0, sum(a * b for a, b in zip(q0, q1)))))
-        self._wrist_goal = None
-        self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
-        self._wrist_path = (self._t, max(float(duration), self.physics_dt), p0, p1, q0, q1, half)
-
-    def _current_wrist_target(self):
-        return list(self._wrist_target[0]), list(self._wrist_target[1])
+        self.wrist.command(pose, duration, self._t)
 
     def wrist_target(self) -> Pose:
         """Where the palm servo is heading this substep: the point of the current path or tracked goal
         (not the final goal), the pose the palm is pulled toward."""
-        return Pose(*self._current_wrist_target())
+        return self.wrist.pose()
 
     def set_base_pose(self, pose: Pose) -> None:
         """Teleport the hand (set-up only, e.g. before a trial): base, constraint target, path cleared."""
         self.hand.reset_base(pose)
-        self._wrist_path = self._wrist_goal = None
-        self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
-        self._wrist_target = (pose.position.tolist(), pose.quaternion.tolist())
-        self.hand.move_base(*self._wrist_target)
+        self.wrist.reset(pose.position.tolist(), pose.quaternion.tolist())
+        self.hand.move_base(*self.wrist.target)
 
     def reset_clock(self) -> None:
         """Simulated time back to 0 (after pybullet's restoreState, which does not know this clock)."""
@@ -302,10 +265,8 @@ class HandEmulator:
         self._sigma_cmd = [0.0] * self._n_a
         self.command_synergy(0.0)
         pos, orn = self.hand.base_pose_raw()
-        self._wrist_target = (list(pos), list(orn))
-        self._wrist_path = self._wrist_goal = None
-        self._wrist_vel, self._wrist_omega = [0.0, 0.0, 0.0], 0.0
-        self.hand.move_base(*self._wrist_target)
+        self.wrist.reset(pos, orn)
+        self.hand.move_base(*self.wrist.target)
         self._per_link, self._tau_c = {}, None
         self._geo, self._link_uv, self._geo_age = {}, {}, self.geometry_refresh   # fresh axes next substep
         self._g, self._g_age = None, 0                                           # fresh G(q) next substep
@@ -324,10 +285,9 @@ class HandEmulator:
 
     def _substep(self) -> None:
         h = self.hand
-        if self._wrist_path is not None:
-            self._advance_wrist()
-        elif self._wrist_goal is not None:
-            self._track_wrist()
+        target = self.wrist.advance(self._t)
+        if target is not None:
+            h.move_base(*target)
         q, dq, _, _ = zip(*h.joint_states(self._movable))
         self._q, self._dq = q, dq
         cap = 0.99 * physics.VELOCITY_CAP
@@ -386,7 +346,7 @@ class HandEmulator:
             g = self._g
             if g is None or self._g_age >= self.geometry_refresh:
                 # G(q) on the geometry schedule: it moves ~1e-4 N m in 5 ms of finger motion
-                g = self._g = h.gravity_torques(q, tuple(self._wrist_target[1]))
+                g = self._g = h.gravity_torques(q, tuple(self.wrist.target[1]))
                 self._g_age = 0
             self._g_age += 1
             tau = [tau_u[k] + g[p] for k, p in zip(self._drive_from_u, self._drive_pos)]
@@ -403,55 +363,6 @@ class HandEmulator:
         st['steps'] += 1
         st['physics_s'] += t2 - t1
         st['physics_cpu_s'] += c2 - c1
-
-    def _advance_wrist(self) -> None:
-        t0, dur, p0, p1, q0, q1, half = self._wrist_path
-        x = min(1.0, (self._t + self.physics_dt - t0) / dur)
-        s = min_jerk(x)
-        pos = [a + s * (b - a) for a, b in zip(p0, p1)]
-        orn = _slerp(q0, q1, half, s)
-        self._wrist_target = (pos, orn)
-        self.hand.move_base(pos, orn)
-        if x >= 1.0:
-            self._wrist_path = None
-
-    def _track_wrist(self) -> None:
-        """One substep toward the tracked goal: speed limited, acceleration limited (a trapezoidal
-        profile computed online), so the base never jumps and a moving goal is followed smoothly."""
-        dt = self.physics_dt
-        (p, q), (g, qg) = self._wrist_target, self._wrist_goal
-        d = [b - a for a, b in zip(p, g)]
-        dist = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-        v = self._wrist_vel
-        if dist > 1e-7:
-            speed = min(self.wrist_speed, math.sqrt(2.0 * self.wrist_accel * dist))
-            dv = [speed * x / dist - y for x, y in zip(d, v)]
-            n = math.sqrt(sum(x * x for x in dv))
-            lim = self.wrist_accel * dt
-            if n > lim:
-                dv = [x * lim / n for x in dv]
-            v = [x + y for x, y in zip(v, dv)]
-            step = math.sqrt(sum(x * x for x in v)) * dt
-            p = list(g) if step >= dist else [a + x * dt for a, x in zip(p, v)]
-        else:
-            p, v = list(g), [0.0, 0.0, 0.0]
-        dot = max(-1.0, min(1.0, sum(a * b for a, b in zip(q, qg))))
-        if dot < 0:
-            qg, dot = [-x for x in qg], -dot
-        half = math.acos(dot)
-        angle = 2.0 * half
-        w = self._wrist_omega
-        if angle > 1e-7:
-            w_des = min(self.wrist_angular_speed, math.sqrt(2.0 * self.wrist_angular_accel * angle))
-            w += max(-self.wrist_angular_accel * dt, min(self.wrist_angular_accel * dt, w_des - w))
-            q = list(qg) if w * dt >= angle else _slerp(q, qg, half, w * dt / angle)
-        else:
-            q, w = list(qg), 0.0
-        self._wrist_vel, self._wrist_omega = v, w
-        self._wrist_target = (p, q)
-        self.hand.move_base(p, q)
-        if dist <= 1e-7 and angle <= 1e-7:
-            self._wrist_goal = None
 
     def _link_wrenches(self) -> dict:
         """One contact query: per touched hand link the summed world force F and moment about the world
