@@ -142,6 +142,30 @@ def test_equilibrium_in_contact(client):
     assert np.linalg.norm(res[free]) <= 0.05 * np.linalg.norm(size[free])
 
 
+def test_the_law_is_adaptive_synergys_eq_4(client):
+    """The tendon force the emulator applied in a substep in contact is AdaptiveSynergy's eq. 4,
+    f = A tau_c + B s, at that substep's synergy joint angle and contact torques (the emulator writes
+    the law in plain lists for speed; this pins it to the reference implementation)."""
+    m = load_hand_model('softhand')
+    em = HandEmulator(client, m, TILTED)
+    _static_cylinder(client, em)
+    em.command_synergy(0.7)                   # closed on the cylinder below the tendon's f_max
+    run(em, 1.0)
+    checked = 0
+    for _ in range(10):
+        em.control_step()
+        q = em._q                              # the joint positions the last substep's law used
+        sigma = [q[p] for p in em._a_pos]
+        tau_c = em.contact_torques             # the tau_c that law used
+        f_ref = m.synergy.tendon_force(sigma, tau_c)
+        f = np.array(em.tendon_force)
+        inside = (f_ref > 0) & (f_ref < np.array(em._f_max))   # off the tendon clamp
+        np.testing.assert_allclose(f[inside], f_ref[inside], rtol=1e-9, atol=1e-9)
+        checked += int(inside.sum())
+        assert np.abs(tau_c).max() > 0.01      # in contact: the A tau_c term counts
+    assert checked >= 5
+
+
 def test_sigma_command_clamps(client):
     em = HandEmulator(client, load_hand_model('threefinger'), TILTED)
     em.command_synergy(2.5)
