@@ -42,3 +42,31 @@ def test_pybullet_only_behind_the_engine_boundary():
         if re.search(r'^\s*(import pybullet|from pybullet\w* import)', path.read_text(), re.M):
             offenders.append(str(path.relative_to(ROOT)))
     assert not offenders, f'pybullet imported outside softhand_sim/engine: {offenders}'
+
+
+def test_every_project_import_resolves():
+    """Each `from softhand_* import name` in the workspace names a module or an attribute that exists
+    (a command such as `./softhand bench shelf` imports inside main(), where no other test reaches)."""
+    import ast
+    import importlib
+
+    bad = []
+    files = [p for pattern in ('src/*/*/**/*.py', 'src/*/test/*.py', 'tests/*.py', 'tools/*.py')
+             for p in sorted(ROOT.glob(pattern))]
+    for path in files:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not (isinstance(node, ast.ImportFrom) and node.module and node.module.startswith('softhand_')):
+                continue
+            try:
+                module = importlib.import_module(node.module)
+            except ImportError as e:
+                bad.append(f'{path.relative_to(ROOT)}: {node.module}: {e}')
+                continue
+            for alias in node.names:
+                if hasattr(module, alias.name):
+                    continue
+                try:
+                    importlib.import_module(f'{node.module}.{alias.name}')
+                except ImportError:
+                    bad.append(f'{path.relative_to(ROOT)}: {alias.name} is not in {node.module}')
+    assert not bad, bad

@@ -75,8 +75,9 @@ def main(argv=None) -> int:
     if args.workers < 0:
         ap.error('--workers must be >= 0')
     from softhand_sim.engine import stdout_to_stderr
+    from softhand_task.rehearsal import dry_run
     from softhand_task.rehearsal.pool import RehearsalPool
-    from softhand_task.rehearsal.rehearse import REHEARSALS, dry_run
+    from softhand_task.rehearsal.rehearse import REHEARSALS
     load0 = os.getloadavg()[0]
     runs = []
     t0 = time.perf_counter()
