@@ -143,6 +143,9 @@ def _param_value(v):
 
 
 _RCLPY_ENDPOINTS = ('/rosout', '/parameter_events')
+_PARAMETER_SERVICES = ('/describe_parameters', '/get_parameter_types', '/get_parameters',
+                       '/get_type_description', '/list_parameters', '/set_parameters',
+                       '/set_parameters_atomically')
 
 
 def _own_endpoints(snap) -> bool:
@@ -153,11 +156,6 @@ def _own_endpoints(snap) -> bool:
     pubs, subs, srvs = snap
     return (any(name not in _RCLPY_ENDPOINTS for name, _ in pubs + subs)
             or any('/' + name.rsplit('/', 1)[-1] not in _PARAMETER_SERVICES for name, _ in srvs))
-
-
-_PARAMETER_SERVICES = ('/describe_parameters', '/get_parameter_types', '/get_parameters',
-                       '/get_type_description', '/list_parameters', '/set_parameters',
-                       '/set_parameters_atomically')
 
 
 def live_interface(probe: Probe, node_name: str, namespace: str = '/', settle: float = 2.0,

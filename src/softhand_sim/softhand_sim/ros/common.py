@@ -8,6 +8,7 @@ Jazzy's rclpy.init() returns None (no context manager), so the pattern is writte
 from __future__ import annotations
 
 import collections
+import time
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
@@ -204,13 +205,11 @@ def run_node(node_factory, args=None, close=None, executor_factory=None) -> int:
     """Create the node after rclpy.init(args), spin it until Ctrl-C or shutdown, then clean up.
 
     close: an optional callable run with the node before it is destroyed (stop threads, save state).
-    executor_factory: makes the executor to spin in, after init (default: rclpy's global one). A node
-    with an
-    ``exit_status`` attribute ends the spin when it sets it (not None), after half a second more so
-    its last (latched) messages reach their subscribers; that status is returned, else 0.
+    executor_factory: makes the executor to spin in, after init (default: rclpy's global one).
+    A node with an ``exit_status`` attribute ends the spin by setting it (not None); the executor
+    spins half a second more so its last (latched) messages reach their subscribers, and that status
+    is returned (else 0).
     """
-    import time
-
     rclpy.init(args=args)
     node = None
     status = 0
@@ -220,11 +219,11 @@ def run_node(node_factory, args=None, close=None, executor_factory=None) -> int:
         executor.add_node(node)
         while rclpy.ok() and getattr(node, 'exit_status', None) is None:
             executor.spin_once(timeout_sec=0.1)
-        if getattr(node, 'exit_status', None) is not None:
+        status = getattr(node, 'exit_status', None)
+        if status is not None:
             end = time.monotonic() + 0.5
             while rclpy.ok() and time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
-            status = node.exit_status
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -233,4 +232,4 @@ def run_node(node_factory, args=None, close=None, executor_factory=None) -> int:
                 close(node)
             node.destroy_node()
         rclpy.try_shutdown()
-    return status
+    return status or 0
