@@ -49,6 +49,31 @@ def test_world_reuse_is_deterministic(world):
     assert (a.success, a.object_rise, a.slip, a.sim_time) == (b.success, b.object_rise, b.slip, b.sim_time)
 
 
+# four top grasps of the large clamp (a compound of four boxes), H in the object frame
+CLAMP_GRASPS = [Pose((-0.0689, 0.0, 0.0210), (0.70711, 0.70711, 0.0, 0.0)),
+                Pose((0.0637, -0.0302, 0.0261), (0.99756, -0.06976, 0.00061, 0.00004)),
+                Pose((0.0633, 0.0301, 0.0267), (0.99755, 0.06975, -0.00457, 0.00032)),
+                Pose((-0.0275, 0.0, 0.0284), (-0.70664, 0.70757, 0.0, 0.0))]
+
+
+def test_a_reused_world_repeats_a_fresh_one_bit_for_bit():
+    """pybullet's restoreState restores bodies, not the contact cache: a compound object resting on
+    several children kept the previous trial's contact points and gave other results."""
+    from softhand_sim.world.objects import get_object
+
+    clamp, soap = get_object('large_clamp'), get_object('soap_bar')
+    fresh = []
+    for k, g in enumerate(CLAMP_GRASPS):
+        with GraspTrialWorld('softhand') as w:
+            fresh.append(w.run(clamp, g, seed=k, shake=True).as_dict())
+    with GraspTrialWorld('softhand') as w:
+        w.run(soap, GOOD, seed=9, shake=True)           # another object first
+        reused = {k: w.run(clamp, CLAMP_GRASPS[k], seed=k, shake=True).as_dict() for k in (3, 1, 2, 0)}
+    for k, a in enumerate(fresh):
+        a.pop('wall_time'), reused[k].pop('wall_time')
+        assert reused[k] == a, k
+
+
 def test_shake_is_survived_by_a_firm_grasp(world):
     r = world.run(cylinder(), GOOD, shake=True, seed=3)
     assert r.success and r.shake_survived is True

@@ -16,7 +16,9 @@ success that did not survive the shake. ``closed_q`` is the hand's joint configu
 the object (before the lift), for environment checks of the closed hand (the object stops the fingers).
 
 ``GraspTrialWorld`` keeps one pybullet world (plane, hand, current object) and resets it between
-trials with saveState/restoreState (reloading a world costs ~50 ms a trial).
+trials with saveState/restoreState (reloading a world costs ~50 ms a trial). restoreState restores the
+bodies but not the contact cache, so the state is saved with nothing touching and the contacts a
+trial left are dropped before the next: a reused world repeats a fresh one bit for bit.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from softhand_sim.hand.model import HandModel, load_hand_model
 from softhand_sim.poses import Pose
 
 PARK_POSE = Pose((0.0, 0.0, 2.0))     # where the hand waits between trials, far from the plane
+OBJECT_PARK = Pose((5.0, 5.0, 5.0))   # where the object waits in the saved state, far from both
 
 
 @dataclass
@@ -134,15 +137,24 @@ class GraspTrialWorld:
         self._obj_body = obj.spawn(self.cid, obj.rest_pose())
         for _ in range(300):                 # let the object settle on the plane (0.3 s)
             physics.step(self.cid)
-        self._rest_z = float(physics.body_pose(self.cid, self._obj_body).position[2])
+        self._settled = physics.body_pose(self.cid, self._obj_body)
+        self._rest_z = float(self._settled.position[2])
+        # the state is saved with nothing touching: a trial starts from contacts made afresh, never
+        # from the contact cache (warm-start impulses) of whatever ran before
+        physics.reset_body(self.cid, self._obj_body, OBJECT_PARK)
+        physics.drop_stale_contacts(self.cid)
         self._state = physics.save_state(self.cid)
 
     def _prepare(self, obj) -> None:
+        """The world as built: restored with every body apart, the previous trial's contacts dropped,
+        then the object placed where it settled, at rest."""
         key = (getattr(obj, 'id', None), id(obj) if getattr(obj, 'id', None) is None else None)
         if key != self._obj_key or self._state is None:
             self._build(obj)
             self._obj_key = key
         physics.restore_state(self.cid, self._state)
+        physics.drop_stale_contacts(self.cid)
+        physics.reset_body(self.cid, self._obj_body, self._settled)
 
     def run(self, obj, grasp: Pose, *, seed: int = 0, shake: bool = False, on_step=None) -> TrialResult:
         """One trial of `grasp` (pose of H in the object frame) on `obj` (ObjectSpec-like).

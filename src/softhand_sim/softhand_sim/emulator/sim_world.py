@@ -247,12 +247,15 @@ class SimWorld:
     def restart(self, object_poses, hand_start: Pose) -> None:
         """The world as built, with the objects at object_poses (frames, in the scene's order) and the
         open hand's grasp frame H at hand_start: every restart from the same poses gives the same run,
-        whatever ran before (pybullet's restoreState of the state saved at build, the emulator and this
-        world's command state cleared). Cheaper than build() for many runs in one scene (rehearsals)."""
+        whatever ran before (pybullet's restoreState of the state saved at build, the contacts it left
+        dropped, the emulator and this world's command state cleared) when the world was built with its
+        bodies apart, as rehearse.WorldCache builds it. Cheaper than build() for many runs in one scene
+        (rehearsals)."""
         poses = list(object_poses)
         if len(poses) != len(self.bodies.object_bodies):
             raise ValueError(f'restart needs {len(self.bodies.object_bodies)} object poses, got {len(poses)}')
         physics.restore_state(self.cid, self._built_state)
+        physics.drop_stale_contacts(self.cid)   # exact when built with the bodies apart (WorldCache)
         physics.set_solver_iterations(self.cid, self.solver_iterations)
         for body, pose in zip(self.bodies.object_bodies, poses):
             physics.reset_body_frame(self.cid, body, pose)

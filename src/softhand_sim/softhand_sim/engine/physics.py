@@ -104,6 +104,14 @@ def restore_state(cid: int, state_id: int) -> None:
     pb.restoreState(stateId=state_id, physicsClientId=cid)
 
 
+def drop_stale_contacts(cid: int) -> None:
+    """Collision detection at the current poses without stepping, so that contact manifolds of body
+    pairs that no longer touch are emptied. restoreState restores bodies, not the contact cache: the
+    manifolds a previous run left (and their warm-start impulses) would otherwise enter the next
+    step. Call it after restoreState with every body parked apart."""
+    pb.performCollisionDetection(physicsClientId=cid)
+
+
 def remove_state(cid: int, state_id: int) -> None:
     pb.removeState(state_id, physicsClientId=cid)
 
