@@ -71,6 +71,22 @@ def test_user_mesh_and_bad_files(tmp_path):
         o.get_object('no_such_thing')
 
 
+def test_a_mesh_with_a_hole_loads_and_garbage_is_a_parse_error(tmp_path):
+    """trimesh's paths for meshes that are not watertight and for parsing text need networkx and
+    charset-normalizer (requirements.txt): without them these ended in ModuleNotFoundError."""
+    box = trimesh.creation.box((0.06, 0.05, 0.08))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-2], process=False)   # one face missing
+    f = tmp_path / 'open_box.obj'
+    open_box.export(f)
+    spec = o.load_object(f)
+    assert spec.parts and 0 < spec.mass and len(spec.surface_points(500, seed=0)) == 500
+    garbage = tmp_path / 'garbage.obj'
+    garbage.write_bytes(bytes(np.random.default_rng(0).integers(0, 256, 4000, dtype=np.uint8)))
+    with pytest.raises(o.ObjectError) as err:
+        o.load_object(garbage)
+    assert 'module' not in str(err.value).lower()
+
+
 def test_large_meshes_are_simplified():
     big = trimesh.creation.icosphere(subdivisions=6, radius=0.05)      # 81920 faces
     small = o.simplify_mesh(big, 5000)
