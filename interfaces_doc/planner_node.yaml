@@ -71,7 +71,9 @@ services:
       = world_frame, plan.poses = candidate poses of the grasp frame H in world_frame, best first (score:
       outermost box first, then near the box's middle and nominal orientation, minus rotation_weight x
       rotation distance to start / pi). At most n_boxes x samples_per_box poses. Empty on any error
-      (reason in /diagnostics and the log). The hand base pose is pose * inverse(T_base_grasp).
+      (reason in /diagnostics and the log), among them a goal or start position farther than 100 m
+      from the origin (MAX_POSE_DISTANCE: not a pose in this world). The hand base pose is pose *
+      inverse(T_base_grasp).
   - name: /filter_grasps
     type: nav_msgs/srv/GetPlan
     description: >-
@@ -140,7 +142,9 @@ parameters:
     default: outermost
     read_only: false
     units: ""
-    description: Box order for candidate generation, outermost (paper), largest or tree.
+    description: >-
+      Box order for candidate generation, outermost (paper), largest or tree; any other value is refused
+      when set and at start-up (the node is not made: one line on stderr, exit status 2).
   - name: n_boxes
     type: integer
     default: 5
@@ -198,13 +202,15 @@ parameters:
     description: >-
       Grasp database file for filter_grasps; "" = $SOFTHAND_GRASP_DB, else
       $XDG_DATA_HOME/softhand/grasps.sqlite, else ~/.local/share/softhand/grasps.sqlite. Opened read-only
-      per request.
+      per request. A path that is not an existing grasp database is refused when set and at start-up.
   - name: scene
     type: string
     default: shelf
     read_only: false
     units: ""
-    description: Scene (softhand_sim.world.scenes table, shelf or basket) whose fixture boxes filter_grasps checks against.
+    description: >-
+      Scene (softhand_sim.world.scenes table, shelf or basket) whose fixture boxes filter_grasps checks
+      against; any other name is refused when set and at start-up.
   - name: approach_distance
     type: double
     default: 0.1

@@ -51,5 +51,39 @@ def test_bad_requests_are_errors_not_crashes(graph):
     assert len(_call(client_node, 'no_such_object', Pose()).plan.poses) == 0
     assert len(_call(client_node, '/nonexistent/broken.obj', Pose()).plan.poses) == 0
     assert len(_call(client_node, '', Pose()).plan.poses) == 0
+    # a pose at 1e300 m once came back as 40 candidates at 1e300 with an OK status
+    assert len(_call(client_node, 'soap_bar', Pose((1e300, 0.0, 0.0))).plan.poses) == 0
     # the node still answers afterwards
     assert len(_call(client_node, 'soap_bar', Pose()).plan.poses) > 0
+
+
+def test_parameters_the_descriptors_cannot_check_are_refused(graph, tmp_path):
+    """box_order and scene are names from a list and grasp_db a grasp database: a bad value is refused
+    when it is set (not at the next request), and at start-up the node is not made."""
+    from rclpy.parameter import Parameter
+
+    from softhand_planner.ros.planner_node import PlannerNode
+
+    node, _ = graph
+    foreign = tmp_path / 'passwd'
+    foreign.write_text('root:x:0:0:root:/root:/bin/bash\n')
+    for name, value in (('scene', 'nonexistent'), ('grasp_db', str(foreign)),
+                        ('grasp_db', str(tmp_path / 'missing.sqlite')), ('box_order', 'bogus')):
+        before = node.get_parameter(name).value
+        result = node.set_parameters([Parameter(name, value=value)])[0]
+        assert not result.successful and name in result.reason, (name, value, result.reason)
+        assert node.get_parameter(name).value == before
+    with pytest.raises(ValueError, match='box_order must be one of'):
+        PlannerNode(parameter_overrides=[Parameter('box_order', value='bogus')])
+
+
+@pytest.mark.parametrize('param', ['box_order:=bogus', 'n_boxes:=0', 'scene:=nonexistent'])
+def test_a_bad_start_up_parameter_is_one_line_not_a_traceback(param):
+    import subprocess
+    import sys
+
+    code = ('import sys; from softhand_planner.ros.planner_node import main; '
+            f'sys.exit(main(["planner_node", "--ros-args", "-p", "{param}"]))')
+    run = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2, run.stderr
+    assert 'Traceback' not in run.stderr and param.split(':=')[0] in run.stderr

@@ -55,12 +55,10 @@ def test_filter_grasps_bad_requests(graph):
     node, client_node = graph
     assert _call(client_node, 'mug', OBJECT).plan.poses == []          # not in the database
     assert _call(client_node, '', OBJECT).plan.poses == []
-    db = node.get_parameter('grasp_db').value
-    node.set_parameters([Parameter('grasp_db', value='/nonexistent/grasps.sqlite')])
-    try:
-        assert _call(client_node, 'soap_bar', OBJECT).plan.poses == []
-    finally:
-        node.set_parameters([Parameter('grasp_db', value=db)])
+    # a database that is not there is refused when it is set; the node keeps the one it has
+    result = node.set_parameters([Parameter('grasp_db', value='/nonexistent/grasps.sqlite')])[0]
+    assert not result.successful and 'grasp_db' in result.reason
+    assert len(_call(client_node, 'soap_bar', OBJECT).plan.poses) == 1
 
 
 def test_filter_grasps_uses_the_scene_of_the_requests_stamp(graph):

@@ -36,11 +36,13 @@ from softhand_sim.ros.common import (
 )
 
 SCENE_HISTORY = 200   # object_poses kept (2 s of a lock-step simulator's, 4 s of a free one's)
+MAX_POSE_DISTANCE = 100.0   # m from the world origin: a goal or start farther away is a malformed pose
 
 
 def _goal(request: GetPlan.Request, object_id: str, what: str):
     """(object pose, palm pose or None) of a GetPlan request; an unset start (zero quaternion) is None:
-    the ranking then has no rotation term. Raises ValueError for a missing object id or a bad goal."""
+    the ranking then has no rotation term. Raises ValueError for a missing object id or a bad goal
+    (non-finite, or farther than MAX_POSE_DISTANCE from the origin: it would come back as poses there)."""
     if not object_id:
         raise ValueError(f'goal.header.frame_id must name the object ({what})')
     T_wo = pose_from_msg(request.goal.pose)
@@ -48,7 +50,33 @@ def _goal(request: GetPlan.Request, object_id: str, what: str):
         start = pose_from_msg(request.start.pose)
     except ValueError:
         start = None
+    for name, pose in (('goal', T_wo), ('start', start)):
+        if pose is not None and not float(np.max(np.abs(pose.position))) <= MAX_POSE_DISTANCE:
+            raise ValueError(f'{name}.pose position {pose.position.tolist()} is more than '
+                             f'{MAX_POSE_DISTANCE:g} m from the origin: not a pose in this world')
     return T_wo, start
+
+
+def parameter_problem(name: str, value) -> str | None:
+    """Why a planner parameter value cannot be used (None: it can). The rules the descriptors cannot
+    state: box_order and scene are names from a list, grasp_db an existing grasp database ('' = the
+    default location)."""
+    if name == 'box_order' and value not in mvbb.BOX_ORDERS:
+        return f'box_order must be one of {", ".join(mvbb.BOX_ORDERS)}, got {value!r}'
+    if name == 'scene':
+        from softhand_sim.world.scenes import SCENE_NAMES
+
+        if value not in SCENE_NAMES:
+            return f'scene must be one of {", ".join(SCENE_NAMES)}, got {value!r}'
+    if name == 'grasp_db' and value:
+        from softhand_planner.database.grasp_db import GraspDB
+
+        try:
+            with GraspDB(value, readonly=True):
+                pass
+        except Exception as exc:  # noqa: BLE001 -- any failure to open is the reason to refuse it
+            return f'grasp_db {value!r} cannot be used: {exc}'
+    return None
 
 
 def _fill_plan(response: GetPlan.Response, poses) -> None:
@@ -133,6 +161,10 @@ class PlannerNode(Node):
         self.declare_parameter('object_clearance', OBJECT_CLEARANCE, descriptor(
             'filter_grasps: neighbours\' boxes grown by this (m; negative lets the hand press into a light '
             'neighbour that much)', -0.05, 0.05))
+        for name in ('box_order', 'scene', 'grasp_db'):
+            problem = parameter_problem(name, self.get_parameter(name).value)
+            if problem is not None:
+                raise ValueError(f'planner_node: {problem}')
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
         from softhand_sim.hand.model import load_hand_model
@@ -169,9 +201,9 @@ class PlannerNode(Node):
     # ---- parameters ----
     def _on_set_parameters(self, params) -> SetParametersResult:
         for p in params:
-            if p.name == 'box_order' and p.value not in mvbb.BOX_ORDERS:
-                return SetParametersResult(successful=False,
-                                           reason=f'box_order must be one of {mvbb.BOX_ORDERS}')
+            problem = parameter_problem(p.name, p.value)
+            if problem is not None:
+                return SetParametersResult(successful=False, reason=problem)
         with self._lock:
             self._cache.clear()          # any planning parameter change invalidates cached candidates
         return SetParametersResult(successful=True)

@@ -8,11 +8,13 @@ Jazzy's rclpy.init() returns None (no context manager), so the pattern is writte
 from __future__ import annotations
 
 import collections
+import sys
 import time
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import CallbackGroup
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -208,13 +210,20 @@ def run_node(node_factory, args=None, close=None, executor_factory=None) -> int:
     executor_factory: makes the executor to spin in, after init (default: rclpy's global one).
     A node with an ``exit_status`` attribute ends the spin by setting it (not None); the executor
     spins half a second more so its last (latched) messages reach their subscribers, and that status
-    is returned (else 0).
+    is returned (else 0). A node that cannot be made from its parameters (ValueError or rclpy's
+    ParameterException) prints one line to stderr and returns 2.
     """
     rclpy.init(args=args)
     node = None
     status = 0
     try:
-        node = node_factory()
+        try:
+            node = node_factory()
+        except (ValueError, ParameterException) as exc:
+            # a bad parameter value (out of its range, the wrong type, a name not in its list) is the
+            # user's input: one line that names it, not a traceback
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
         executor = executor_factory() if executor_factory is not None else rclpy.get_global_executor()
         executor.add_node(node)
         while rclpy.ok() and getattr(node, 'exit_status', None) is None:
