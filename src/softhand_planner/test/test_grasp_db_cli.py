@@ -80,6 +80,12 @@ def test_clear_errors(tmp_path, capsys):
     png = str(tmp_path / 'x.png')
     rc, _, err = run(capsys, 'sheet', '--db', str(empty), '--object', 'book', '--out', png)
     assert rc == 2 and 'no successful grasp' in err
+    # an output that cannot be written is one line, not a traceback; the database is untouched
+    before = db.read_bytes()
+    for out in ('/proc/softhand_rows.csv', str(db / 'under_a_file.json')):
+        rc, _, err = run(capsys, 'export', '--db', str(db), '--format', out.rsplit('.', 1)[1], '--out', out)
+        assert rc == 2 and err.startswith('grasp_db export: cannot write') and out in err, err
+    assert db.read_bytes() == before
 
 
 class _NeverFactory:

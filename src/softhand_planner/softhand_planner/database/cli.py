@@ -214,6 +214,10 @@ def main(args=None) -> int:
     except (GraspDBError, BuildError, UnknownObjectError, LookupError, ValueError) as exc:
         print(f'grasp_db {ns.cmd}: {exc}', file=sys.stderr)
         return 2
+    except OSError as exc:   # an output file that cannot be written: a read-only folder, /proc, a file
+        where = f' {exc.filename}' if exc.filename else ''
+        print(f'grasp_db {ns.cmd}: cannot write{where}: {exc.strerror or exc}', file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print('grasp_db: interrupted; finished trials are stored, a re-run resumes', file=sys.stderr)
         return 130
