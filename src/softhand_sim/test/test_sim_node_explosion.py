@@ -49,6 +49,15 @@ def test_check_twist_frames_and_limits():
         check_twist((0, 0, math.inf), (0, 0, 0), 'world', 'palm_link', base, 0.5, 2.0)
 
 
+def test_a_huge_twist_is_scaled_to_the_limit_not_to_zero():
+    """The norm of (1e300, 1e300, 1e300) overflows: the twist was warned as scaled down and then
+    scaled to nothing, so the hand did not move."""
+    v, w, warns = check_twist((1e300, 1e300, 1e300), (0, -1e308, 1e308), 'world', 'palm_link', Pose(),
+                              0.5, 2.0)
+    assert v == pytest.approx([0.5 / math.sqrt(3)] * 3) and len(warns) == 2
+    assert w == pytest.approx([0.0, -math.sqrt(2), math.sqrt(2)])
+
+
 @pytest.mark.ros
 def test_blown_up_step_is_reported_and_the_world_reset():
     import sys

@@ -138,9 +138,14 @@ def check_twist(linear, angular, frame: str, hand_frame: str, base: Pose, max_li
         v, w = r @ v, r @ w
     warnings = []
     for name, vec, limit, unit in (('linear', v, max_linear, 'm/s'), ('angular', w, max_angular, 'rad/s')):
-        s = float(np.linalg.norm(vec))
+        peak = float(np.max(np.abs(vec)))
+        if peak == 0.0:
+            continue
+        u = vec / peak                      # the norm of the unit-peak vector cannot overflow (1e300)
+        n = float(np.linalg.norm(u))
+        s = peak * n
         if s > limit:
-            vec *= limit / s
+            vec[:] = u * (limit / n)
             warnings.append(f'wrist twist command {name} speed {s:.3g} {unit} is above {limit:g}: '
                             'scaled down')
     return v, w, warnings
