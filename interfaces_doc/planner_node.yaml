@@ -65,7 +65,7 @@ services:
     type: nav_msgs/srv/GetPlan
     description: >-
       Request: goal.header.frame_id = object id (a softhand_sim.world.objects id such as "cracker_box",
-      "pb_mug", "random_042", or a path to an OBJ/STL/PLY/DAE/URDF file), goal.pose = the object frame's
+      "pb_mug", "random_042", or a path to an OBJ/STL/PLY/DAE/URDF file inside object_dirs), goal.pose = the object frame's
       pose in world_frame (origin at the object's centre of mass), start.pose = the current palm (grasp
       frame H) pose in world_frame, optional (a zero quaternion means unset). Response: plan.header.frame_id
       = world_frame, plan.poses = candidate poses of the grasp frame H in world_frame, best first (score:
@@ -137,6 +137,15 @@ parameters:
     read_only: false
     units: ""
     description: Levels to look past a split that does not pay by itself (an H shape); 0 = the paper's greedy rule.
+  - name: object_dirs
+    type: string
+    default: ""
+    read_only: true
+    units: ""
+    description: >-
+      ':'-separated folders whose mesh/URDF files a request may name by path (plan_grasps and
+      filter_grasps); "" = none, library ids only. Any ROS peer can send a request, so a path outside
+      these folders (symlinks and '..' resolved) is an error reply and nothing is read.
   - name: box_order
     type: string
     default: outermost

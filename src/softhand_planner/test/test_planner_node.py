@@ -87,3 +87,27 @@ def test_a_bad_start_up_parameter_is_one_line_not_a_traceback(param):
     run = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
     assert run.returncode == 2, run.stderr
     assert 'Traceback' not in run.stderr and param.split(':=')[0] in run.stderr
+
+
+def test_object_paths_are_read_only_inside_object_dirs(graph, tmp_path):
+    """Any ROS peer can send a request: a mesh path is read only inside the object_dirs folders."""
+    import trimesh
+    from rclpy.parameter import Parameter
+
+    from softhand_planner.ros.planner_node import PlannerNode
+
+    node, client_node = graph
+    mesh = tmp_path / 'meshes' / 'block.obj'
+    mesh.parent.mkdir()
+    trimesh.creation.box((0.05, 0.04, 0.06)).export(mesh)
+    assert len(_call(client_node, str(mesh), Pose()).plan.poses) == 0      # object_dirs '' by default
+    with pytest.raises(ValueError, match='not inside object_dirs'):
+        node.plan(str(mesh), node._settings())
+    allowed = PlannerNode(parameter_overrides=[Parameter('object_dirs', value=str(mesh.parent))])
+    try:
+        _, cands = allowed.plan(str(mesh), allowed._settings())
+        assert cands
+        with pytest.raises(ValueError, match='not inside object_dirs'):   # no way out by '..'
+            allowed.plan(str(mesh.parent / '..' / 'meshes' / '..' / 'block.obj'), allowed._settings())
+    finally:
+        allowed.destroy_node()

@@ -8,6 +8,7 @@ service, so a second service (database grasps filtered for a scene) is one more 
 from __future__ import annotations
 
 import math
+import pathlib
 import threading
 import time
 
@@ -57,6 +58,23 @@ def _goal(request: GetPlan.Request, object_id: str, what: str):
     return T_wo, start
 
 
+def object_spec(object_id: str, object_dirs: str):
+    """The ObjectSpec of a request's object: a library id, or a mesh/URDF path inside one of the
+    folders of object_dirs (':'-separated; '' = none). Any ROS peer may send a request, so a path
+    outside those folders is refused before anything reads it (ValueError)."""
+    from softhand_sim.world.objects import MESH_SUFFIXES, get_object
+
+    path = pathlib.Path(object_id)
+    if '/' in object_id or path.suffix.lower() in (*MESH_SUFFIXES, '.urdf'):
+        real = path.expanduser().resolve()
+        allowed = [pathlib.Path(d).expanduser().resolve() for d in object_dirs.split(':') if d.strip()]
+        if not any(real.is_relative_to(d) for d in allowed):
+            raise ValueError(f'object path {object_id!r} is not inside object_dirs '
+                             f'({object_dirs or "none set"}): only library ids and files there are read')
+        return get_object(str(real))
+    return get_object(object_id)
+
+
 def parameter_problem(name: str, value) -> str | None:
     """Why a planner parameter value cannot be used (None: it can). The rules the descriptors cannot
     state: box_order and scene are names from a list, grasp_db an existing grasp database ('' = the
@@ -95,15 +113,15 @@ class PlannerNode(Node):
     with ``avoid_objects`` those also clear of the other objects first, as the ``object_poses`` message
     of the goal's stamp shows them (the newest at or before it: what the task saw when it asked).
     ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
-    a mesh/URDF path), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
+    a mesh/URDF path inside object_dirs), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
     (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
     frame, best first; an empty plan on any error, whose reason goes to /diagnostics and the log.
     Publishers: ``planner_markers`` (visualization_msgs/MarkerArray, transient local): boxes and
     candidate palm frames of the last request; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray);
     ``planner_progress`` (std_msgs/Header: the goal's stamp and object id) as a request's work goes on,
     the sign of life a client's timeout counts from.
-    Parameters: hand (read-only), t, area_gain (0 = off), min_volume (0 = off), min_points, lookahead,
-    box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
+    Parameters: hand (read-only), object_dirs (read-only), t, area_gain (0 = off), min_volume (0 = off),
+    min_points, lookahead, box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
     world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma, clearance, avoid_objects,
     object_clearance.
     Subscriptions: ``scene`` (visualization_msgs/MarkerArray, sim_node's: the objects' ids) and
@@ -138,6 +156,9 @@ class PlannerNode(Node):
         self.declare_parameter('offset', 0.005, descriptor('H distance outside the box face (m)', 0.0, 0.05))
         self.declare_parameter('rotation_weight', 0.1, descriptor(
             'ranking: score - weight * rotation distance to start (rad/pi)', 0.0, 10.0))
+        self.declare_parameter('object_dirs', '', descriptor(
+            "':'-separated folders whose mesh/URDF files a request may name by path ('' = none: library "
+            'ids only)', read_only=True))
         self.declare_parameter('max_markers', 200,
             descriptor('candidate frames drawn', 0, 1000, integer=True))
         # filter_grasps: the grasp database and the scene whose fixtures are the environment
@@ -217,13 +238,11 @@ class PlannerNode(Node):
     # ---- the core, rclpy-free apart from logging ----
     def plan(self, object_id: str, settings: dict):
         """(boxes, candidates) for an object in its frame, cached per object and settings."""
-        from softhand_sim.world.objects import get_object
-
         key = (object_id, tuple(sorted(settings.items())))
         with self._lock:
             if key in self._cache:
                 return self._cache[key]
-        obj = get_object(object_id)
+        obj = object_spec(object_id, self.get_parameter('object_dirs').value)
         points = obj.surface_points(settings['cloud_points'], seed=settings['seed'])
         boxes = mvbb.decompose(points, t=settings['t'], area_gain=settings['area_gain'] or None,
                                min_volume=settings['min_volume'] or None, min_points=settings['min_points'],
@@ -267,7 +286,6 @@ class PlannerNode(Node):
     def _on_filter_grasps(self, request: GetPlan.Request, response: GetPlan.Response) -> GetPlan.Response:
         """Database grasps of goal's object that are collision-free in the scene (scene_filter)."""
         from softhand_planner.database.grasp_db import GraspDB
-        from softhand_sim.world.objects import get_object
         from softhand_sim.world.scenes import build_scene
 
         response.plan.header.frame_id = self.get_parameter('world_frame').value
@@ -282,7 +300,8 @@ class PlannerNode(Node):
         try:
             T_wo, start = _goal(request, object_id, 'a library id')
             with GraspDB(self.get_parameter('grasp_db').value or None, readonly=True) as db:
-                stored = db.grasps(object_id, self._hand.name, mesh_hash=get_object(object_id).mesh_hash,
+                stored = db.grasps(object_id, self._hand.name, mesh_hash=object_spec(
+                    object_id, self.get_parameter('object_dirs').value).mesh_hash,
                                    hand_hash=self._hand.params_hash)
             progress()
             scene = build_scene(self.get_parameter('scene').value, objects=[])
