@@ -215,3 +215,17 @@ def test_two_builder_processes_on_one_file(tmp_path):
         assert len(a.rows(include_stale=True)) == 30
         assert a.rows(deterministic=True) == b.rows(deterministic=True)
         assert [x['status'] for x in a.builds()] == ['finished', 'finished']
+
+
+def test_the_code_version_covers_the_candidate_rules(monkeypatch):
+    """A row's provenance covers the code that made its candidate pose, not only the trial: a changed
+    candidate rule (mvbb, grasp_poses, the build's candidate set) must make old rows stale."""
+    from softhand_planner.database import builder
+
+    full = builder.code_version()
+    for name in ('softhand_planner.candidates.mvbb', 'softhand_planner.candidates.grasp_poses',
+                 'softhand_planner.database.candidate_set'):
+        monkeypatch.setattr(builder, '_CANDIDATE_MODULES',
+                            tuple(m for m in builder._CANDIDATE_MODULES if m != name))
+        assert builder.code_version() != full, name
+        monkeypatch.undo()

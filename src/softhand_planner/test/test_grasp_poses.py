@@ -188,7 +188,7 @@ def test_a_tall_box_from_above_gets_the_pinch_and_it_holds(hand):
     the paper's x_H cannot lie across it. The pinch face puts z_H down onto the top, x_H along the
     158 mm side and the fingers across the 60 mm one; it leads the candidates a default build tries,
     and with the box's thin side under the finger roots it holds in a real trial."""
-    from softhand_planner.database.builder import planner_candidates
+    from softhand_planner.database.candidate_set import planner_candidates
     from softhand_sim.emulator.grasp_trial import grasp_trial
 
     obj = o.get_object('cracker_box')

@@ -28,20 +28,20 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
+from softhand_planner.database.candidate_set import planner_candidates
 from softhand_planner.database.grasp_db import GraspDB, Provenance, config_hash, pose_key
 from softhand_sim.poses import Pose
 
-# Modules whose source decides a trial's outcome; their digest is the code version of a row.
+# Modules whose source decides a row: the trial's outcome, and the candidate poses it was run on
+# (a changed candidate rule stores other poses under the same ids); their digest is the code version.
 _TRIAL_MODULES = ('softhand_sim.emulator.grasp_trial', 'softhand_sim.emulator.hand_emulator',
                   'softhand_sim.emulator.wrist_tracker',
                   'softhand_sim.engine.physics', 'softhand_sim.engine.spawn', 'softhand_sim.hand.synergy',
                   'softhand_sim.poses', 'softhand_sim.world.objects')
+_CANDIDATE_MODULES = ('softhand_planner.candidates.mvbb', 'softhand_planner.candidates.grasp_poses',
+                      'softhand_planner.candidates.collision', 'softhand_planner.database.candidate_set',
+                      'softhand_planner.scene.scene_filter')
 DEFAULT_MAX_CANDIDATES = 40   # per object; the paper's 5 boxes x 40 variations = 200 is the full set
-# variations per box: above the paper's 40, since the added rolls, finger shifts and faces make up to 60
-# base poses of one box, and the paper's x_t / alpha_t variations of them need room too
-SAMPLES_PER_BOX = 120
 WORKER_START_TIMEOUT = 120.0  # s for every pool worker to build its world
 
 
@@ -96,9 +96,10 @@ class BuildReport:
 
 
 def code_version() -> str:
-    """sha256[:16] of the sources of the trial modules (a changed trial makes old rows stale)."""
+    """sha256[:16] of the sources of the trial and candidate modules (a changed trial or candidate
+    rule makes old rows stale)."""
     h = hashlib.sha256()
-    for name in _TRIAL_MODULES:
+    for name in _TRIAL_MODULES + _CANDIDATE_MODULES:
         spec = importlib.util.find_spec(name)
         if spec is None or spec.origin is None:
             h.update(f'{name}:missing'.encode())
@@ -220,39 +221,6 @@ def _dask_run(factory, config, spec: TrialSpec):
 
 
 # -- candidates ------------------------------------------------------------------------------------------
-def planner_candidates(obj, hand_model, max_candidates: int, seed: int) -> list:
-    """The planner's candidates (softhand_planner.candidates.grasp_poses) as (pose, box index, score) triples.
-
-    The paper's first 5 boxes x up to SAMPLES_PER_BOX variations (Sect. 6.3: 40), taken round-robin
-    over the boxes so that a small max_candidates still spreads over every box (each box's list stays
-    best first).
-    Candidates whose open hand cuts the support plane at the object's rest pose are left out: the
-    trial would reject them at t = 0 (``hand_in_ground``), and they would only use up the budget."""
-    from softhand_planner.candidates import grasp_poses
-    from softhand_planner.scene.scene_filter import SceneFilter
-
-    # the paper's 40 per box for a small budget (its best candidates are the same as before the added
-    # faces), up to SAMPLES_PER_BOX for a large one
-    per_box = min(SAMPLES_PER_BOX, max(40, int(max_candidates)))
-    cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=per_box, seed=seed)
-    if cands:
-        plane = SceneFilter(hand_model, [((4.0, 4.0, 1.0), Pose((0.0, 0.0, -0.5)))], approach_distance=0.0,
-                            closed_sigma=0.0)
-        rest = obj.rest_pose().matrix()
-        free = plane.free_mask(np.array([rest @ c.pose.matrix() for c in cands]))
-        cands = [c for c, ok in zip(cands, free) if ok]
-    by_box = {}
-    for c in cands:
-        by_box.setdefault(c.box_index, []).append(c)
-    out = []
-    while len(out) < max_candidates and any(by_box.values()):
-        for box in sorted(by_box):
-            if by_box[box] and len(out) < max_candidates:
-                c = by_box[box].pop(0)
-                out.append((c.pose, c.box_index, c.score))
-    return out
-
-
 def _resolve_objects(objects, resolve):
     if resolve is None:
         from softhand_sim.world.objects import get_object as resolve

@@ -113,17 +113,18 @@ class PlannerNode(Node):
     with ``avoid_objects`` those also clear of the other objects first, as the ``object_poses`` message
     of the goal's stamp shows them (the newest at or before it: what the task saw when it asked).
     ``plan_grasps`` (nav_msgs/srv/GetPlan): goal.header.frame_id = object id (library id or
-    a mesh/URDF path inside object_dirs), goal.pose = object pose in ``world_frame``, start.pose = current palm (H) pose
-    (used to break near-ties: rotation distance). Returns plan.poses = candidate H poses in the world
-    frame, best first; an empty plan on any error, whose reason goes to /diagnostics and the log.
+    a mesh/URDF path inside object_dirs), goal.pose = object pose in ``world_frame``, start.pose =
+    current palm (H) pose (used to break near-ties: rotation distance). Returns plan.poses = candidate
+    H poses in the world frame, best first; an empty plan on any error, whose reason goes to
+    /diagnostics and the log.
     Publishers: ``planner_markers`` (visualization_msgs/MarkerArray, transient local): boxes and
     candidate palm frames of the last request; ``/diagnostics`` (diagnostic_msgs/DiagnosticArray);
     ``planner_progress`` (std_msgs/Header: the goal's stamp and object id) as a request's work goes on,
     the sign of life a client's timeout counts from.
     Parameters: hand (read-only), object_dirs (read-only), t, area_gain (0 = off), min_volume (0 = off),
-    min_points, lookahead, box_order, n_boxes, samples_per_box, seed, cloud_points, offset, rotation_weight, max_markers,
-    world_frame (read-only), grasp_db, scene, approach_distance, closed_sigma, clearance, avoid_objects,
-    object_clearance.
+    min_points, lookahead, box_order, n_boxes, samples_per_box, seed, cloud_points, offset,
+    rotation_weight, max_markers, world_frame (read-only), grasp_db, scene, approach_distance,
+    closed_sigma, clearance, avoid_objects, object_clearance.
     Subscriptions: ``scene`` (visualization_msgs/MarkerArray, sim_node's: the objects' ids) and
     ``object_poses`` (geometry_msgs/PoseArray: their poses), whose other objects filter_grasps treats as
     obstacles (their MVBB boxes) with ``avoid_objects``.
