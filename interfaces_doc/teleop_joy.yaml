@@ -97,3 +97,113 @@ parameters:
     read_only: true
     units: ""
     description: Frame of the twists - world or the hand's base link.
+  - name: axis_linear.x
+    type: integer
+    default: -2
+    range: [-2, 63, 1]
+    read_only: true
+    units: ""
+    description: >-
+      teleop_twist_joy's name for the Joy axis of the linear x twist component: given, it replaces
+      that entry of axes (and its scale_linear.x the entry of scales); -2 = not given.
+  - name: scale_linear.x
+    type: double
+    default: 0.5
+    read_only: true
+    units: m/s
+    description: >-
+      teleop_twist_joy's name for the linear x scale, used only together with axis_linear.x
+      (teleop_twist_joy's own default).
+  - name: axis_linear.y
+    type: integer
+    default: -2
+    range: [-2, 63, 1]
+    read_only: true
+    units: ""
+    description: >-
+      teleop_twist_joy's name for the Joy axis of the linear y twist component: given, it replaces
+      that entry of axes (and its scale_linear.y the entry of scales); -2 = not given.
+  - name: scale_linear.y
+    type: double
+    default: 0.0
+    read_only: true
+    units: m/s
+    description: >-
+      teleop_twist_joy's name for the linear y scale, used only together with axis_linear.y
+      (teleop_twist_joy's own default).
+  - name: axis_linear.z
+    type: integer
+    default: -2
+    range: [-2, 63, 1]
+    read_only: true
+    units: ""
+    description: >-
+      teleop_twist_joy's name for the Joy axis of the linear z twist component: given, it replaces
+      that entry of axes (and its scale_linear.z the entry of scales); -2 = not given.
+  - name: scale_linear.z
+    type: double
+    default: 0.0
+    read_only: true
+    units: m/s
+    description: >-
+      teleop_twist_joy's name for the linear z scale, used only together with axis_linear.z
+      (teleop_twist_joy's own default).
+  - name: axis_angular.roll
+    type: integer
+    default: -2
+    range: [-2, 63, 1]
+    read_only: true
+    units: ""
+    description: >-
+      teleop_twist_joy's name for the Joy axis of the angular roll twist component: given, it replaces
+      that entry of axes (and its scale_angular.roll the entry of scales); -2 = not given.
+  - name: scale_angular.roll
+    type: double
+    default: 0.0
+    read_only: true
+    units: rad/s
+    description: >-
+      teleop_twist_joy's name for the angular roll scale, used only together with axis_angular.roll
+      (teleop_twist_joy's own default).
+  - name: axis_angular.pitch
+    type: integer
+    default: -2
+    range: [-2, 63, 1]
+    read_only: true
+    units: ""
+    description: >-
+      teleop_twist_joy's name for the Joy axis of the angular pitch twist component: given, it replaces
+      that entry of axes (and its scale_angular.pitch the entry of scales); -2 = not given.
+  - name: scale_angular.pitch
+    type: double
+    default: 0.0
+    read_only: true
+    units: rad/s
+    description: >-
+      teleop_twist_joy's name for the angular pitch scale, used only together with axis_angular.pitch
+      (teleop_twist_joy's own default).
+  - name: axis_angular.yaw
+    type: integer
+    default: -2
+    range: [-2, 63, 1]
+    read_only: true
+    units: ""
+    description: >-
+      teleop_twist_joy's name for the Joy axis of the angular yaw twist component: given, it replaces
+      that entry of axes (and its scale_angular.yaw the entry of scales); -2 = not given.
+  - name: scale_angular.yaw
+    type: double
+    default: 0.5
+    read_only: true
+    units: rad/s
+    description: >-
+      teleop_twist_joy's name for the angular yaw scale, used only together with axis_angular.yaw
+      (teleop_twist_joy's own default).
+  - name: require_enable_button
+    type: bool
+    default: true
+    read_only: true
+    units: ""
+    description: >-
+      teleop_twist_joy's name: false turns the dead-man button off whatever enable_button says; true
+      (the default) keeps enable_button's rule (-1 = none).

@@ -123,3 +123,22 @@ def test_joy_config_validation():
         JoyConfig(deadzone=1.5)
     with pytest.raises(ValueError, match='integers'):
         JoyConfig(axes=(0, 1, 2, 3, 4, -2))
+
+
+def test_teleop_twist_joy_names_drive_the_mapping():
+    """teleop_twist_joy's axis_linear.x / scale_linear.x ... and require_enable_button configure the
+    same mapping, so a user's teleop_twist_joy YAML works; unset names keep the node's own axes."""
+    from softhand_sim.teleop.mapping import JoyConfig, JoyTeleop, with_twist_joy_names
+
+    base = JoyConfig(enable_button=4)
+    c = with_twist_joy_names(base, {'axis_linear.x': 1, 'scale_linear.x': 0.3, 'axis_angular.yaw': 0,
+                                    'axis_linear.z': -2, 'scale_linear.z': 9.0})
+    assert c.axes[0] == 1 and c.scales[0] == 0.3 and c.axes[5] == 0 and c.scales[5] == 0.5
+    assert c.axes[2] == base.axes[2] and c.scales[2] == base.scales[2]     # not given: kept
+    t = JoyTeleop(c)
+    axes = [0.5, -1.0, 0.0, 0.0, 0.0]
+    assert t.update(axes, [0, 0, 0, 0, 0], 0.0).linear == (0.0, 0.0, 0.0)  # dead-man not held
+    cmd = t.update(axes, [0, 0, 0, 0, 1], 0.0)
+    assert cmd.linear[0] == -0.3 and cmd.angular[2] == 0.25
+    free = JoyTeleop(with_twist_joy_names(base, {'axis_linear.x': 1}, require_enable_button=False))
+    assert free.update(axes, [0, 0, 0, 0, 0], 0.0).linear[0] == -0.5

@@ -114,3 +114,24 @@ def test_joy_node_maps_configured_axes(ros):
     finally:
         stop_process(proc)
     assert b'bad Joy message' in proc.stderr.read()
+
+
+def test_joy_node_reads_teleop_twist_joy_parameter_names(ros):
+    node, got, wait = ros
+    proc = _start('softhand_sim.ros.teleop_joy', 'axis_linear.x:=2', 'scale_linear.x:=0.25',
+                  'axis_angular.yaw:=0', 'enable_button:=1', 'require_enable_button:=true')
+    pub = node.create_publisher(Joy, '/joy', 10)
+    try:
+        wait(lambda: pub.get_subscription_count() > 0, 20, 'the joy node')
+        time.sleep(0.5)
+        pub.publish(Joy(axes=[0.4, 0.0, -0.8], buttons=[0, 0]))     # dead-man released: no motion
+        time.sleep(0.3)
+        assert not got['twist']
+        for _ in range(3):
+            pub.publish(Joy(axes=[0.4, 0.0, -0.8], buttons=[0, 1]))
+            time.sleep(0.05)
+        wait(lambda: len(got['twist']) >= 1, 10, 'a twist')
+        tw = got['twist'][-1].twist
+        assert tw.linear.x == pytest.approx(-0.2) and tw.angular.z == pytest.approx(0.2)   # yaw 0.5 x 0.4
+    finally:
+        stop_process(proc)

@@ -11,6 +11,7 @@ No rclpy: the nodes (teleop_keyboard, teleop_joy) only carry these commands over
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -150,6 +151,31 @@ class JoyConfig:
             raise ValueError(f'synergy_rate must be positive, got {self.synergy_rate}')
         if self.synergy_axis_rest not in (-1.0, 1.0):
             raise ValueError(f'synergy_axis_rest must be -1 or 1, got {self.synergy_axis_rest}')
+
+
+# teleop_twist_joy's parameter names for the six twist components, in JoyConfig.axes order, and its
+# default scales (0.5 on linear x and yaw)
+TWIST_JOY_COMPONENTS = (('linear', 'x'), ('linear', 'y'), ('linear', 'z'),
+                        ('angular', 'roll'), ('angular', 'pitch'), ('angular', 'yaw'))
+TWIST_JOY_DEFAULT_SCALES = (0.5, 0.0, 0.0, 0.0, 0.0, 0.5)
+NOT_GIVEN = -2   # an axis_linear.* / axis_angular.* index left unset: the node's own axes decide
+
+
+def with_twist_joy_names(config: JoyConfig, values: dict, require_enable_button: bool = True) -> JoyConfig:
+    """config with teleop_twist_joy's parameters applied, so its YAML files drive this mapping too.
+
+    values: 'axis_linear.x' .. 'axis_angular.yaw' -> index (NOT_GIVEN or absent: keep config's) and
+    'scale_linear.x' .. -> scale, a scale applied only with its axis (teleop_twist_joy pairs them).
+    require_enable_button False: no dead-man button whatever enable_button says."""
+    axes, scales = list(config.axes), list(config.scales)
+    for k, (kind, comp) in enumerate(TWIST_JOY_COMPONENTS):
+        index = int(values.get(f'axis_{kind}.{comp}', NOT_GIVEN))
+        if index == NOT_GIVEN:
+            continue
+        axes[k] = index
+        scales[k] = float(values.get(f'scale_{kind}.{comp}', TWIST_JOY_DEFAULT_SCALES[k]))
+    enable = config.enable_button if require_enable_button else -1
+    return dataclasses.replace(config, axes=tuple(axes), scales=tuple(scales), enable_button=enable)
 
 
 class JoyTeleop:
