@@ -229,3 +229,20 @@ def test_the_code_version_covers_the_candidate_rules(monkeypatch):
                             tuple(m for m in builder._CANDIDATE_MODULES if m != name))
         assert builder.code_version() != full, name
         monkeypatch.undo()
+
+
+@pytest.mark.parametrize('workers', [0, 1])
+def test_a_users_mesh_is_built_from_its_path(tmp_path, workers):
+    """The workers load a user's object from its file: its id is only the file's stem, which they
+    once looked up in the library ('unknown object id') and stored nothing."""
+    import trimesh
+
+    from softhand_planner.database.grasp_db import GraspDB
+
+    mesh = tmp_path / 'users' / 'tall_tea_box.obj'
+    mesh.parent.mkdir()
+    trimesh.creation.box((0.06, 0.05, 0.09)).export(mesh)
+    rep = build(tmp_path / 'g.sqlite', [str(mesh)], workers=workers, max_candidates=2, progress=False)
+    assert not rep.errors and rep.trials_run == 2, rep.errors
+    with GraspDB(tmp_path / 'g.sqlite', readonly=True) as db:
+        assert len(db.rows('tall_tea_box')) == 2

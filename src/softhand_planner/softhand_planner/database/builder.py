@@ -71,6 +71,16 @@ class TrialSpec:
     seed: int
     box_index: int | None = None
     candidate_score: float | None = None
+    source: str = ''             # the file of a user's object (its id is the file's stem), '' = library
+
+
+def _source_of(obj) -> str:
+    """The absolute path a worker loads obj from: a user's mesh or URDF file ('' for library objects,
+    which every worker finds by id; a file's id is only its stem)."""
+    src = str(getattr(obj, 'source', '') or '')
+    if src in ('', 'procedural', 'pybullet_data'):
+        return ''
+    return str(pathlib.Path(src).expanduser().resolve())
 
 
 @dataclass
@@ -154,9 +164,10 @@ class _SimRunner:
         from softhand_sim.emulator.grasp_trial import GraspTrialWorld, TrialSettings
         from softhand_sim.world.objects import get_object
 
-        if spec.object_id != self.object_id:
-            self.obj = get_object(spec.object_id)
-            self.object_id = spec.object_id
+        key = (spec.object_id, spec.source)
+        if key != self.object_id:
+            self.obj = get_object(spec.source or spec.object_id)
+            self.object_id = key
             self._drop_world()
         if self.world is None:
             self.world = GraspTrialWorld(self.model, settings=TrialSettings(**dict(self.config.options)))
@@ -300,7 +311,8 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
                 if (k, pose_key(values)) in done:
                     report.trials_skipped += 1
                     continue
-                specs.append(TrialSpec(obj.id, k, values, trial_seed(seed, obj.id, k), box, score))
+                specs.append(TrialSpec(obj.id, k, values, trial_seed(seed, obj.id, k), box, score,
+                                       _source_of(obj)))
         build_id = store.begin_build(config.hand, report.objects, cfg, code, engine)
         status = 'failed'
         try:
