@@ -61,3 +61,75 @@ def test_configuration_dependent_R_hook():
 def test_bad_parameters_raise_clear_errors(kwargs, match):
     with pytest.raises(SynergyError, match=match):
         AdaptiveSynergy(**kwargs)
+
+
+def _random_synergy(rng, n_a, n_u, **kw):
+    R = rng.uniform(-0.5, 1.5, (n_a, n_u))
+    E = rng.uniform(0.3, 3.0, n_u)
+    q_rest = rng.uniform(-0.2, 0.2, n_u)
+    return AdaptiveSynergy(R, E, q_rest, sigma_scaling=rng.uniform(1.0, 4.0, n_a),
+                           sigma_offset=rng.uniform(-0.1, 0.1, n_a), effort_scaling=rng.uniform(-1.0, -0.3),
+                           **kw)
+
+
+@pytest.mark.parametrize('n_a', [1, 2, 3])
+def test_substep_law_is_the_reference_law_over_random_states(n_a):
+    """SubstepLaw (plain lists, the emulator's law) against AdaptiveSynergy (numpy): eq. 4 with the tendon
+    clamp, eqs. 3/8 inside the joint limits, the clamped spring target and the soft limit springs beyond
+    them (E (clip(q_rest + E^-1 R^T f) - q) - k_lim * excess)."""
+    rng = np.random.default_rng(11 + n_a)
+    n_u, margin, k_lim = 7, 0.01, 1.5
+    checked = {'free': 0, 'clamped': 0, 'beyond': 0}
+    for _ in range(40):
+        syn = _random_synergy(rng, n_a, n_u)
+        lower, upper = rng.uniform(-1.5, -0.3, n_u), rng.uniform(0.3, 1.5, n_u)
+        f_max = rng.uniform(0.5, 5.0, n_a)
+        law = syn.substep_law(f_max, lower, upper, margin, k_lim)
+        for _ in range(10):
+            sigma = rng.uniform(0.0, 1.0, n_a)
+            tau_c = rng.normal(0.0, 0.5, n_u)
+            q_u = rng.uniform(-1.7, 1.7, n_u)
+            f = np.array(law.tendon_force(law.s(sigma.tolist()), law.contact_term(tau_c.tolist())))
+            f_ref = np.clip(syn.tendon_force(sigma, tau_c), 0.0, f_max)
+            np.testing.assert_allclose(f, f_ref, rtol=1e-12, atol=1e-12)
+            tau = np.array(law.joint_torques(f.tolist(), q_u.tolist()))
+            lo, hi = np.minimum(lower + margin, syn.q_rest), np.maximum(upper - margin, syn.q_rest)
+            E = np.diag(syn.E)
+            target = syn.q_rest + syn.R().T @ f / E
+            ref = E * (np.clip(target, lo, hi) - q_u) - k_lim * (np.maximum(q_u - hi, 0.0)
+                                                                - np.maximum(lo - q_u, 0.0))
+            np.testing.assert_allclose(tau, ref, rtol=1e-12, atol=1e-12)
+            free = (target > lo) & (target < hi) & (q_u > lo) & (q_u < hi)
+            np.testing.assert_allclose(tau[free], syn.joint_torques(f, q_u)[free], rtol=1e-12, atol=1e-12)
+            checked['free'] += int(free.sum())
+            checked['clamped'] += int(((target <= lo) | (target >= hi)).sum())
+            checked['beyond'] += int(((q_u < lo) | (q_u > hi)).sum())
+    assert min(checked.values()) >= 50, checked
+
+
+def test_substep_law_follows_a_configuration_dependent_R():
+    """at(q_u) re-evaluates A, B and R^T: the law then matches the reference at that q_u."""
+    rng = np.random.default_rng(5)
+    base = rng.uniform(0.5, 1.5, (2, 5))
+
+    def R_of_q(q):
+        return base * (1.0 + 0.3 * np.tanh(q[0]))
+    syn = _random_synergy(rng, 2, 5, R_of_q=R_of_q)
+    law = syn.substep_law()                        # no cap, no limits
+    for _ in range(20):
+        q_u, sigma, tau_c = rng.uniform(-1, 1, 5), rng.uniform(0, 1, 2), rng.normal(0.0, 0.2, 5)
+        law.at(q_u.tolist())
+        f_ref = syn.tendon_force(sigma, tau_c, q_u=q_u)
+        f = law.tendon_force(law.s(sigma.tolist()), law.contact_term(tau_c.tolist()))
+        np.testing.assert_allclose(f, np.maximum(f_ref, 0.0), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(law.joint_torques(f, q_u.tolist()), syn.joint_torques(f, q_u),
+                                   rtol=1e-12, atol=1e-12)
+
+
+def test_substep_law_checks_its_parameters():
+    syn = AdaptiveSynergy([1.0, 1.0], [1.0, 2.0])
+    with pytest.raises(ValueError, match='limit_margin'):
+        syn.substep_law(limit_margin=-0.1)
+    coupled = AdaptiveSynergy([1.0, 1.0], [[1.0, 0.2], [0.2, 1.0]])
+    with pytest.raises(SynergyError, match='diagonal'):
+        coupled.substep_law()

@@ -15,10 +15,16 @@ scaling is folded into B and D as in the 2016 emulator). With effort_scaling = -
 equilibrium R^T f - E (q - q_rest) + tau_c = 0, R (q - q_rest) = sigma_scaling * s. A configuration
 dependent transmission R(q) is supported by passing ``R_of_q``; the matrices are then recomputed for
 the R of the current q (the paper's small-displacement assumption between substeps).
+
+``AdaptiveSynergy`` is the reference (numpy). ``SubstepLaw`` is the same law for the emulator's 1 ms
+substep in plain Python floats (numpy's per-call overhead exceeds the arithmetic of these tiny arrays),
+with the emulator's clamps: the tendon cannot push or exceed its cap, the joint springs' target stays
+inside the joint limits; test_synergy pins it to the reference over random states.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -130,3 +136,87 @@ class AdaptiveSynergy:
     def residual(self, q_u, f, tau_c) -> np.ndarray:
         """R^T f - E (q - q_rest) + tau_c: zero at a contact equilibrium."""
         return self.joint_torques(f, q_u) + np.asarray(tau_c, dtype=float)
+
+    def substep_law(self, f_max=None, lower=None, upper=None, limit_margin: float = 0.01,
+                    limit_stiffness: float = 1.0) -> SubstepLaw:
+        """This law as a SubstepLaw (plain floats, with the tendon and joint-limit clamps)."""
+        return SubstepLaw(self, f_max, lower, upper, limit_margin, limit_stiffness)
+
+
+class SubstepLaw:
+    """Eqs. 4, 6-8 of an AdaptiveSynergy in plain Python lists, for one emulator substep.
+
+    f_max: the tendon cap (scalar or one per synergy; None = no cap); lower, upper: the underactuated
+    joints' limits (None = none); limit_margin (rad) and limit_stiffness (N m/rad): the joint springs'
+    target q_rest + E^-1 R^T f is clamped limit_margin inside the limits (never excluding the rest pose)
+    and a soft spring limit_stiffness acts beyond them, so no torque is held against a hard stop.
+    E must be diagonal (the URDF block gives one stiffness per joint). A, B, Rt (R^T) are lists of rows;
+    at(q_u) re-evaluates them for a configuration-dependent R. The expressions are evaluated in a fixed
+    order (the emulator's runs are reproduced bit for bit); the reference is AdaptiveSynergy.
+    """
+
+    def __init__(self, synergy: AdaptiveSynergy, f_max=None, lower=None, upper=None,
+                 limit_margin: float = 0.01, limit_stiffness: float = 1.0):
+        if not (limit_margin >= 0 and limit_stiffness >= 0):
+            raise ValueError('limit_margin and limit_stiffness must be >= 0')
+        E = synergy.E
+        if np.any(E != np.diag(np.diag(E))):
+            raise SynergyError('the substep law needs a diagonal E (one stiffness per joint)')
+        self.synergy = synergy
+        self.n_a, self.n_u = synergy.n_a, synergy.n_u
+        mats = synergy.matrices()
+        self.A = mats.A.tolist()
+        self.B = mats.B.tolist()
+        self.Rt = synergy.R().T.tolist()
+        self.E = np.diag(E).tolist()
+        self.q_rest = synergy.q_rest.tolist()
+        self.s_off = synergy.sigma_offset.tolist()
+        self.f_max = [math.inf] * self.n_a if f_max is None else [
+            float(x) for x in np.broadcast_to(np.asarray(f_max, dtype=float), (self.n_a,))]
+        self.k_lim = float(limit_stiffness)
+        lower = [-math.inf] * self.n_u if lower is None else lower
+        upper = [math.inf] * self.n_u if upper is None else upper
+        self.zone_lo = [min(lo + limit_margin, r) for lo, r in zip(lower, self.q_rest)]
+        self.zone_hi = [max(hi - limit_margin, r) for hi, r in zip(upper, self.q_rest)]
+
+    def at(self, q_u) -> None:
+        """A, B and R^T at q_u (a configuration-dependent R: the small-displacement assumption per
+        substep)."""
+        mats = self.synergy.matrices(q_u)
+        self.A, self.B = mats.A.tolist(), mats.B.tolist()
+        self.Rt = self.synergy.R(q_u).T.tolist()
+
+    def s(self, sigma) -> list:
+        """Eq. 7: s = sigma + sigma_offset."""
+        return [x + off for x, off in zip(sigma, self.s_off)]
+
+    def contact_term(self, tau_c) -> list:
+        """A tau_c, eq. 4's contact term."""
+        return [sum(c * x for c, x in zip(row, tau_c)) for row in self.A]
+
+    def tendon_force(self, s, contact) -> list:
+        """Eq. 4 with the tendon clamp: f = min(f_max, max(0, B s + contact)), contact = A tau_c (a
+        tendon cannot push)."""
+        return [min(fm, max(0.0, sum(b * x for b, x in zip(row, s)) + ct))
+                for row, ct, fm in zip(self.B, contact, self.f_max)]
+
+    def joint_torques(self, f, q_u) -> list:
+        """Eqs. 8 and 3: tau = R^T f - E (q - q_rest) = E (q_target - q), q_target = q_rest + E^-1 R^T f
+        clamped inside the limits, plus the soft limit springs beyond them (G(q) is the caller's, eq. 6)."""
+        k_lim = self.k_lim
+        if self.n_a == 1:
+            f0 = f[0]
+            drive = [r[0] * f0 for r in self.Rt]
+        else:
+            drive = [sum(r * x for r, x in zip(rk, f)) for rk in self.Rt]
+        tau_u = []
+        for qk, ek, rest, dk, lo, hi in zip(q_u, self.E, self.q_rest, drive, self.zone_lo, self.zone_hi):
+            target = rest + dk / ek
+            target = hi if target > hi else (lo if target < lo else target)
+            t = ek * (target - qk)
+            if qk > hi:
+                t -= k_lim * (qk - hi)
+            elif qk < lo:
+                t += k_lim * (lo - qk)
+            tau_u.append(t)
+        return tau_u
