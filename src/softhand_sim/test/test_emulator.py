@@ -145,7 +145,8 @@ def test_equilibrium_in_contact(client):
 def test_the_law_is_adaptive_synergys_eq_4(client):
     """The tendon force the emulator applied in a substep in contact is AdaptiveSynergy's eq. 4,
     f = A tau_c + B s, at that substep's synergy joint angle and contact torques (the emulator writes
-    the law in plain lists for speed; this pins it to the reference implementation)."""
+    the law through hand.synergy.SubstepLaw, plain lists for speed; this pins it to the reference
+    implementation)."""
     m = load_hand_model('softhand')
     em = HandEmulator(client, m, TILTED)
     _static_cylinder(client, em)
@@ -159,7 +160,7 @@ def test_the_law_is_adaptive_synergys_eq_4(client):
         tau_c = em.contact_torques             # the tau_c that law used
         f_ref = m.synergy.tendon_force(sigma, tau_c)
         f = np.array(em.tendon_force)
-        inside = (f_ref > 0) & (f_ref < np.array(em._f_max))   # off the tendon clamp
+        inside = (f_ref > 0) & (f_ref < np.array(em.law.f_max))   # off the tendon clamp
         np.testing.assert_allclose(f[inside], f_ref[inside], rtol=1e-9, atol=1e-9)
         checked += int(inside.sum())
         assert np.abs(tau_c).max() > 0.01      # in contact: the A tau_c term counts
@@ -238,20 +239,21 @@ def test_law_contact_term_is_A_tau_c(client):
     _static_cylinder(client, em)
     em.command_synergy(1.0)
     run(em, 0.3)                                 # still closing: the axes move between refreshes
-    per_link = em._link_wrenches()
+    cmap = em.contact_map
+    per_link = cmap.link_wrenches()
     assert per_link
-    short = em._law_contact_term(per_link)
-    full = np.array(em._A) @ np.array(em._tau_c_from(per_link))
+    short = cmap.weighted(per_link)
+    full = np.array(em.law.A) @ np.array(cmap.tau_c_from(per_link))
     assert np.allclose(short, full, rtol=1e-9, atol=1e-12)
     assert abs(full[0]) > 0.05
-    em._geo_age = em.geometry_refresh             # re-read the axes now, then 4 substeps on that cache
-    em._law_contact_term(per_link)
+    cmap.expire()                                 # re-read the axes now, then 4 substeps on that cache
+    cmap.weighted(per_link)
     for _ in range(4):
         em._substep()
-    per_link = em._link_wrenches()
-    stale = em._law_contact_term(per_link)[0]
-    em._geo_age = em.geometry_refresh
-    fresh = em._law_contact_term(per_link)[0]
+    per_link = cmap.link_wrenches()
+    stale = cmap.weighted(per_link)[0]
+    cmap.expire()
+    fresh = cmap.weighted(per_link)[0]
     assert stale != fresh                         # the cache was in use
     assert abs(stale - fresh) <= 0.02 * abs(fresh)
     with pytest.raises(ValueError, match='geometry_refresh'):

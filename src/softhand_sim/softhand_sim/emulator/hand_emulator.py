@@ -9,7 +9,9 @@ its torque law (synergy_emulation.md, "One emulator update"):
     tau   = R^T f - E (q - q_rest) + G(q) - soft limit springs          (eqs. 6, 8)
 
 (the spring target q_rest + E^-1 R^T f is clamped just inside the joint limits, so no torque is held
-against pybullet's hard stops: that chattered and exploded)
+against pybullet's hard stops: that chattered and exploded). The emulator writes none of these
+equations itself: tau_c is the ContactTorqueMap's (emulator.contact_torques), f and tau are the
+SubstepLaw's (hand.synergy, beside its numpy reference AdaptiveSynergy).
 
 Underactuated joints are torque driven; the matched half of each rolling pair gets its partner's torque
 and is coupled to it by a JOINT_GEAR constraint, so for a pair tau_c is the mean of the contact torques
@@ -27,9 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from softhand_sim.emulator.contact_torques import ContactTorqueMap
 from softhand_sim.emulator.wrist_tracker import WristTracker
 from softhand_sim.engine import physics
 from softhand_sim.hand.model import HandModel, load_hand_model
+from softhand_sim.hand.synergy import AdaptiveSynergy
 from softhand_sim.poses import Pose
 
 # substeps (1 ms) a joint may stay at pybullet's speed clamp before the state counts as blown up: 50 ms
@@ -99,55 +103,23 @@ class HandEmulator:
                                      force_limit=base_force_limit, torque_limit=base_torque_limit,
                                      hand_pair_filter=hand_pair_filter)
         self.body_id = self.hand.body
-        h = self.hand
-        self._movable = list(h.movable)
-        self._names = [self._joint_name(i) for i in self._movable]
-        pos = {i: k for k, i in enumerate(self._movable)}
-        self._u_pos = [pos[h.joint_index[n]] for n in model.underactuated]
-        self._m_pos = [pos[h.joint_index[n]] for n in model.matched]
-        self._a_pos = [pos[h.joint_index[n]] for n in model.actuated]
-        self._drive_idx = [h.joint_index[n] for n in model.underactuated + model.matched]
-        self._u_idx = self._drive_idx[:len(model.underactuated)]
-        self._drive_pos = self._u_pos + self._m_pos
-        self._drive_from_u = list(range(len(model.underactuated))) + [int(k) for k in model.m_to_u]
-        # synergy law, constant R: plain-Python rows for the per-substep maths (tiny fixed-size arrays)
-        syn = model.synergy
-        if R_of_q is not None:
-            from softhand_sim.hand.synergy import AdaptiveSynergy
-            syn = AdaptiveSynergy(model.R, model.E, model.q_rest, model.sigma_scaling, model.sigma_offset,
-                                  model.effort_scaling, R_of_q=R_of_q)
-        self._syn = syn
+        self._index_tables()
+        # the law (eqs. 4, 6-8), R(q) re-evaluated every substep when given
+        syn = model.synergy if R_of_q is None else AdaptiveSynergy(
+            model.R, model.E, model.q_rest, model.sigma_scaling, model.sigma_offset, model.effort_scaling,
+            R_of_q=R_of_q)
         self._R_of_q = R_of_q
-        mats = syn.matrices()
-        self._n_a, self._n_u = syn.n_a, syn.n_u
-        self._A = mats.A.tolist()
-        self._B = mats.B.tolist()
-        self._Rt = model.R.T.tolist()
-        self._E = np.diag(model.E).tolist()
-        self._q_rest = model.q_rest.tolist()
-        self._s_off = syn.sigma_offset.tolist()
-        cap = model.tendon_force_max if tendon_force_max is None else np.broadcast_to(
-            np.asarray(tendon_force_max, dtype=float), (self._n_a,))
-        self._f_max = [math.inf] * self._n_a if cap is None else [float(x) for x in cap]
-        if not (limit_margin >= 0 and limit_stiffness >= 0):
-            raise ValueError('limit_margin and limit_stiffness must be >= 0')
-        self._k_lim = float(limit_stiffness)
-        # the tendon cannot drive a joint into its stop: the spring's target q_rest + E^-1 R^T f is
-        # clamped limit_margin inside the limits (never excluding the rest pose), and a soft spring
-        # limit_stiffness acts beyond; no torque is ever held against pybullet's hard limits
-        self._zone_lo = [min(lo + limit_margin, r) for lo, r in zip(model.lower_u, self._q_rest)]
-        self._zone_hi = [max(hi - limit_margin, r) for hi, r in zip(model.upper_u, self._q_rest)]
+        self.law = syn.substep_law(model.tendon_force_max if tendon_force_max is None else tendon_force_max,
+                                   model.lower_u, model.upper_u, limit_margin, limit_stiffness)
+        self._n_a = syn.n_a
         if not (isinstance(geometry_refresh, int) and geometry_refresh >= 1):
             raise ValueError(f'geometry_refresh must be an int >= 1 (substeps), got {geometry_refresh!r}')
         self.geometry_refresh = geometry_refresh
-        self._build_contact_tables()
-        # per tau_c axis and synergy, the law's coefficient A[a][k] w (constant R; R(q) forms tau_c)
-        self._axis_coef = [[row[k] * w for k, _, _, _, w in self._axes] for row in self._A]
+        # the contact term A tau_c in one pass per link (constant A; with R(q) tau_c is formed)
+        self.contact_map = ContactTorqueMap(model, self.hand, self.law.A, geometry_refresh)
         self._sigma_cmd = [0.0] * self._n_a
         self._t = 0.0
         self.wrist = WristTracker(base_pose, self.wrist_speed, self.wrist_angular_speed, self.physics_dt)
-        self._last_contacts = ()
-        self._per_link, self._tau_c = {}, None
         self._g, self._g_age = None, 0
         self._f = [0.0] * self._n_a
         self._tau = [0.0] * len(self._drive_idx)
@@ -161,52 +133,24 @@ class HandEmulator:
                             'total_cpu_s': 0.0}
         self.reset_state()
 
+    def _index_tables(self) -> None:
+        """Positions in the movable-joint list (_u_pos, _m_pos, _a_pos: underactuated, matched,
+        actuated), pybullet indices of the torque-driven joints (_drive_idx: underactuated then matched)
+        and, per driven joint, the underactuated joint whose torque it gets (_drive_from_u)."""
+        m, h = self.model, self.hand
+        self._movable = list(h.movable)
+        self._names = [self._joint_name(i) for i in self._movable]
+        pos = {i: k for k, i in enumerate(self._movable)}
+        self._u_pos = [pos[h.joint_index[n]] for n in m.underactuated]
+        self._m_pos = [pos[h.joint_index[n]] for n in m.matched]
+        self._a_pos = [pos[h.joint_index[n]] for n in m.actuated]
+        self._drive_idx = [h.joint_index[n] for n in m.underactuated + m.matched]
+        self._u_idx = self._drive_idx[:len(m.underactuated)]
+        self._drive_pos = self._u_pos + self._m_pos
+        self._drive_from_u = list(range(len(m.underactuated))) + [int(k) for k in m.m_to_u]
+
     def _joint_name(self, index: int) -> str:
         return next(n for n, i in self.hand.joint_index.items() if i == index)
-
-    def _build_contact_tables(self) -> None:
-        """For every hand link, the axes between it and the base that feed tau_c.
-
-        tau_c[k] = sum_axes w * axis . ((p - o) x F), w = 1 for a single joint. A rolling pair (matched
-        half m, then underactuated half u, parallel axes, no collision shape on the link between) acts as
-        one axis through the midpoint of the two joint points: (tau_m + tau_u) / 2 = a . (M - o_mid x F);
-        its frame is the link between the halves, so one frame serves both (fewer link-frame reads)."""
-        m, h = self.model, self.hand
-        axes = []     # (u index k, link index of the frame, axis in that frame, point in that frame, weight)
-        for k, u in enumerate(m.underactuated):
-            ju = m.joints[u]
-            partners = [mm for mm, uu in m.matched_to.items() if uu == u]
-            if len(partners) == 1:
-                jm = m.joints[partners[0]]
-                a_m = jm.axis
-                a_u_in_m = ju.T_origin[:3, :3] @ ju.axis
-                between = m.links[jm.child]
-                if jm.child == ju.parent and np.allclose(a_m, a_u_in_m, atol=1e-9) and not between.shapes:
-                    mid = (0.5 * ju.T_origin[:3, 3]).tolist()
-                    axes.append((k, h.joint_index[partners[0]], a_m.tolist(), mid, 1.0))
-                    continue
-            w = 1.0 / (1 + len(partners))
-            for j in [u] + partners:
-                axes.append((k, h.joint_index[j], m.joints[j].axis.tolist(), [0.0, 0.0, 0.0], w))
-        # fast path: the axis a signed unit vector and the point on the frame's x axis (both hands here)
-        self._axis_fast = []
-        for _, _, axis, point, _ in axes:
-            nz = [i for i, v in enumerate(axis) if v != 0.0]
-            unit = len(nz) == 1 and abs(abs(axis[nz[0]]) - 1.0) < 1e-12
-            on_x = point[1] == 0.0 and point[2] == 0.0
-            self._axis_fast.append((nz[0], axis[nz[0]], point[0]) if unit and on_x else None)
-        self._axes = axes
-        self._axis_links = [a[1] for a in axes]
-        # ancestors: axis a acts on link L when the axis's child link is L or an ancestor of L
-        parent_of = {j.child: j.parent for j in m.joints.values()}
-        link_of_index = {i: name for name, i in h.link_index.items()}
-        self._link_axes = {}
-        for li, lname in link_of_index.items():
-            chain, cur = set(), lname
-            while cur in parent_of:
-                chain.add(cur)
-                cur = parent_of[cur]
-            self._link_axes[li] = [ai for ai, a in enumerate(axes) if link_of_index[a[1]] in chain]
 
     # ---- commands ---------------------------------------------------------------------------------
     def command_synergy(self, sigma) -> None:
@@ -257,7 +201,7 @@ class HandEmulator:
         """Open hand at rest (q_rest, matched halves with their partner, synergy 0), zero velocities,
         wrist target = current base pose."""
         m = self.model
-        q = dict(zip(m.underactuated, self._q_rest))
+        q = dict(zip(m.underactuated, self.law.q_rest))
         q.update({mm: q[u] for mm, u in m.matched_to.items()})
         q.update({a: 0.0 for a in m.actuated})
         self.hand.reset_joints(q)
@@ -267,11 +211,9 @@ class HandEmulator:
         pos, orn = self.hand.base_pose_raw()
         self.wrist.reset(pos, orn)
         self.hand.move_base(*self.wrist.target)
-        self._per_link, self._tau_c = {}, None
-        self._geo, self._link_uv, self._geo_age = {}, {}, self.geometry_refresh   # fresh axes next substep
-        self._g, self._g_age = None, 0                                           # fresh G(q) next substep
+        self.contact_map.reset()                 # fresh axes next substep
+        self._g, self._g_age = None, 0          # fresh G(q) next substep
         self._f = [0.0] * self._n_a
-        self._last_contacts = ()
 
     # ---- stepping ---------------------------------------------------------------------------------
     def control_step(self) -> None:
@@ -284,64 +226,32 @@ class HandEmulator:
         st['total_cpu_s'] += time.process_time() - c0
 
     def _substep(self) -> None:
-        h = self.hand
+        """One 1 ms substep: the palm servo's path, the joint state, the law (eqs. 4, 6-8 through
+        self.law, tau_c through self.contact_map), torques, one physics step."""
+        h, law, cmap = self.hand, self.law, self.contact_map
         target = self.wrist.advance(self._t)
         if target is not None:
             h.move_base(*target)
         q, dq, _, _ = zip(*h.joint_states(self._movable))
         self._q, self._dq = q, dq
-        cap = 0.99 * physics.VELOCITY_CAP
-        if not (max(dq) < cap and min(dq) > -cap and sum(dq) == sum(dq)):   # the sum catches NaN
-            v = next(v for v in dq if not abs(v) < cap)
-            self._saturated += 1
-            # a speed past pybullet's own clamp, or NaN, is garbage at once; a joint held at the clamp is
-            # a contact spike (a phalanx pinched between the object and a shelf board: pybullet clamps
-            # it and the solver settles it within a few substeps), garbage only when it lasts
-            if not abs(v) <= 1.01 * physics.VELOCITY_CAP or self._saturated > SATURATED_SUBSTEPS:
-                self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP}) '
-                              f'for {self._saturated} substep(s)')
-        else:
-            self._saturated = 0
+        self._check_speeds(dq)
         q_u = [q[i] for i in self._u_pos]
         if self._R_of_q is not None:     # R(q): the paper's small-displacement assumption per substep
-            mats = self._syn.matrices(q_u)
-            self._A, self._B = mats.A.tolist(), mats.B.tolist()
-            self._Rt = self._syn.R(q_u).T.tolist()
-        # eq. 7: s = sigma + offset, sigma the synergy joint's angle (the tendon servo)
-        s = [q[p] + off for p, off in zip(self._a_pos, self._s_off)]
-        self._geo_age += 1
+            law.at(q_u)
+        s = law.s([q[p] for p in self._a_pos])   # eq. 7, sigma the synergy joint's angle (the servo)
+        cmap.tick()
         if self.contact_feedback:
-            per_link = self._link_wrenches()
+            per_link = cmap.link_wrenches()
             if self._R_of_q is None:     # constant A: the contact term A tau_c directly
-                contact = self._law_contact_term(per_link)
+                contact = cmap.weighted(per_link)
             else:
-                self._tau_c = self._tau_c_from(per_link)
-                contact = [sum(c * x for c, x in zip(row, self._tau_c)) for row in self._A]
+                contact = law.contact_term(cmap.joint_torques())
         else:
-            self._last_contacts, self._per_link, self._tau_c = (), {}, None
+            cmap.clear()
             contact = [0.0] * self._n_a
-        # eq. 4 with the tendon clamp 0 <= f <= f_max (a tendon cannot push)
-        f = [min(fm, max(0.0, sum(b * x for b, x in zip(row, s)) + ct))
-             for row, ct, fm in zip(self._B, contact, self._f_max)]
-        self._f = f
-        # eqs. 8 and 6: tau = R^T f - E (q - q_rest) = E (q_target - q), q_target = q_rest + E^-1 R^T f
-        # clamped inside the limits, plus the soft limit springs (+ G below)
-        k_lim = self._k_lim
-        if self._n_a == 1:
-            f0 = f[0]
-            drive = [r[0] * f0 for r in self._Rt]
-        else:
-            drive = [sum(r * x for r, x in zip(rk, f)) for rk in self._Rt]
-        tau_u = []
-        for qk, ek, rest, dk, lo, hi in zip(q_u, self._E, self._q_rest, drive, self._zone_lo, self._zone_hi):
-            target = rest + dk / ek
-            target = hi if target > hi else (lo if target < lo else target)
-            t = ek * (target - qk)
-            if qk > hi:
-                t -= k_lim * (qk - hi)
-            elif qk < lo:
-                t += k_lim * (lo - qk)
-            tau_u.append(t)
+        f = self._f = law.tendon_force(s, contact)
+        tau_u = law.joint_torques(f, q_u)
+        # eq. 6: + G(q), matched halves get their partner's torque
         if self.gravity_compensation:   # the palm's commanded orientation: the servo holds it to ~1 mrad
             g = self._g
             if g is None or self._g_age >= self.geometry_refresh:
@@ -364,132 +274,21 @@ class HandEmulator:
         st['physics_s'] += t2 - t1
         st['physics_cpu_s'] += c2 - c1
 
-    def _link_wrenches(self) -> dict:
-        """One contact query: per touched hand link the summed world force F and moment about the world
-        origin M = sum p x F, as [Fx, Fy, Fz, Mx, My, Mz]. The force on the hand link is the normal part
-        plus s (f1 d1 + f2 d2), s = sign((d1 x d2) . n) (physics.contact_force_on_a, inlined: it runs for
-        every contact of every substep)."""
-        cs = self.hand.contacts()
-        self._last_contacts = cs
-        per_link = {}
-        for c in cs:
-            fn, f1, f2 = c[9], c[10], c[12]
-            if fn == 0.0 and f1 == 0.0 and f2 == 0.0:
-                continue                     # a contact within the margin that carries no force
-            n, d1, d2 = c[7], c[11], c[13]
-            if ((d1[1] * d2[2] - d1[2] * d2[1]) * n[0] + (d1[2] * d2[0] - d1[0] * d2[2]) * n[1]
-                    + (d1[0] * d2[1] - d1[1] * d2[0]) * n[2]) < 0.0:
-                f1, f2 = -f1, -f2
-            fx = fn * n[0] + f1 * d1[0] + f2 * d2[0]
-            fy = fn * n[1] + f1 * d1[1] + f2 * d2[1]
-            fz = fn * n[2] + f1 * d1[2] + f2 * d2[2]
-            px, py, pz = c[5]
-            acc = per_link.get(c[3])
-            if acc is None:
-                per_link[c[3]] = [fx, fy, fz, py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx]
-            else:
-                acc[0] += fx
-                acc[1] += fy
-                acc[2] += fz
-                acc[3] += py * fz - pz * fy
-                acc[4] += pz * fx - px * fz
-                acc[5] += px * fy - py * fx
-        self._per_link = per_link
-        self._tau_c = None                   # tau_c itself is computed on demand (contact_torques)
-        return per_link
-
-    def _axis_geometry(self, axis_ids) -> None:
-        """World joint axis a and joint point o of the given tau_c axes into the geometry cache, from one
-        cached link-frame read (computeForwardKinematics=0: the frames the contacts were solved with)."""
-        axes, fast, geo = self._axes, self._axis_fast, self._geo
-        frames = self.hand.link_frames([axes[ai][1] for ai in axis_ids])
-        for ai, (o, qo) in zip(axis_ids, frames):
-            fp = fast[ai]
-            if fp is not None:               # columns of the frame's rotation matrix, no full rotation
-                x, y, z, qw = qo
-                i, sgn, px = fp
-                if i == 0:
-                    a = (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * qw), 2.0 * (x * z - y * qw))
-                elif i == 1:
-                    a = (2.0 * (x * y - z * qw), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + x * qw))
-                else:
-                    a = (2.0 * (x * z + y * qw), 2.0 * (y * z - x * qw), 1.0 - 2.0 * (x * x + y * y))
-                if sgn < 0.0:
-                    a = (-a[0], -a[1], -a[2])
-                if px != 0.0:
-                    o = (o[0] + px * (1.0 - 2.0 * (y * y + z * z)), o[1] + px * 2.0 * (x * y + z * qw),
-                         o[2] + px * 2.0 * (x * z - y * qw))
-            else:
-                _, _, axis, point, _ = axes[ai]
-                a = physics.quat_rotate(qo, axis)
-                if point[0] or point[1] or point[2]:
-                    d = physics.quat_rotate(qo, point)
-                    o = (o[0] + d[0], o[1] + d[1], o[2] + d[2])
-            geo[ai] = (a, o)
-
-    def _refresh_geometry(self, links) -> None:
-        """Make sure the geometry cache covers every axis acting on these links; a new cache every
-        geometry_refresh substeps (the joint axes move little in a few ms; the reference measured the
-        contact feedback at 27 us instead of 59 us per substep with a 5 ms refresh)."""
-        if self._geo_age >= self.geometry_refresh:
-            self._geo, self._link_uv, self._geo_age = {}, {}, 0
-        geo = self._geo
-        missing = sorted({ai for li in links for ai in self._link_axes.get(li, ()) if ai not in geo})
-        if missing:
-            self._axis_geometry(missing)
-
-    def _law_contact_term(self, per_link) -> list:
-        """A tau_c (eq. 4's contact term, one value per synergy) without forming tau_c: for a link L with
-        summed force F and moment M (about the world origin), sum over the axes acting on L of
-        A_k w a . (M - o x F) = M . U_L - F . V_L with U_L = sum A_k w a and V_L = sum A_k w (a x o)
-        (a . (o x F) = F . (a x o)); U_L and V_L are cached with the axis geometry."""
-        out = [0.0] * self._n_a
-        if not per_link:
-            return out
-        if self._geo_age >= self.geometry_refresh:
-            self._refresh_geometry(per_link)
+    def _check_speeds(self, dq) -> None:
+        """Raise SimulationExploded on a NaN joint speed, one past pybullet's clamp, or one held at the
+        clamp for more than SATURATED_SUBSTEPS substeps."""
+        cap = 0.99 * physics.VELOCITY_CAP
+        if not (max(dq) < cap and min(dq) > -cap and sum(dq) == sum(dq)):   # the sum catches NaN
+            v = next(v for v in dq if not abs(v) < cap)
+            self._saturated += 1
+            # a speed past pybullet's own clamp, or NaN, is garbage at once; a joint held at the clamp is
+            # a contact spike (a phalanx pinched between the object and a shelf board: pybullet clamps
+            # it and the solver settles it within a few substeps), garbage only when it lasts
+            if not abs(v) <= 1.01 * physics.VELOCITY_CAP or self._saturated > SATURATED_SUBSTEPS:
+                self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP}) '
+                              f'for {self._saturated} substep(s)')
         else:
-            new = [li for li in per_link if li not in self._link_uv]
-            if new:                          # links touched since the last refresh
-                self._refresh_geometry(new)
-        uv_all, geo, coef = self._link_uv, self._geo, self._axis_coef
-        for li, (fx, fy, fz, mx, my, mz) in per_link.items():
-            uv = uv_all.get(li)
-            if uv is None:
-                uv = []
-                for a_ in range(self._n_a):
-                    ux = uy = uz = vx = vy = vz = 0.0
-                    for ai in self._link_axes.get(li, ()):
-                        (ax, ay, az), (ox, oy, oz) = geo[ai]
-                        c = coef[a_][ai]
-                        ux += c * ax
-                        uy += c * ay
-                        uz += c * az
-                        vx += c * (ay * oz - az * oy)
-                        vy += c * (az * ox - ax * oz)
-                        vz += c * (ax * oy - ay * ox)
-                    uv.append((ux, uy, uz, vx, vy, vz))
-                uv_all[li] = uv
-            for a_, (ux, uy, uz, vx, vy, vz) in enumerate(uv):
-                out[a_] += mx * ux + my * uy + mz * uz - (fx * vx + fy * vy + fz * vz)
-        return out
-
-    def _tau_c_from(self, per_link) -> list:
-        """tau_c on the underactuated joints (model.underactuated order) from per-link wrench sums and
-        the geometry cache: tau_c[k] = sum over axes of k of w a . (M - o x F) on the links below."""
-        tau_c = [0.0] * self._n_u
-        if not per_link:
-            return tau_c
-        self._refresh_geometry(per_link)
-        axes, geo = self._axes, self._geo
-        for li, (fx, fy, fz, mx, my, mz) in per_link.items():
-            for ai in self._link_axes.get(li, ()):
-                (ax, ay, az), (ox, oy, oz) = geo[ai]
-                tx = mx - (oy * fz - oz * fy)
-                ty = my - (oz * fx - ox * fz)
-                tz = mz - (ox * fy - oy * fx)
-                tau_c[axes[ai][0]] += axes[ai][4] * (ax * tx + ay * ty + az * tz)
-        return tau_c
+            self._saturated = 0
 
     def _explode(self, why: str) -> None:
         raise SimulationExploded(f'hand {self.model.name!r} simulation exploded at t = {self._t:.3f} s: '
@@ -520,17 +319,12 @@ class HandEmulator:
     def contact_torques(self) -> np.ndarray:
         """tau_c on the underactuated joints (model.underactuated order) as the law used it in the last
         substep (from the contacts before that substep's physics step)."""
-        if self._tau_c is None:
-            self._tau_c = self._tau_c_from(self._per_link)
-        return np.array(self._tau_c)
+        return np.array(self.contact_map.joint_torques())
 
     def compute_contact_torques(self) -> np.ndarray:
         """tau_c from the contacts of the current state (after the last physics step), with freshly read
         joint axes (the exact value, e.g. to compare with pybullet's Jacobians)."""
-        self._geo_age = self.geometry_refresh
-        per_link = self._link_wrenches()
-        self._tau_c = self._tau_c_from(per_link)
-        return np.array(self._tau_c)
+        return np.array(self.contact_map.compute())
 
     def joint_state(self) -> tuple:
         """(names, q, dq, effort) of every movable joint, the synergy joint included (effort = tendon
@@ -559,7 +353,7 @@ class HandEmulator:
 
     def contacts(self) -> list:
         """Contacts of the last substep (empty with contact_feedback off: then read fresh)."""
-        cs = self._last_contacts if self.contact_feedback else self.hand.contacts()
+        cs = self.contact_map.last_contacts if self.contact_feedback else self.hand.contacts()
         out = []
         for c in cs:
             fx, fy, fz = physics.contact_force_on_a(c)
