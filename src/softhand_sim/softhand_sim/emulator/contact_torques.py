@@ -4,9 +4,10 @@ joint axes and points.
 
 Per touched link L the contacts are summed into one force F and one moment about the world origin
 M = sum p x F; an axis a through the point o acting on L (its child link is L or an ancestor of L) takes
-a . (M - o x F). A joint's tau_c sums its axes with weights w (a rolling pair: see ContactTorqueMap).
-The joint axes and points are re-read every geometry_refresh substeps and for a newly touched link; the
-wrenches every substep. All pybullet calls go through ``softhand_sim.engine.physics`` (the HandBody).
+a . (M - o x F). A joint's tau_c sums its axes with weights w (a rolling pair: one axis through the
+midpoint of its two halves, see ContactTorqueMap._build_tables). The joint axes and points are re-read
+every geometry_refresh substeps and for a newly touched link; the wrenches every substep. All pybullet
+calls go through ``softhand_sim.engine.physics`` (the HandBody).
 """
 
 from __future__ import annotations
