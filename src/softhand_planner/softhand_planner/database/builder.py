@@ -35,7 +35,7 @@ from softhand_sim.poses import Pose
 # Modules whose source decides a row: the trial's outcome, and the candidate poses it was run on
 # (a changed candidate rule stores other poses under the same ids); their digest is the code version.
 _TRIAL_MODULES = ('softhand_sim.emulator.grasp_trial', 'softhand_sim.emulator.hand_emulator',
-                  'softhand_sim.emulator.wrist_tracker',
+                  'softhand_sim.emulator.contact_torques', 'softhand_sim.emulator.wrist_tracker',
                   'softhand_sim.engine.physics', 'softhand_sim.engine.spawn', 'softhand_sim.hand.synergy',
                   'softhand_sim.poses', 'softhand_sim.world.objects')
 _CANDIDATE_MODULES = ('softhand_planner.candidates.mvbb', 'softhand_planner.candidates.grasp_poses',
