@@ -8,6 +8,7 @@ Pure numpy: no rclpy, no pybullet.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +67,25 @@ def min_jerk(s: float) -> float:
     acceleration at both ends): the wrist's paths in the emulator and the task's motions and ramps."""
     s = min(1.0, max(0.0, s))
     return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def slerp(q0, q1, s: float, half: float | None = None):
+    """Spherical interpolation of unit quaternions (x, y, z, w): q0 at s = 0, q1 at s = 1. Plain math,
+    for the wrist's 1 ms substeps. half: the half-angle acos(q0 . q1) when the caller has it (q1 then
+    already on q0's side); None: computed here, the short way round. At a half-angle under 1e-9 rad the
+    result is q1 itself."""
+    if half is None:
+        d = sum(a * b for a, b in zip(q0, q1))
+        if d < 0.0:
+            q1, d = [-x for x in q1], -d
+        half = math.acos(min(1.0, d))
+    if half < 1e-9:
+        return q1
+    so = math.sin(half)
+    a, b = math.sin((1.0 - s) * half) / so, math.sin(s * half) / so
+    q = [a * x + b * y for x, y in zip(q0, q1)]
+    n = math.sqrt(sum(x * x for x in q))
+    return [x / n for x in q]
 
 
 def rotation_angle(qa, qb) -> float:

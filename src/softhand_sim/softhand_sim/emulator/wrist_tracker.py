@@ -6,18 +6,7 @@ from __future__ import annotations
 
 import math
 
-from softhand_sim.poses import Pose, min_jerk
-
-
-def _slerp(q0, q1, angle, s):
-    """Spherical interpolation of unit quaternions q0 -> q1 whose half-angle is ``angle``."""
-    if angle < 1e-9:
-        return q1
-    so = math.sin(angle)
-    a, b = math.sin((1.0 - s) * angle) / so, math.sin(s * angle) / so
-    q = [a * x + b * y for x, y in zip(q0, q1)]
-    n = math.sqrt(sum(x * x for x in q))
-    return [x / n for x in q]
+from softhand_sim.poses import Pose, min_jerk, slerp
 
 
 class WristTracker:
@@ -76,7 +65,7 @@ class WristTracker:
         t0, dur, p0, p1, q0, q1, half = self._path
         x = min(1.0, (t + self.dt - t0) / dur)
         s = min_jerk(x)
-        self.target = ([a + s * (b - a) for a, b in zip(p0, p1)], _slerp(q0, q1, half, s))
+        self.target = ([a + s * (b - a) for a, b in zip(p0, p1)], slerp(q0, q1, s, half))
         if x >= 1.0:
             self._path = None
         return self.target
@@ -110,7 +99,7 @@ class WristTracker:
         if angle > 1e-7:
             w_des = min(self.angular_speed, math.sqrt(2.0 * self.angular_accel * angle))
             w += max(-self.angular_accel * dt, min(self.angular_accel * dt, w_des - w))
-            q = list(qg) if w * dt >= angle else _slerp(q, qg, half, w * dt / angle)
+            q = list(qg) if w * dt >= angle else slerp(q, qg, w * dt / angle, half)
         else:
             q, w = list(qg), 0.0
         self._vel, self._omega = v, w
