@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import json
-import pathlib
-import queue
 import sys
 import time
 
@@ -33,6 +30,7 @@ from softhand_sim.ros.common import (
     step_command,
 )
 from softhand_sim.world.scenes import build_scene
+from softhand_task.machine.report import RunReport
 from softhand_task.machine.shelf_task import (
     FINAL_STATES,
     Observation,
@@ -43,19 +41,56 @@ from softhand_task.machine.shelf_task import (
     TaskError,
     TaskGeometry,
 )
-from softhand_task.rehearsal.pool import (
-    STALL_TIMEOUT,
-    RankedRehearsals,
-    RehearsalPool,
-    available_cores,
-    default_workers,
-)
+from softhand_task.rehearsal.pool import STALL_TIMEOUT, RehearsalPool, available_cores, default_workers
 from softhand_task.rehearsal.rehearse import REHEARSALS
+from softhand_task.rehearsal.replies import PlannerReplies
 
 WORLD = 'world'
 
 
 LOCKSTEP_RESEND = 0.25   # s of wall time after which a state shown again is answered again
+
+# the node's parameters, all read-only: name -> (default, description, range keywords of descriptor())
+PARAMETERS = {
+    'seed': (
+        0, 'the scene seed, recorded in the summary (the simulator places the objects)',
+        dict(lo=0, hi=2 ** 31 - 1, integer=True)),
+    'autostart': (False, 'start as soon as the simulator reports a scene and a wrist pose', {}),
+    'max_attempts': (3, 'grasps tried per object before giving it up', dict(lo=1, hi=20, integer=True)),
+    'hand': (
+        'softhand', "hand model (softhand_sim.hand) whose grasp frame H the planner's grasps are of", {}),
+    'tick_rate': (50.0, 'state machine updates per second of wall time', dict(lo=5.0, hi=200.0)),
+    'lockstep': (
+        False, 'drive a lock-step simulator (sim_node lockstep): one update per state it publishes, '
+        'answered by one step_command; the world waits while the planner and the rehearsals work, '
+        'so the same seed gives the same run (tick_rate then only paces the timeout checks)', {}),
+    'planner_service': (
+        'filter_grasps', "name of the planner's nav_msgs/GetPlan service (filter_grasps: database grasps "
+        'free in the scene; plan_grasps: raw MVBB candidates)', {}),
+    'planner_timeout': (
+        20.0, 'wall seconds without a sign of progress (a reply, a planner_progress message, a rehearsal '
+        "worker's report) after which a planner request counts as lost", dict(lo=0.5, hi=600.0)),
+    'planner_retries': (
+        3, 'further planner tries after a timeout or an error before the task fails',
+        dict(lo=0, hi=100, integer=True)),
+    'sim_timeout': (
+        15.0, 'wall seconds without sim time advancing (or without a first scene) before the task fails',
+        dict(lo=1.0, hi=600.0)),
+    'scene': ('shelf', "the simulator's scene (its fixtures and object set), which a rehearsal copies", {}),
+    'rehearse': (
+        REHEARSALS, 'planner grasps played in a copy of the world before an attempt, best first, until one '
+        "places the object (0 = off: the planner's ranking as it is)", dict(lo=0, hi=20, integer=True)),
+    'rehearse_confirm': (
+        True, 'play a grasp that placed its object once more with the object nudged 3 mm and 1.5 deg '
+        '(softhand_task.rehearsal.rehearse.nudged) and prefer the grasps that survive it', {}),
+    'rehearsal_workers': (
+        0, 'worker processes that play rehearsals side by side (0 = the cores less one, at least one; '
+        '-1 = every core, for a lock-step graph that waits while they run)',
+        dict(lo=-1, hi=64, integer=True)),
+    'summary_path': ('', 'write the JSON summary of the run here when the task ends ("" = do not)', {}),
+    'exit_on_finish': (
+        True, 'exit when the task ends (status 0 done, 1 failed), which ends the launch profile', {}),
+}
 
 LATCHED = qos_latched()
 SCENE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)   # as sim_node publishes it
@@ -97,66 +132,21 @@ class TaskNode(Node):
     planner at work on a request).
     Services: start (std_srvs/Trigger). Client: filter_grasps (nav_msgs/GetPlan; the planner's database
     grasps of the object, filtered against the scene's fixtures, world frame, ranked).
+
+    The ROS-free parts: the replies and their rehearsals with the time budget
+    (softhand_task.rehearsal.replies.PlannerReplies) and the run's summary
+    (softhand_task.machine.report.RunReport).
     """
 
     def __init__(self):
         super().__init__('task_node')
-        self.declare_parameter('seed', 0, descriptor(
-            'the scene seed, recorded in the summary (the simulator places the objects)',
-            read_only=True, lo=0, hi=2 ** 31 - 1, integer=True))
-        self.declare_parameter('autostart', False, descriptor(
-            'start as soon as the simulator reports a scene and a wrist pose', read_only=True))
-        self.declare_parameter('max_attempts', 3, descriptor(
-            'grasps tried per object before giving it up', read_only=True, lo=1, hi=20, integer=True))
-        self.declare_parameter('hand', 'softhand', descriptor(
-            'hand model (softhand_sim.hand) whose grasp frame H the planner\'s grasps are of',
-            read_only=True))
-        self.declare_parameter('tick_rate', 50.0, descriptor(
-            'state machine updates per second of wall time', read_only=True, lo=5.0, hi=200.0))
-        self.declare_parameter('lockstep', False, descriptor(
-            'drive a lock-step simulator (sim_node lockstep): one update per state it publishes, answered '
-            'by one step_command; the world waits while the planner and the rehearsals work, so the same '
-            'seed gives the same run (tick_rate then only paces the timeout checks)', read_only=True))
-        self.declare_parameter('planner_service', 'filter_grasps', descriptor(
-            'name of the planner\'s nav_msgs/GetPlan service (filter_grasps: database grasps free in the '
-            'scene; plan_grasps: raw MVBB candidates)', read_only=True))
-        self.declare_parameter('planner_timeout', 20.0, descriptor(
-            'wall seconds without a sign of progress (a reply, a planner_progress message, a rehearsal '
-            'worker\'s report) after which a planner request counts as lost', read_only=True, lo=0.5,
-            hi=600.0))
-        self.declare_parameter('planner_retries', 3, descriptor(
-            'further planner tries after a timeout or an error before the task fails', read_only=True,
-            lo=0, hi=100, integer=True))
-        self.declare_parameter('sim_timeout', 15.0, descriptor(
-            'wall seconds without sim time advancing (or without a first scene) before the task fails',
-            read_only=True, lo=1.0, hi=600.0))
-        self.declare_parameter('scene', 'shelf', descriptor(
-            'the simulator\'s scene (its fixtures and object set), which a rehearsal copies', read_only=True))
-        self.declare_parameter('rehearse', REHEARSALS, descriptor(
-            'planner grasps played in a copy of the world before an attempt, best first, until one '
-            'places the object (0 = off: the planner\'s ranking as it is)', read_only=True, lo=0, hi=20,
-            integer=True))
-        self.declare_parameter('rehearse_confirm', True, descriptor(
-            'play a grasp that placed its object once more with the object nudged 3 mm and 1.5 deg '
-            '(softhand_task.rehearsal.rehearse.nudged) and prefer the grasps that survive it',
-            read_only=True))
-        self.declare_parameter('rehearsal_workers', 0, descriptor(
-            'worker processes that play rehearsals side by side (0 = the cores less one, at least one; '
-            '-1 = every core, for a lock-step graph that waits while they run)',
-            read_only=True, lo=-1, hi=64, integer=True))
-        self.declare_parameter('summary_path', '', descriptor(
-            'write the JSON summary of the run here when the task ends ("" = do not)', read_only=True))
-        self.declare_parameter('exit_on_finish', True, descriptor(
-            'exit when the task ends (status 0 done, 1 failed), which ends the launch profile',
-            read_only=True))
+        self._declare_parameters()
         gp = self.get_parameter
         self.seed = int(gp('seed').value)
         self.autostart = bool(gp('autostart').value)
-        self.summary_path = str(gp('summary_path').value)
         self.exit_on_finish = bool(gp('exit_on_finish').value)
         self.scene_name = str(gp('scene').value)
         self.rehearse = int(gp('rehearse').value)
-        self.rehearse_confirm = bool(gp('rehearse_confirm').value)
         self.hand = str(gp('hand').value)
         self.lockstep = bool(gp('lockstep').value)
         self.workers = _worker_count(int(gp('rehearsal_workers').value))
@@ -164,23 +154,17 @@ class TaskNode(Node):
                          planner_timeout=float(gp('planner_timeout').value),
                          planner_retries=int(gp('planner_retries').value),
                          sim_timeout=float(gp('sim_timeout').value))
-        model = self._hand_model(str(gp('hand').value))
+        model = _hand_model(self.hand)
         self.T_base_grasp = Pose.from_matrix(model.T_base_grasp)
         # the shelf's fixed geometry (no objects): the same for every seed
         self.task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg,
                               hand_points=model.extent_points())
-
-        self.state_pub = self.create_publisher(String, 'state', LATCHED)
-        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.wrist_pub = self.create_publisher(PoseStamped, 'wrist_pose_command', 10)
-        self.synergy_pub = self.create_publisher(Float64, 'synergy_command', 10)
-        self.step_pub = self.create_publisher(JointState, 'step_command', 10)
-        self.create_subscription(PoseStamped, 'wrist_pose', self._on_wrist, 10)
-        self.create_subscription(MarkerArray, 'scene', self._on_scene, SCENE_QOS)
-        self.create_subscription(PoseArray, 'object_poses', self._on_object_poses, SCENE_QOS)
-        self.create_subscription(Header, 'planner_progress', self._on_planner_progress, 10)
-        self.create_service(Trigger, 'start', self._on_start)
-        self.planner = self.create_client(GetPlan, str(gp('planner_service').value))
+        pool = RehearsalPool(self.workers, stall_timeout=max(STALL_TIMEOUT, cfg.planner_timeout)) \
+            if self.rehearse else None
+        self.replies = PlannerReplies(self.task, pool, scene=self.scene_name, hand=self.hand,
+                                      limit=self.rehearse, confirm=bool(gp('rehearse_confirm').value),
+                                      log=self._log)
+        self.report = RunReport(self.task, self.seed, str(gp('summary_path').value))
 
         self.palm: Pose | None = None
         self.objects: dict = {}
@@ -192,18 +176,6 @@ class TaskNode(Node):
         self._logged = 0      # transitions logged
         self._finished_at = None
         self._sigma = 0.0
-        self.snapshots = []   # at every state change: sim time, state, wrist pose, synergy, object poses
-        self._summary_written = False
-        self.rehearsals = []  # every rehearsal the choice looked at: object, rank, outcome, sim and wall s
-        self.choices = []     # per planner reply: object, the rank chosen (1 = the planner's best) or None
-        self._replies = queue.Queue()   # PlanReply, rehearsed
-        self.pool = RehearsalPool(self.workers, stall_timeout=max(STALL_TIMEOUT, cfg.planner_timeout)) \
-            if self.rehearse else None
-        self._rehearsing = None         # (request, labels, grasps, RankedRehearsals, wall start) in work
-        self._asked: dict = {}          # request id -> (object, wall time asked): the planner's part
-        # where the time goes: wall and sim seconds planning, rehearsing and in the real attempts
-        self.times = {'planning_wall_s': 0.0, 'rehearsing_wall_s': 0.0, 'rehearsal_sim_s': 0.0,
-                      'rehearsals_run': 0}
         # lock-step: stamps (ns) of the newest wrist pose and scene, the state answered last, the
         # request the world waits for, the observation of the last update
         self._wrist_ns: int | None = None
@@ -212,20 +184,35 @@ class TaskNode(Node):
         self._last_answer = None      # the step_command sent for _answered_ns, and when
         self._answered_wall = 0.0
         self._last_obs: Observation | None = None
+        self._create_endpoints(str(gp('planner_service').value), float(gp('tick_rate').value))
         self._publish_state()
-        self.create_timer(1.0 / float(gp('tick_rate').value),
-                          self._lockstep_idle if self.lockstep else self._tick, clock=self._wall_clock())
+
+    def _declare_parameters(self):
+        for name, (default, text, limits) in PARAMETERS.items():
+            self.declare_parameter(name, default, descriptor(text, read_only=True, **limits))
+
+    def _create_endpoints(self, planner_service: str, tick_rate: float):
+        self.state_pub = self.create_publisher(String, 'state', LATCHED)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.wrist_pub = self.create_publisher(PoseStamped, 'wrist_pose_command', 10)
+        self.synergy_pub = self.create_publisher(Float64, 'synergy_command', 10)
+        self.step_pub = self.create_publisher(JointState, 'step_command', 10)
+        self.create_subscription(PoseStamped, 'wrist_pose', self._on_wrist, 10)
+        self.create_subscription(MarkerArray, 'scene', self._on_scene, SCENE_QOS)
+        self.create_subscription(PoseArray, 'object_poses', self._on_object_poses, SCENE_QOS)
+        self.create_subscription(Header, 'planner_progress', self._on_planner_progress, 10)
+        self.create_service(Trigger, 'start', self._on_start)
+        self.planner = self.create_client(GetPlan, planner_service)
+        self.create_timer(1.0 / tick_rate, self._lockstep_idle if self.lockstep else self._tick,
+                          clock=self._wall_clock())
         self.create_timer(1.0, self._publish_diagnostics, clock=self._wall_clock())
 
     def _wall_clock(self):
         from rclpy.clock import Clock, ClockType
         return Clock(clock_type=ClockType.STEADY_TIME)
 
-    @staticmethod
-    def _hand_model(hand: str):
-        from softhand_sim.hand import hand_urdf_path
-        from softhand_sim.hand.model import load_hand_model
-        return load_hand_model(hand_urdf_path(hand))
+    def _log(self, level: str, text: str) -> None:
+        getattr(self.get_logger(), level)(text)
 
     # ---- inputs -----------------------------------------------------------------------------------
     def _on_wrist(self, msg: PoseStamped):
@@ -259,21 +246,17 @@ class TaskNode(Node):
     def _on_planner_progress(self, msg: Header):
         """The planner reports work on a request (goal stamp and object): a sign of life."""
         rid = self.task.awaiting_plan
-        if rid is not None and self._asked.get(rid, (None,))[0] == msg.frame_id:
+        if rid is not None and self.replies.asked_about(rid) == msg.frame_id:
             self.task.plan_progress(rid, time.monotonic())
 
     def _sim_time(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
     # ---- the tick ---------------------------------------------------------------------------------
-    def _deliver_replies(self):
-        while not self._replies.empty():
-            self.task.on_plan(self._replies.get())
-
     def _world_waits(self) -> bool:
         """Lock-step: the world waits while the machine waits for the planner (a request out, its
         rehearsals, or a retry due after an error): no sim time passes on the wall clock's account."""
-        return self.task.waits_for_planner and self._replies.empty()
+        return self.task.waits_for_planner and not self.replies.ready
 
     def _maybe_autostart(self):
         if self.autostart and self.task.state == State.WAIT and not self.task.started:
@@ -312,8 +295,8 @@ class TaskNode(Node):
         """Free-running: an update on the wall clock, its command on the command topics."""
         if self.exit_status is not None:
             return
-        self._step_rehearsal()
-        self._deliver_replies()
+        self.replies.step()
+        self.replies.deliver()
         self._maybe_autostart()
         cmd = self._advance(Observation(self._sim_time(), time.monotonic(), self.palm, dict(self.objects)))
         if cmd is None:
@@ -341,7 +324,7 @@ class TaskNode(Node):
         if (self.exit_status is not None or self._world_waits() or t is None or t != self._poses_ns
                 or t <= self._answered_ns or self.palm is None):
             return
-        self._deliver_replies()
+        self.replies.deliver()
         self._maybe_autostart()
         if not self.task.started:
             return
@@ -362,7 +345,7 @@ class TaskNode(Node):
         answer the newest state."""
         if self.exit_status is not None:
             return
-        self._step_rehearsal()
+        self.replies.step()
         now = time.monotonic()
         if self._world_waits() and self._last_obs is not None:
             self._advance(dataclasses.replace(self._last_obs, wall=now))
@@ -377,126 +360,31 @@ class TaskNode(Node):
 
     def _ask_planner(self, req, obs: Observation):
         if not self.planner.service_is_ready():
-            self._replies.put(PlanReply(req.request_id,
-                                        error=f'service {self.planner.srv_name} not available'))
+            self.replies.put(PlanReply(req.request_id,
+                                       error=f'service {self.planner.srv_name} not available'))
             return
-        msg = GetPlan.Request()
-        msg.goal.header.frame_id = req.object_id
-        # the scene this request is about (a lock-step planner filters against that one)
-        stamp_msg(round(obs.t * 1e9), msg.goal.header.stamp)
-        pose_to_msg(req.object_pose, msg.goal.pose)
-        msg.start.header.frame_id = WORLD
-        if req.palm is not None:
-            pose_to_msg(req.palm, msg.start.pose)
-        else:
-            msg.start.pose.orientation.w = 1.0
-        future = self.planner.call_async(msg)
-        rid = req.request_id
+        future = self.planner.call_async(_plan_request(req, obs.t))
         objects = dict(obs.objects)   # every object where the request saw it: what a rehearsal copies
-        self._asked[rid] = (req.object_id, time.monotonic())
+        self.replies.asked(req)
 
         def done(f):
-            self.times['planning_wall_s'] += time.monotonic() - self._asked[rid][1]
             try:
                 res = f.result()
             except Exception as e:  # a failed call is an answer too: the machine retries or fails
-                self._replies.put(PlanReply(rid, error=f'planner call failed: {e}'))
+                self.replies.answered(req, objects, [], [], error=f'planner call failed: {e}')
                 return
-            grasps, labels = [], []
-            for ps in res.plan.poses:
-                try:
-                    grasps.append(pose_from_msg(ps.pose))
-                except PoseError:
-                    continue
-                fid = ps.header.frame_id
-                labels.append(fid if fid and fid != WORLD else '')
-            if self.pool is not None and grasps and self.task.awaiting_plan == rid:
-                self._start_rehearsal(req, objects, grasps, labels)
-            else:
-                if not grasps:
-                    self.choices.append({'object': req.object_id, 'rank': None})
-                self._replies.put(PlanReply(rid, tuple(grasps), tuple(labels)))
+            self.replies.answered(req, objects, *_ranked_grasps(res))
 
         future.add_done_callback(done)
 
-    # ---- rehearsals ---------------------------------------------------------------------------------
-    def _start_rehearsal(self, req, objects, grasps, labels):
-        """Play the reply's best grasps on the pool (softhand_task.rehearsal.pool.RankedRehearsals)."""
-        self._cancel_rehearsal()
-
-        def report(rank, r, confirming):
-            label = (labels[rank] or f'#{rank + 1}') + (' nudged' if confirming else '')
-            if isinstance(r, Exception):
-                self.get_logger().error(f'rehearsal of {req.object_id} {label} failed: {r}')
-                return
-            self.get_logger().info(f'rehearsal {req.object_id} {label}: {r.outcome} '
-                                   f'({r.sim_time:.1f} s sim in {r.wall_time:.1f} s)')
-
-        work = RankedRehearsals(self.pool, self.scene_name, objects, req.palm, req.object_id, grasps,
-                                self.task.cfg, limit=self.rehearse, hand=self.hand,
-                                confirm=self.rehearse_confirm, report=report)
-        self._rehearsing = (req, labels, grasps, work, time.monotonic())
-
-    def _step_rehearsal(self):
-        """Move the rehearsals along; their progress keeps the request alive; hand the choice over."""
-        if self._rehearsing is None:
-            return
-        req, labels, grasps, work, wall0 = self._rehearsing
-        if self.task.awaiting_plan != req.request_id or self.task.finished:
-            self._cancel_rehearsal()        # timed out, superseded or ended: nobody needs it
-            return
-        done = work.step()
-        for _, text in self.pool.events:
-            self.get_logger().warning(text)
-        self.pool.events.clear()
-        self.task.plan_progress(req.request_id, work.progress_wall)
-        if not done:
-            return
-        self._rehearsing = None
-        self._account(work, wall0)
-        for job, r in work.used():
-            if r is None:
-                continue
-            self.rehearsals.append({'object': req.object_id, 'rank': job.rank + 1,
-                                    'grasp': (labels[job.rank] or f'#{job.rank + 1}')
-                                    + (' nudged' if job.confirming else ''),
-                                    'nudged': job.confirming, 'outcome': r.outcome,
-                                    'sim_s': round(r.sim_time, 2), 'wall_s': round(r.wall_time, 2)})
-        k, last_resort = work.choice()
-        self.choices.append({'object': req.object_id, 'rank': None if k is None else k + 1,
-                             'last_resort': last_resort})
-        chosen, chosen_labels = ([grasps[k]], [f'{labels[k] or f"#{k + 1}"} rehearsed']) if k is not None \
-            else ([], [])
-        self._replies.put(PlanReply(req.request_id, tuple(chosen), tuple(chosen_labels),
-                                    last_resort=last_resort))
-
-    def _account(self, work, wall0):
-        self.times['rehearsing_wall_s'] += time.monotonic() - wall0
-        self.times['rehearsal_sim_s'] += work.sim_time
-        self.times['rehearsals_run'] += work.played
-
-    def _cancel_rehearsal(self):
-        if self._rehearsing is not None:
-            *_, work, wall0 = self._rehearsing
-            work.cancel()
-            self._account(work, wall0)
-            self._rehearsing = None
-
     def close(self):
         """Stop the rehearsal workers (at shutdown)."""
-        self._cancel_rehearsal()
-        if self.pool is not None:
-            self.pool.close()
-            self.pool = None
+        self.replies.close()
 
     # ---- outputs ----------------------------------------------------------------------------------
     def _snapshot(self, t: float):
         wrist = self.palm * self.T_base_grasp.inverse() if self.palm is not None else None
-        self.snapshots.append({'t': round(t, 3), 'state': self.task.state.value,
-                               'object': self.task.current_object,
-                               'wrist': wrist.as_list() if wrist is not None else None,
-                               'synergy': round(self._sigma, 3),
-                               'objects': {k: p.as_list() for k, p in sorted(self.objects.items())}})
+        self.report.snapshot(t, wrist, self._sigma, self.objects)
 
     def _publish_state(self):
         s = self.task.state
@@ -511,43 +399,29 @@ class TaskNode(Node):
         st = DiagnosticStatus(name='task_node: shelf task', hardware_id='softhand')
         st.level = (DiagnosticStatus.ERROR if task.state == State.FAILED else DiagnosticStatus.OK)
         st.message = task.state.value + (f': {task.reason}' if task.reason else '')
-        attempts = sum(r.attempts for r in task.records.values())
-        values = {'state': task.state.value, 'score': task.score, 'placed': len(task.placed()),
-                  'objects': len(task.records), 'current_object': task.current_object,
-                  'attempts': attempts, 'sim_time': round(self._elapsed_sim(), 2),
-                  'wall_time': round(time.monotonic() - self.wall0, 2), **self.time_budget()}
+        values = self.report.diagnostics(self._elapsed_sim(), time.monotonic() - self.wall0,
+                                         self.time_budget())
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(arr)
 
     def time_budget(self) -> dict:
-        """Wall and sim seconds spent planning (the planner's replies), rehearsing (the pool) and in the
-        real attempts (the rest of the task's time), and the rehearsal workers."""
-        t = self.times
+        """Wall and sim seconds spent planning, rehearsing and in the real attempts (PlannerReplies)."""
         wall = time.monotonic() - self.wall0 if self.task.started else 0.0
-        return {'planning_wall_s': round(t['planning_wall_s'], 2),
-                'rehearsing_wall_s': round(t['rehearsing_wall_s'], 2),
-                'rehearsal_sim_s': round(t['rehearsal_sim_s'], 2), 'rehearsals_run': t['rehearsals_run'],
-                'attempts_wall_s': round(max(0.0, wall - t['planning_wall_s'] - t['rehearsing_wall_s']), 2),
-                'attempts_sim_s': round(self._elapsed_sim(), 2),
-                'rehearsal_workers': self.workers if self.pool is not None else 0}
+        return self.replies.time_budget(wall, self._elapsed_sim())
 
     def _elapsed_sim(self) -> float:
         return 0.0 if self.sim0 is None else max(0.0, self._sim_time() - self.sim0)
 
     def summary(self) -> dict:
-        task = self.task
-        return {'state': task.state.value, 'reason': task.reason, 'score': task.score,
-                'placed': len(task.placed()), 'placed_objects': task.placed(), 'objects': task.summary(),
-                'seed': self.seed, 'sim_time': round(self._elapsed_sim(), 3),
-                'task_wall_s': round(time.monotonic() - self.wall0, 3),
-                'transitions': [list(x) for x in task.transitions], 'rehearsals': list(self.rehearsals),
-                'choices': list(self.choices), 'time': self.time_budget(), 'snapshots': self.snapshots}
+        r = self.replies
+        return self.report.summary(self._elapsed_sim(), time.monotonic() - self.wall0, r.rehearsals,
+                                   r.choices, self.time_budget())
 
     def _on_finished(self):
         self._finished_at = time.monotonic()
-        self._cancel_rehearsal()
+        self.replies.cancel()
         s = self.summary()
         self.get_logger().info(f'score {s["score"]}: {s["placed"]} of {len(s["objects"])} objects in the box')
         self.write_summary(s)
@@ -556,19 +430,46 @@ class TaskNode(Node):
 
     def write_summary(self, s: dict | None = None):
         """Write the summary file once (at the end of the task, or on shutdown while it ran)."""
-        if self._summary_written:
+        if self.report.written:
             return
-        self._summary_written = True
-        s = s or self.summary()
-        if self.summary_path:
-            path = pathlib.Path(self.summary_path)
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_suffix(path.suffix + '.tmp')
-                tmp.write_text(json.dumps(s, indent=1))
-                tmp.replace(path)
-            except OSError as e:
-                self.get_logger().error(f'could not write the summary to {path}: {e}')
+        error = self.report.write(s or self.summary())
+        if error:
+            self.get_logger().error(error)
+
+
+def _plan_request(req, t: float):
+    """The GetPlan request of a PlanRequest seen at sim time t: goal the object (frame_id its id, stamp
+    the scene the request is about, which a lock-step planner filters against), start the palm."""
+    msg = GetPlan.Request()
+    msg.goal.header.frame_id = req.object_id
+    stamp_msg(round(t * 1e9), msg.goal.header.stamp)
+    pose_to_msg(req.object_pose, msg.goal.pose)
+    msg.start.header.frame_id = WORLD
+    if req.palm is not None:
+        pose_to_msg(req.palm, msg.start.pose)
+    else:
+        msg.start.pose.orientation.w = 1.0
+    return msg
+
+
+def _ranked_grasps(res) -> tuple[list, list]:
+    """The planner's ranked grasps (poses of H in the world) and their labels from a GetPlan response
+    (a pose's frame_id is its label; bad poses are skipped)."""
+    grasps, labels = [], []
+    for ps in res.plan.poses:
+        try:
+            grasps.append(pose_from_msg(ps.pose))
+        except PoseError:
+            continue
+        fid = ps.header.frame_id
+        labels.append(fid if fid and fid != WORLD else '')
+    return grasps, labels
+
+
+def _hand_model(hand: str):
+    from softhand_sim.hand import hand_urdf_path
+    from softhand_sim.hand.model import load_hand_model
+    return load_hand_model(hand_urdf_path(hand))
 
 
 def _worker_count(value: int) -> int:
