@@ -10,28 +10,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from softhand_sim.hand.model import axis_angle_matrix
-from softhand_sim.poses import Pose, matrix_to_quat, min_jerk, rotation_angle
+from softhand_sim.poses import Pose, matrix_to_quat, min_jerk, rotation_angle, slerp
 from softhand_task.machine.task_types import TaskConfig
 
 
 def ramp(a: float, b: float, s: float) -> float:
     """From a to b along the min-jerk scaling of s in [0, 1] (the synergy opening and closing)."""
     return a + (b - a) * min_jerk(s)
-
-
-def slerp(qa, qb, s: float) -> np.ndarray:
-    """Spherical interpolation of unit quaternions (x, y, z, w), the short way round."""
-    qa = np.asarray(qa, dtype=float)
-    qb = np.asarray(qb, dtype=float)
-    d = float(np.dot(qa, qb))
-    if d < 0.0:
-        qb, d = -qb, -d
-    if d > 0.9995:
-        q = qa + s * (qb - qa)
-    else:
-        th = math.acos(d)
-        q = (math.sin((1.0 - s) * th) * qa + math.sin(s * th) * qb) / math.sin(th)
-    return q / np.linalg.norm(q)
 
 
 def interpolate(a: Pose, b: Pose, s: float) -> Pose:
