@@ -94,6 +94,14 @@ class FakeSimAndPlanner:
                 self.wrist_pub.publish(w)
             self.ex.spin_once(timeout_sec=0.01)
 
+    def spin_until(self, done, timeout):
+        """Spin (advancing the clock) until done() or timeout s of wall time: a bound for a dead peer,
+        never the expected duration (the node may start slowly on a loaded machine)."""
+        end = time.monotonic() + timeout
+        while not done() and time.monotonic() < end:
+            self.spin(0.1)
+        return done()
+
     def call_start(self, timeout=10.0):
         assert self.start.wait_for_service(timeout_sec=timeout), 'task_node start service missing'
         fut = self.start.call_async(Trigger.Request())
@@ -190,12 +198,11 @@ def test_without_a_simulator_it_fails_within_its_timeout(world, tmp_path):
 def test_moves_toward_the_grasp(world, tmp_path):
     grasp = Pose((0.92, 0.0, 0.53), H_FORWARD)
     world.grasps = [grasp]
-    proc, log = _task_node(tmp_path, autostart='true', planner_timeout=1.0, planner_retries=1)
+    proc, log = _task_node(tmp_path, autostart='true', planner_timeout=10.0, planner_retries=1)
     try:
         world.publish_scene()
-        world.spin(4.0)
         # the hand is commanded toward the safe pose in front of the shelf, palm facing +x
-        assert world.commands, _stop(proc, log)
+        assert world.spin_until(lambda: world.commands and 'parking' in world.states, 60.0), _stop(proc, log)
         assert world.synergy and world.synergy[-1] == pytest.approx(0.0)
         assert any(x == 'parking' for x in world.states)
     finally:
