@@ -75,7 +75,9 @@ def test_a_cancelled_rehearsal_stops_using_cpu_within_a_second(job):
 
 @pytest.mark.parametrize('fault', ['killed', 'hung'])
 def test_a_lost_worker_is_replaced_and_its_job_played_again(job, fault):
-    with RehearsalPool(1, stall_timeout=3.0) as pool:
+    # the stall timeout is the hung worker's detection; the replacement's world build (seconds on a
+    # loaded machine) comes before its first report and must fit in it
+    with RehearsalPool(1, stall_timeout=10.0) as pool:
         a = pool.submit(**job)
         _wait(pool, a, ('running',))
         while pool.status(a).sim_time < 0.5:

@@ -4,7 +4,9 @@
 scene changes), and runs jobs on them: one rehearsal each (softhand_task.rehearsal.rehearse.rehearse). A busy
 worker reports its sim time every PROGRESS_EVERY s of simulation; that report is its sign of life. A
 worker whose process died, or that was silent for ``stall_timeout`` wall seconds while busy, is
-replaced and its job given to another once (a second loss reports the job failed). A cancelled job
+replaced and its job given to another once (a second loss reports the job failed). A new worker gets
+jobs only once it has said it is ready, so its start (a fresh interpreter's imports, slow on a loaded
+machine) never counts as a stall; its first report follows its world's build. A cancelled job
 stops at its next control step.
 
 ``RankedRehearsals`` plays one planner reply on the pool: the jobs
@@ -29,6 +31,7 @@ from softhand_task.rehearsal.rehearse import REHEARSAL_SIM_LIMIT, REHEARSALS, Jo
 
 PROGRESS_EVERY = 0.25   # s of sim time between a busy worker's progress reports
 STALL_TIMEOUT = 60.0    # wall s without a report from a busy worker before it counts as hung
+START_TIMEOUT = 120.0   # wall s for a new worker to start (interpreter, imports) and say it is ready
 RETRIES = 1             # a job whose worker was lost is given to another worker this often
 
 
@@ -62,6 +65,7 @@ class _Worker:
     cancel: object              # shared int: the job id to stop
     job: int | None = None
     heard: float = field(default_factory=time.monotonic)   # wall time of the last message
+    ready: bool = False         # it said so: only then does it get jobs (a start is no sign of a hang)
 
 
 def _worker_main(conn, cancel) -> None:
@@ -77,7 +81,7 @@ def _worker_main(conn, cancel) -> None:
             if msg is None:
                 return
             job_id, kw = msg
-            next_report = [PROGRESS_EVERY]
+            next_report = [0.0]   # the first control step reports: the world is built, the job is running
 
             def progress(t, job_id=job_id, next_report=next_report):
                 if cancel.value == job_id:
@@ -182,6 +186,8 @@ class RehearsalPool:
                 self._lose(w, f'its process ended (exit code {w.process.exitcode})')
             elif w.job is not None and now - w.heard > self.stall_timeout:
                 self._lose(w, f'no report for {self.stall_timeout:.0f} s')
+            elif not w.ready and now - w.heard > START_TIMEOUT:
+                self._lose(w, f'not ready after {START_TIMEOUT:.0f} s')
         self._dispatch()
         return newest
 
@@ -211,6 +217,7 @@ class RehearsalPool:
         kind, job, payload = msg
         w.heard = time.monotonic()
         if kind == 'ready':
+            w.ready = True
             return
         st = self._status.get(job)
         if kind == 'progress':
@@ -248,7 +255,7 @@ class RehearsalPool:
         for w in self._workers:
             if not self._queue:
                 return
-            if w.job is not None or not w.process.is_alive():
+            if w.job is not None or not w.ready or not w.process.is_alive():
                 continue
             job = self._queue.pop(0)
             st = self._status[job]
