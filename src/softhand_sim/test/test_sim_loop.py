@@ -45,10 +45,7 @@ class FakeFace:
             except queue.Empty:
                 return got
             got = True
-            if slot == 'twist':
-                self.loop.inbox.put_twist(value)
-            else:
-                setattr(self.loop.inbox, slot, value)
+            getattr(self.loop.inbox, f'put_{slot}')(value)
 
     def take_step_command(self) -> None:
         latest = None
@@ -174,6 +171,11 @@ def test_bad_synergy_rejected_out_of_range_clamped(make_loop):
     assert loop.rejected['synergy'] == 2 and len(face.warnings) == n
     values = loop.status().values
     assert values['rejected_commands'] == '2' and values['clamped_commands'] == '1'
+    # a flood between two steps: every command is checked and counted, the newest valid one stands
+    for k in range(50):
+        face.commands.put(('synergy', math.nan if k % 2 else 0.01 * k))
+    loop.step()
+    assert loop.rejected['synergy'] == 2 + 25 and loop.world.emulator.sigma_command == pytest.approx(0.48)
 
 
 def test_wrist_pose_cancels_a_waiting_twist(make_loop):
@@ -189,7 +191,7 @@ def test_wrist_pose_cancels_a_waiting_twist(make_loop):
     face.commands.put(('wrist_pose', PoseCommand(tuple(start.position + [0, 0, 0.05]),
                                                  tuple(start.quaternion), 'world')))
     loop.step()
-    assert not loop.world.twist_active and loop.inbox.twist is None
+    assert not loop.world.twist_active and not loop.inbox.twist
 
 
 def test_pause_stops_stepping_while_diagnostics_go_on(make_loop):
@@ -215,10 +217,10 @@ def test_step_request_only_while_paused_and_reset_answered(make_loop):
     face.commands.put(('synergy', 0.9))
     loop.step()
     scenes = face.scenes
-    loop.inbox.synergy = 0.3    # a command waiting at the reset is dropped with the old world
+    loop.inbox.put_synergy(0.3)    # a command waiting at the reset is dropped with the old world
     ok, message = loop.reset()
     assert ok and message.startswith('reset: table scene, seed 2, t = '), message
-    assert face.scenes == scenes + 1 and loop.inbox.synergy is None
+    assert face.scenes == scenes + 1 and not loop.inbox.synergy
     assert loop.world.emulator.sigma_command == 0.0
     loop.seed = 5                                        # the seed parameter changed
     assert loop.reset()[1].startswith('reset: table scene, seed 5') and loop.world.seed == 5

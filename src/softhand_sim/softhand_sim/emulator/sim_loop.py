@@ -58,26 +58,40 @@ class StepCommand(NamedTuple):
 
 
 class CommandInbox:
-    """The latest command of each kind as plain values, taken by the loop once per control step (the
-    face fills it from the loop thread; each slot is one reference assignment)."""
+    """The commands that arrived since the loop last took them, oldest first, as plain values (the face
+    fills it from the loop thread). Every one is checked and counted when the loop applies them, so
+    the diagnostics count what arrived; the newest of each kind is the one that stands."""
 
     def __init__(self):
-        self.synergy: float | None = None
-        self.wrist_pose: PoseCommand | None = None
-        self.twist: TwistCommand | None = None
-        self.twist_wall = 0.0     # monotonic time of the last twist (a quiet teleop stops the twist)
+        self.synergy: list = []
+        self.wrist_pose: list = []   # PoseCommand
+        self.twist: list = []        # TwistCommand
+        self.twist_wall = 0.0        # monotonic time of the last twist (a quiet teleop stops the twist)
         self.step: StepCommand | None = None
 
+    def put_synergy(self, sigma) -> None:
+        self.synergy.append(sigma)
+
+    def put_wrist_pose(self, pose: PoseCommand) -> None:
+        self.wrist_pose.append(pose)
+
     def put_twist(self, twist: TwistCommand) -> None:
-        self.twist = twist
+        self.twist.append(twist)
         self.twist_wall = time.monotonic()
 
     def pending(self) -> bool:
         """A synergy, wrist pose or twist command waits."""
-        return self.synergy is not None or self.wrist_pose is not None or self.twist is not None
+        return bool(self.synergy or self.wrist_pose or self.twist)
+
+    def take(self) -> tuple:
+        """(synergies, wrist poses, twists) waiting, the inbox emptied of them."""
+        out = (self.synergy, self.wrist_pose, self.twist)
+        self.synergy, self.wrist_pose, self.twist = [], [], []
+        return out
 
     def clear(self) -> None:
-        self.synergy = self.wrist_pose = self.twist = self.step = None
+        self.take()
+        self.step = None
 
 
 @dataclass
@@ -425,15 +439,17 @@ class SimLoop:
         except CommandError as e:
             self.reject(source, 'synergy', str(e))
 
-    def command_wrist(self, position, quaternion, frame: str, source: str) -> None:
-        """A wrist pose command from ``source``: checked as check_pose does; it cancels a twist."""
+    def command_wrist(self, position, quaternion, frame: str, source: str) -> bool:
+        """A wrist pose command from ``source``: checked as check_pose does. True when it was used (it
+        then cancels a twist)."""
         try:
             pose, warns = check_pose(position, quaternion, frame, self.world.workspace)
             self.world.command_wrist_pose(pose)
-            self.inbox.twist = None
             self._clamped('wrist_pose', warns)
+            return True
         except CommandError as e:
             self.reject(source, str(e)[:40], str(e))
+            return False
 
     def _command_twist(self, cmd: TwistCommand) -> None:
         w = self.world
@@ -455,16 +471,15 @@ class SimLoop:
         """The inbox's commands, in the order synergy, wrist pose, twist (a pose cancels a twist)."""
         box = self.inbox
         self.face.take_commands()
-        sigma, box.synergy = box.synergy, None
-        if sigma is not None:
+        synergies, poses, twists = box.take()
+        for sigma in synergies:
             self.command_synergy(sigma, 'synergy')
-        pose, box.wrist_pose = box.wrist_pose, None
-        if pose is not None:
-            self.command_wrist(pose.position, pose.quaternion, pose.frame, 'wrist_pose')
-        twist, box.twist = box.twist, None
-        if twist is not None:
+        moved = [self.command_wrist(p.position, p.quaternion, p.frame, 'wrist_pose') for p in poses]
+        if any(moved):
+            twists = []                # a wrist pose cancels the twists that came with it
+        for twist in twists:
             self._command_twist(twist)
-        elif self.world.twist_active and time.monotonic() - box.twist_wall > self.twist_timeout:
+        if not twists and self.world.twist_active and time.monotonic() - box.twist_wall > self.twist_timeout:
             self.world.stop_twist()   # the teleop went quiet: hold the hand where it is
 
     # ---- diagnostics ----------------------------------------------------------------------------

@@ -100,15 +100,21 @@ class PolledGroup(CallbackGroup):
         pass
 
 
-def take_latest(sub):
-    """The newest message waiting on a subscription (None if none), taken without an executor."""
-    latest = None
+def take_all(sub) -> list:
+    """Every message waiting on a subscription, oldest first, taken without an executor."""
+    out = []
     with sub.handle:
         while True:
             got = sub.handle.take_message(sub.msg_type, sub.raw)
             if got is None:
-                return latest
-            latest = got[0]
+                return out
+            out.append(got[0])
+
+
+def take_latest(sub):
+    """The newest message waiting on a subscription (None if none), taken without an executor."""
+    waiting = take_all(sub)
+    return waiting[-1] if waiting else None
 
 
 def stamp_ns(stamp) -> int:

@@ -47,6 +47,7 @@ from softhand_sim.ros.common import (
     qos_latched,
     run_node,
     stamp_msg,
+    take_all,
     take_latest,
 )
 
@@ -54,7 +55,9 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = qos_latched()
 BEST_EFFORT = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
 CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # as rclpy's TimeSource
-COMMAND_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)   # only the latest counts
+# every command that arrives is taken (up to this many per kind and control step), checked and counted;
+# the newest stands
+COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN, 'error': DiagnosticStatus.ERROR}
 
 
@@ -252,11 +255,11 @@ class SimNode(Node):
 
     # ---- commands: messages -> the loop's inbox (called in the loop thread) ----------------------
     def _on_synergy(self, msg: Float64) -> None:
-        self.inbox.synergy = msg.data
+        self.inbox.put_synergy(msg.data)
 
     def _on_pose(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
-        self.inbox.wrist_pose = PoseCommand((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), msg.header.frame_id)
+        self.inbox.put_wrist_pose(PoseCommand((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), msg.header.frame_id))
 
     def _on_twist(self, msg: TwistStamped) -> None:
         t, a = msg.twist.linear, msg.twist.angular
@@ -274,8 +277,7 @@ class SimNode(Node):
         """Move waiting command messages into the inbox; True if any arrived."""
         got = False
         for sub, callback in self._command_subs:
-            msg = take_latest(sub)
-            if msg is not None:
+            for msg in take_all(sub):
                 callback(msg)
                 got = True
         return got
