@@ -144,7 +144,9 @@ class SimNode(Node):
                             real_time_factor=gp('real_time_factor'), seed=gp('seed'),
                             twist_timeout=gp('twist_timeout'),
                             diagnostics_period=1.0 / gp('diagnostics_rate'),
-                            camera_period=1.0 / gp('camera_rate') if gp('camera_rate') > 0 else 0.0)
+                            # the camera topic exists only headless (the GUI shows the world itself)
+                            camera_period=1.0 / gp('camera_rate') if gp('camera_rate') > 0 and not self.gui
+                            else 0.0)
         self.inbox = self.loop.inbox
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._make_publishers()
