@@ -103,8 +103,9 @@ services:
   - name: /start
     type: std_srvs/srv/Trigger
     description: >-
-      Start the task (leave wait). success false with a message when it already runs or has ended.
-      The task then waits (sim_timeout) for a scene and a wrist pose, failing if none comes.
+      Start the task (leave wait). success false with a message when it was started already (also
+      while it still waits for its first scene), runs or has ended. The task then waits (sim_timeout)
+      for a scene and a wrist pose, failing if none comes.
 parameters:
   - name: seed
     type: integer
@@ -183,7 +184,10 @@ parameters:
     range: [1.0, 600.0, 0.0]
     read_only: true
     units: s (wall time)
-    description: Time without sim time advancing, or after start without a scene and wrist pose, before the task fails.
+    description: >-
+      Time without sim time advancing, or after start without a scene and wrist pose, before the task
+      fails. In lock-step it counts from the last new state answered (sending an answer again is no
+      progress); a state older than the last answered (a new simulator) fails the run as a reset.
   - name: scene
     type: string
     default: shelf

@@ -423,7 +423,9 @@ def test_waits_for_start_then_for_a_scene():
         world.apply(task, cmd)
     assert task.state == State.WAIT
     assert task.start() == (True, 'task started')
-    assert task.start()[0] is True            # still waiting: a second start is harmless
+    # a second start while it waits for a scene is refused: it was started already (it once said
+    # "task started" to every call)
+    assert task.start() == (False, 'task already started: it waits for the first scene')
     task.update(world.obs())
     assert task.state == State.SELECT
     assert task.start()[0] is False

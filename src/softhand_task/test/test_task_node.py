@@ -301,3 +301,59 @@ def test_lockstep_answers_each_state_once_resends_a_lost_answer_and_waits_for_th
         pex.shutdown()
         planner.destroy_node()
         world.close()
+
+
+@pytest.mark.parametrize('after', ['dead', 'restarted'])
+def test_lockstep_a_lost_simulator_ends_the_run(tmp_path, after):
+    """kill -9 of a lock-step simulator: task_node sent its last answer again every 0.25 s and counted
+    that as progress, and ignored the states of a new simulator (older than the one answered), so it
+    waited in parking for ever. Now a dead one ends the run after sim_timeout, counted from the last
+    new state, and a new one (its clock went back) ends it as a reset."""
+    from sensor_msgs.msg import JointState
+
+    from softhand_sim.ros.common import parse_step_command
+
+    world = FakeSimAndPlanner(grasps=[Pose((0.92, 0.0, 0.53), H_FORWARD)])
+    answers = []
+    world.node.create_subscription(JointState, 'step_command', answers.append, 10)
+
+    def publish(t_ns):
+        sec, ns = divmod(t_ns, 1_000_000_000)
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = sec, ns
+        world.clock_pub.publish(c)
+        w = PoseStamped()
+        w.header.frame_id = 'world'
+        w.header.stamp.sec, w.header.stamp.nanosec = sec, ns
+        pose_to_msg(world.wrist, w.pose)
+        world.publish_scene(t_ns)
+        world.wrist_pub.publish(w)
+
+    proc, log = _task_node(tmp_path, autostart='true', lockstep='true', sim_timeout=3.0)
+    try:
+        t, step, answered, last_pub = 0, 10_000_000, 0, 0.0
+        end = time.monotonic() + 60.0
+        while answered < 50 and time.monotonic() < end:     # a live simulator, 50 states
+            if time.monotonic() - last_pub > 0.5:
+                publish(t)
+                last_pub = time.monotonic()
+            world.ex.spin_once(timeout_sec=0.005)
+            while answers:
+                if parse_step_command(answers.pop(0))[0] == t:
+                    answered += 1
+                    t += step
+                    publish(t)
+                    last_pub = time.monotonic()
+        assert answered == 50, _stop(proc, log)
+        end, last_pub = time.monotonic() + 40.0, 0.0
+        while proc.poll() is None and time.monotonic() < end:
+            if after == 'restarted' and time.monotonic() - last_pub > 0.5:
+                publish(0)                                    # a new simulator waits for its first answer
+                last_pub = time.monotonic()
+            world.spin(0.05, advance=False)                   # a dead one publishes nothing
+        assert proc.poll() == 1, _stop(proc, log)
+        why = 'no state from the simulator' if after == 'dead' else 'simulator reset'
+        assert any(why in x for x in world.states), world.states[-3:]
+    finally:
+        _stop(proc, log)
+        world.close()

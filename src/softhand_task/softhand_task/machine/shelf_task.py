@@ -116,6 +116,8 @@ class ShelfTask:
         """Leave WAIT (the start service). Returns (accepted, message)."""
         if self.state != State.WAIT:
             return False, f'task already {self.state.value}'
+        if self._started:
+            return False, 'task already started: it waits for the first scene'
         self._started = True
         return True, 'task started'
 

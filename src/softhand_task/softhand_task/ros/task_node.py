@@ -182,7 +182,8 @@ class TaskNode(Node):
         self._poses_ns: int | None = None
         self._answered_ns = -1
         self._last_answer = None      # the step_command sent for _answered_ns, and when
-        self._answered_wall = 0.0
+        self._answered_wall = 0.0     # (a new state answered: the simulator's last sign of progress)
+        self._resent_wall = 0.0       # when the last answer was sent again
         self._last_obs: Observation | None = None
         self._create_endpoints(str(gp('planner_service').value), float(gp('tick_rate').value))
         self._publish_state()
@@ -314,15 +315,24 @@ class TaskNode(Node):
         """Lock-step: answer the newest complete state (wrist and object poses of one stamp) once, unless
         the world waits for the planner or for the start."""
         t = self._wrist_ns
+        now = time.monotonic()
         if (t is not None and t == self._answered_ns and self._last_answer is not None
-                and time.monotonic() - self._answered_wall > LOCKSTEP_RESEND):
+                and now - max(self._answered_wall, self._resent_wall) > LOCKSTEP_RESEND):
             # the simulator shows the answered state again: it never got the answer (it drops a
-            # duplicate of one it got as stale)
+            # duplicate of one it got as stale). A resend is no progress: sim_timeout runs on.
             self.step_pub.publish(self._last_answer)
-            self._answered_wall = time.monotonic()
+            self._resent_wall = now
             return
         if (self.exit_status is not None or self._world_waits() or t is None or t != self._poses_ns
-                or t <= self._answered_ns or self.palm is None):
+                or self.palm is None):
+            return
+        if t < self._answered_ns and self.task.started:
+            # a state older than the one answered: a new simulator (its clock went back); the
+            # machine fails the run as for any reset instead of waiting for a state it will never see
+            self._answered_ns = t
+            self._advance(Observation(t * 1e-9, now, self.palm, dict(self.objects), sim_reset=True))
+            return
+        if t <= self._answered_ns:
             return
         self.replies.deliver()
         self._maybe_autostart()
