@@ -94,6 +94,19 @@ class FakeSimAndPlanner:
                 self.wrist_pub.publish(w)
             self.ex.spin_once(timeout_sec=0.01)
 
+    def publish_state(self, t_ns):
+        """One lock-step state stamped t_ns: /clock, the scene and object poses, the wrist pose last."""
+        sec, ns = divmod(t_ns, 1_000_000_000)
+        c = Clock()
+        c.clock.sec, c.clock.nanosec = sec, ns
+        self.clock_pub.publish(c)
+        w = PoseStamped()
+        w.header.frame_id = 'world'
+        w.header.stamp.sec, w.header.stamp.nanosec = sec, ns
+        pose_to_msg(self.wrist, w.pose)
+        self.publish_scene(t_ns)
+        self.wrist_pub.publish(w)
+
     def spin_until(self, done, timeout):
         """Spin (advancing the clock) until done() or timeout s of wall time: a bound for a dead peer,
         never the expected duration (the node may start slowly on a loaded machine)."""
@@ -253,17 +266,7 @@ def test_lockstep_answers_each_state_once_resends_a_lost_answer_and_waits_for_th
     pex.add_node(planner)
     threading.Thread(target=pex.spin, daemon=True).start()
 
-    def publish(t_ns):
-        stamp_sec, stamp_ns = divmod(t_ns, 1_000_000_000)
-        c = Clock()
-        c.clock.sec, c.clock.nanosec = stamp_sec, stamp_ns
-        world.clock_pub.publish(c)
-        w = PoseStamped()
-        w.header.frame_id = 'world'
-        w.header.stamp.sec, w.header.stamp.nanosec = stamp_sec, stamp_ns
-        pose_to_msg(world.wrist, w.pose)
-        world.publish_scene(t_ns)
-        world.wrist_pub.publish(w)
+    publish = world.publish_state
 
     proc, log = _task_node(tmp_path, autostart='true', lockstep='true')
     try:
@@ -317,17 +320,7 @@ def test_lockstep_a_lost_simulator_ends_the_run(tmp_path, after):
     answers = []
     world.node.create_subscription(JointState, 'step_command', answers.append, 10)
 
-    def publish(t_ns):
-        sec, ns = divmod(t_ns, 1_000_000_000)
-        c = Clock()
-        c.clock.sec, c.clock.nanosec = sec, ns
-        world.clock_pub.publish(c)
-        w = PoseStamped()
-        w.header.frame_id = 'world'
-        w.header.stamp.sec, w.header.stamp.nanosec = sec, ns
-        pose_to_msg(world.wrist, w.pose)
-        world.publish_scene(t_ns)
-        world.wrist_pub.publish(w)
+    publish = world.publish_state
 
     proc, log = _task_node(tmp_path, autostart='true', lockstep='true', sim_timeout=3.0)
     try:

@@ -312,6 +312,8 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
     approach is within 30 deg of the box's longest side, first within its kind. Every base pose is then
     varied by x_t and alpha_t (along and about x_H's box axis: the longest, the second for the pinch).
     """
+    # one long function, on purpose: the rules above run in this order on one box's state (its frames,
+    # the checker, the support, the rng); split, each piece would take most of that state as arguments
     if int(n_boxes) < 1 or int(samples_per_box) < 1:
         raise GraspPoseError('n_boxes and samples_per_box must be >= 1')
     if not (0.0 <= offset < 0.1):

@@ -132,7 +132,30 @@ class PlannerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('planner_node', **kwargs)
+        self._declare_parameters()
+        for name in ('box_order', 'scene', 'grasp_db'):
+            problem = parameter_problem(name, self.get_parameter(name).value)
+            if problem is not None:
+                raise ValueError(f'planner_node: {problem}')
+        self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        from softhand_sim.hand.model import load_hand_model
+        self._hand = load_hand_model(self.get_parameter('hand').value)
+        self._lock = threading.Lock()
+        self._cache: dict = {}
+        latched = qos_latched()
+        self._markers = self.create_publisher(MarkerArray, 'planner_markers', latched)
+        self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._progress = self.create_publisher(Header, 'planner_progress', 10)
+        self._scene = SceneObjects(history=SCENE_HISTORY)
+        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(MarkerArray, 'scene', self._on_scene, reliable)
+        self.create_subscription(PoseArray, 'object_poses', self._on_object_poses, reliable)
+        self.create_service(GetPlan, 'plan_grasps', self._on_plan_grasps)
+        self.create_service(GetPlan, 'filter_grasps', self._on_filter_grasps)
+        self.get_logger().info(f'planner_node ready (hand {self._hand.name})')
+
+    def _declare_parameters(self) -> None:
         self.declare_parameter('hand', 'softhand',
             descriptor('hand name (softhand_sim.hand) for the collision checks', read_only=True))
         self.declare_parameter('world_frame', 'world',
@@ -183,27 +206,6 @@ class PlannerNode(Node):
         self.declare_parameter('object_clearance', OBJECT_CLEARANCE, descriptor(
             'filter_grasps: neighbours\' boxes grown by this (m; negative lets the hand press into a light '
             'neighbour that much)', -0.05, 0.05))
-        for name in ('box_order', 'scene', 'grasp_db'):
-            problem = parameter_problem(name, self.get_parameter(name).value)
-            if problem is not None:
-                raise ValueError(f'planner_node: {problem}')
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-
-        from softhand_sim.hand.model import load_hand_model
-        self._hand = load_hand_model(self.get_parameter('hand').value)
-        self._lock = threading.Lock()
-        self._cache: dict = {}
-        latched = qos_latched()
-        self._markers = self.create_publisher(MarkerArray, 'planner_markers', latched)
-        self._diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._progress = self.create_publisher(Header, 'planner_progress', 10)
-        self._scene = SceneObjects(history=SCENE_HISTORY)
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(MarkerArray, 'scene', self._on_scene, reliable)
-        self.create_subscription(PoseArray, 'object_poses', self._on_object_poses, reliable)
-        self.create_service(GetPlan, 'plan_grasps', self._on_plan_grasps)
-        self.create_service(GetPlan, 'filter_grasps', self._on_filter_grasps)
-        self.get_logger().info(f'planner_node ready (hand {self._hand.name})')
 
     def _on_scene(self, msg: MarkerArray) -> None:
         with self._lock:

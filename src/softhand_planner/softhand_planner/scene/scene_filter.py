@@ -282,6 +282,8 @@ class SceneFilter:
         closed hand at the grasp and the open hand along the approach are collision-free. closed_q: per
         grasp the stored closed configuration ({joint: rad}) or None (then the free closure at
         closed_sigma); None for all: the free closure everywhere."""
+        # one batched pass over the checks (open, closed, lifted, approach), each on the grasps the
+        # previous ones left: kept together so the culls and the survivors are computed once
         T_world_h = np.asarray(T_world_h, dtype=float).reshape(-1, 4, 4)
         n = len(T_world_h)
         if not n or not len(self._fc):

@@ -200,6 +200,8 @@ class HandBody:
     def __init__(self, cid: int, model, base_pose: Pose, friction: dict | None = None,
                  base_servo: str = 'force', force_limit: float = BASE_FORCE_LIMIT,
                  torque_limit: float = BASE_TORQUE_LIMIT, hand_pair_filter: bool = True):
+        # the measured settings (synergy_emulation.md) applied in their order on one loaded body: read
+        # as one list, not split into helpers that each need the body, the client and the model
         if base_servo not in ('force', 'constraint'):
             raise ValueError(f"base_servo must be 'force' or 'constraint', got {base_servo!r}")
         if not (force_limit > 0 and torque_limit > 0):

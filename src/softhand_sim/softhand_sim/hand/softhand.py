@@ -81,6 +81,8 @@ def _link_name(finger: str, stage: str) -> str:
 
 def generate(p: SoftHandParams | None = None) -> str:
     """The SoftHand URDF text for parameters p (default SoftHandParams())."""
+    # the hand written out link by link (palm, then each finger's chain), as a URDF reads: one
+    # function so that the kinematic tree stays visible in one place
     p = p or SoftHandParams()
     infl, imin = p.inertia_inflation, p.inertia_min
     w, t = p.finger_width, p.finger_thick

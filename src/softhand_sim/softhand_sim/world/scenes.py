@@ -223,6 +223,8 @@ def _place_once(footprints, region: Region, rng: np.random.Generator, margin: fl
     rectangle centre and the support height of its layer. With region.stacking, an object that finds
     no room goes into a new layer above the tallest object of the current one; otherwise
     PlacementError."""
+    # one loop of seeded draws whose order fixes the placement of a seed: kept whole so that no
+    # refactor changes which draw an object gets
     names = list(names) if names is not None else [f'object {k}' for k in range(len(footprints))]
     placed = []                       # (corners grown by the object's clearance, layer index)
     layer_z = [region.z]              # support height of every layer

@@ -253,6 +253,7 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
 
 
 def main(argv=None) -> int:
+    # the options, then the run and its report in order: a script's main, read top to bottom
     ap = argparse.ArgumentParser(prog='softhand demo', description='the shelf task end to end')
     ap.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     ap.add_argument('--seed', type=int, default=0, help='object placement seed of the shelf (default 0)')

@@ -123,6 +123,7 @@ class _Stop(Exception):
 def launch(profile, extra_args=(), resolve=find_executable, stop_timeout: float = 8.0,
            out=sys.stdout) -> int:
     """Run a profile until Ctrl-C, SIGTERM, a node's death, or the exit of an ``ends_profile`` node."""
+    # start, watch and stop read best in one place: the stop path must see every process started
     try:
         overrides = parse_overrides(extra_args)
     except ValueError as e:

@@ -35,6 +35,8 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
     """One shelf run of ``seed``. log(text), if given, gets a line per rehearsal and per object left.
     Returns the score, what was placed, each object's record, the rehearsals the choices looked at, the
     chosen ranks (1 = the planner's best), and the sim and wall seconds spent."""
+    # long because plan() is the planner and the rehearsals of task_node in one closure over this
+    # run's world, database rows and tallies
     wall0 = time.perf_counter()
     world = SimWorld('softhand', 'shelf', seed=seed)
     ids = [o.id for o in world.scene.objects]

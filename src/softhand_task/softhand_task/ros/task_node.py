@@ -30,12 +30,12 @@ from softhand_sim.ros.common import (
     step_command,
 )
 from softhand_sim.world.scenes import build_scene
+from softhand_task.machine.planner_exchange import PlanReply
 from softhand_task.machine.report import RunReport
-from softhand_task.machine.shelf_task import (
+from softhand_task.machine.shelf_task import ShelfTask
+from softhand_task.machine.task_types import (
     FINAL_STATES,
     Observation,
-    PlanReply,
-    ShelfTask,
     State,
     TaskConfig,
     TaskError,
