@@ -75,21 +75,30 @@ publishers:
     type: sensor_msgs/msg/Image
     qos: {reliability: best_effort, durability: volatile, depth: 5}
     rate: camera_rate (5 Hz of wall time); only created when headless (no GUI)
-    frame: camera
+    frame: camera_optical_frame
     units: rgb8
     description: The scene from a fixed camera behind and above the start (pybullet's tiny renderer).
+  - name: /camera/camera_info
+    type: sensor_msgs/msg/CameraInfo
+    qos: {reliability: best_effort, durability: volatile, depth: 5}
+    rate: with every camera/image_raw, the same stamp; only created when headless (no GUI)
+    frame: camera_optical_frame
+    units: pixels
+    description: >-
+      The image's pinhole (plumb_bob, no distortion): square pixels, the principal point at the centre,
+      fy = (height / 2) / tan(30 deg) for the renderer's 60 deg vertical field of view.
 subscriptions:
   - name: /synergy_command
     type: std_msgs/msg/Float64
-    qos: {reliability: reliable, durability: volatile, depth: 1}
-    rate: any; the latest is applied at the next control step
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    rate: any; every command that arrived is checked and counted at the next control step, the newest stands
     frame: ""
     units: 0 open .. 1 closed
     description: Synergy reference. NaN/inf rejected (previous command stays); outside [0, 1] clamped; each with a throttled warning.
   - name: /wrist_pose_command
     type: geometry_msgs/msg/PoseStamped
-    qos: {reliability: reliable, durability: volatile, depth: 1}
-    rate: any; the latest is applied at the next control step
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    rate: any; every command that arrived is checked and counted at the next control step, the newest stands
     frame: world ('' is taken as world)
     units: m
     description: Target of the palm (base link) pose, reached by a straight minimum-jerk path at max_linear_speed / max_angular_speed; cancels a twist. Rejected - another frame, non-finite numbers, a zero quaternion; normalised - a non-unit quaternion; clamped - a position outside the workspace.
@@ -109,11 +118,20 @@ subscriptions:
       incomplete entries are rejected and counted in rejected_commands.
   - name: /wrist_twist_command
     type: geometry_msgs/msg/TwistStamped
-    qos: {reliability: reliable, durability: volatile, depth: 1}
+    qos: {reliability: reliable, durability: volatile, depth: 100}
     rate: teleop rate (e.g. 20 Hz); stops twist_timeout (wall) after the last one
     frame: world ('' = world) or the hand base link (palm_link)
     units: m/s, rad/s
     description: Wrist velocity, integrated into the wrist target every control step (clamped to the workspace); a zero twist holds. Rejected - other frames, non-finite numbers; too fast - scaled down to the speed limits.
+  - name: /cmd_vel
+    type: geometry_msgs/msg/Twist
+    qos: {reliability: reliable, durability: volatile, depth: 100}
+    rate: teleop rate; stops twist_timeout (wall) after the last one
+    frame: the hand base link (palm_link), as a robot's base frame
+    units: m/s, rad/s
+    description: >-
+      The same wrist velocity as wrist_twist_command, unstamped, in the hand's base frame: what
+      teleop_twist_keyboard, teleop_twist_joy and Foxglove's teleop panel publish, so they drive the hand.
 services:
   - name: /reset
     type: std_srvs/srv/Trigger

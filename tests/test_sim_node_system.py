@@ -225,6 +225,37 @@ def test_synergy_wrist_clock_pause_step_reset(probe):
 
 
 @pytest.mark.slow
+def test_stock_ros_tools_drive_and_see_the_hand(probe):
+    """cmd_vel (geometry_msgs/Twist in the hand's base frame, what teleop_twist_keyboard sends) moves the
+    hand; every camera image comes with a camera_info of the same stamp on an optical frame."""
+    from geometry_msgs.msg import Twist
+    from sensor_msgs.msg import CameraInfo, Image
+
+    with sim_process(real_time_factor=1.0, scene='table', gui='false', camera_rate=5.0):
+        wrist = Recorder(probe, PoseStamped, '/wrist_pose')
+        images = Recorder(probe, Image, '/camera/image_raw', BEST_EFFORT)
+        infos = Recorder(probe, CameraInfo, '/camera/camera_info', BEST_EFFORT)
+        probe.wait_for(lambda: len(wrist) > 5 and len(images) >= 2 and len(infos) >= 2, 60, 'first messages')
+        img = images.msgs[-1]
+        info = next(m for m in reversed(infos.msgs) if m.header.stamp == img.header.stamp)
+        assert img.header.frame_id == info.header.frame_id == 'camera_optical_frame'
+        assert (info.width, info.height) == (img.width, img.height) == (320, 240)
+        assert info.k[0] == info.k[4] == pytest.approx(120.0 / math.tan(math.radians(30.0)))
+        assert (info.k[2], info.k[5]) == (160.0, 120.0) and info.distortion_model == 'plumb_bob'
+        start = _pose(wrist.last)
+        pub = probe.node.create_publisher(Twist, '/cmd_vel', 10)
+        _wait_connected(probe, pub)
+        cmd = Twist()
+        cmd.linear.z = 0.05                       # along the palm's z (the hand's base frame)
+        for _ in range(20):
+            pub.publish(cmd)
+            probe.spin_for(0.05)
+        probe.spin_for(0.3)
+        moved = _pose(wrist.last).position - start.position
+        along = float(moved @ start.rotation()[:, 2])
+        assert 0.02 < along and float(math.dist(moved, along * start.rotation()[:, 2])) < 0.01, moved
+
+
 def test_bad_input_never_stops_the_simulation(probe):
     with sim_process(real_time_factor=1.0, scene='basket') as proc:
         node = probe.node

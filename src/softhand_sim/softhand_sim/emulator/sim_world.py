@@ -415,6 +415,12 @@ class SimWorld:
         principal-axes inertial frame."""
         return [physics.body_frame_pose(self.cid, b) for b in self.bodies.object_bodies]
 
+    def camera_intrinsics(self, width: int, height: int) -> tuple:
+        """(fx, fy, cx, cy) in pixels of render()'s camera."""
+        from softhand_sim.engine import render
+
+        return render.intrinsics(width, height)
+
     def render(self, width: int, height: int) -> np.ndarray:
         """An RGB image (height, width, 3) uint8 of the scene from a fixed camera behind the start."""
         from softhand_sim.engine import render

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from softhand_sim.engine import stdout_to_stderr
@@ -10,7 +12,17 @@ with stdout_to_stderr():
     import pybullet as pb
 
 
-def camera_image(cid: int, eye, look, width: int, height: int, fov: float = 60.0,
+CAMERA_FOV = 60.0   # degrees, vertical: pybullet's computeProjectionMatrixFOV
+
+
+def intrinsics(width: int, height: int, fov: float = CAMERA_FOV) -> tuple:
+    """(fx, fy, cx, cy) in pixels of camera_image's pinhole: square pixels, the principal point at the
+    image centre, fov the vertical field of view (degrees)."""
+    fy = 0.5 * height / math.tan(math.radians(0.5 * fov))
+    return fy, fy, 0.5 * width, 0.5 * height
+
+
+def camera_image(cid: int, eye, look, width: int, height: int, fov: float = CAMERA_FOV,
                  near: float = 0.05, far: float = 5.0, up=(0, 0, 1)) -> np.ndarray:
     """An RGB image (height, width, 3) uint8 of the client seen from ``eye`` towards ``look``."""
     view = pb.computeViewMatrix(list(map(float, eye)), list(map(float, look)), list(up))

@@ -19,12 +19,12 @@ import sys
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PoseArray, PoseStamped, TwistStamped
+from geometry_msgs.msg import Point, PoseArray, PoseStamped, Twist, TwistStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Image, JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker, MarkerArray
@@ -58,6 +58,7 @@ CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)  # as
 # every command that arrives is taken (up to this many per kind and control step), checked and counted;
 # the newest stands
 COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+CAMERA_FRAME = 'camera_optical_frame'   # z forward, x right, y down (REP 103's optical frame)
 LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN, 'error': DiagnosticStatus.ERROR}
 
 
@@ -112,8 +113,9 @@ class SimNode(Node):
     max_angular_speed, twist_timeout, contacts_rate, object_pose_rate, scene_rate (Hz of sim time),
     diagnostics_rate, camera_rate (Hz of wall time), camera_width, camera_height, contact_force_scale.
     Publishers: /clock, joint_states, wrist_pose, grasp_frame_pose, object_poses, contacts, scene,
-    robot_description (latched), /diagnostics, camera/image_raw (headless only).
-    Subscriptions: synergy_command, wrist_pose_command, wrist_twist_command, step_command.
+    robot_description (latched), /diagnostics, camera/image_raw and camera/camera_info (headless only).
+    Subscriptions: synergy_command, wrist_pose_command, wrist_twist_command, cmd_vel (Twist in the hand's
+    base frame, as teleop_twist_keyboard sends it), step_command.
     Services: reset, pause, step.
 
     The node is the loop's face (sim_loop.LoopFace): it fills the loop's command inbox with the
@@ -178,6 +180,8 @@ class SimNode(Node):
         self.description_pub = self.create_publisher(String, 'robot_description', LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE)
         self.camera_pub = None if self.gui else self.create_publisher(Image, 'camera/image_raw', BEST_EFFORT)
+        self.camera_info_pub = None if self.gui else self.create_publisher(CameraInfo, 'camera/camera_info',
+                                                                           BEST_EFFORT)
 
     def _make_subscriptions(self) -> None:
         """The commands, in a PolledGroup: the loop thread takes them (take_commands), no executor."""
@@ -188,7 +192,11 @@ class SimNode(Node):
             (self.create_subscription(PoseStamped, 'wrist_pose_command', self._on_pose, COMMAND_QOS,
                                       callback_group=polled), self._on_pose),
             (self.create_subscription(TwistStamped, 'wrist_twist_command', self._on_twist, COMMAND_QOS,
-                                      callback_group=polled), self._on_twist)]
+                                      callback_group=polled), self._on_twist),
+            # what teleop_twist_keyboard, teleop_twist_joy and Foxglove's teleop panel send: a Twist in
+            # the robot's base frame (here the hand's base link)
+            (self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, COMMAND_QOS,
+                                      callback_group=polled), self._on_cmd_vel)]
         self._step_sub = self.create_subscription(JointState, 'step_command', self._on_step_command, RELIABLE,
                                                   callback_group=polled)
 
@@ -262,6 +270,10 @@ class SimNode(Node):
     def _on_pose(self, msg: PoseStamped) -> None:
         p, q = msg.pose.position, msg.pose.orientation
         self.inbox.put_wrist_pose(PoseCommand((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), msg.header.frame_id))
+
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        t, a = msg.linear, msg.angular
+        self.inbox.put_twist(TwistCommand((t.x, t.y, t.z), (a.x, a.y, a.z), self.world.hand_frame))
 
     def _on_twist(self, msg: TwistStamped) -> None:
         t, a = msg.twist.linear, msg.twist.angular
@@ -376,10 +388,17 @@ class SimNode(Node):
         width, height = self._camera_size
         rgb = self.world.render(width, height)
         img = Image(height=height, width=width, encoding='rgb8', is_bigendian=0, step=3 * width)
-        img.header.frame_id = 'camera'
+        img.header.frame_id = CAMERA_FRAME
         stamp_msg(self.world.sim_time_ns, img.header.stamp)
         img.data = rgb.tobytes()
         self.camera_pub.publish(img)
+        fx, fy, cx, cy = self.world.camera_intrinsics(width, height)
+        info = CameraInfo(height=height, width=width, distortion_model='plumb_bob', d=[0.0] * 5,
+                          k=[fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+                          r=[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                          p=[fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+        info.header = img.header
+        self.camera_info_pub.publish(info)
 
     def publish_diagnostics(self, status: LoopStatus) -> None:
         st = DiagnosticStatus(name='sim_node: simulation', hardware_id=f'softhand_sim/{self.world.hand_name}',
