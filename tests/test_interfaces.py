@@ -27,16 +27,21 @@ def test_readme_is_generated_from_the_yaml_files():
 
 
 def test_every_installed_node_has_a_spec():
-    import re
-    missing = []
-    for setup in sorted((ROOT / 'src').glob('*/setup.py')):
-        pkg = setup.parent.name
-        for exe in re.findall(r"'(\w+) = [\w.]+:main'", setup.read_text()):
+    import configparser
+    missing, seen = [], 0
+    for cfg_path in sorted((ROOT / 'src').glob('*/setup.cfg')):   # console scripts in setup.cfg
+        pkg = cfg_path.parent.name
+        cfg = configparser.ConfigParser()
+        cfg.read(cfg_path)
+        scripts = cfg.get('options.entry_points', 'console_scripts', fallback='')
+        for exe in [line.split('=')[0].strip() for line in scripts.splitlines() if '=' in line]:
+            seen += 1
             if (pkg, exe) in NOT_NODES:
                 continue
             find_executable(pkg, exe)  # installed where ros2 run looks
             if not any(s['package'] == pkg and s['executable'] == exe for s in SPECS.values()):
                 missing.append(f'{pkg}/{exe}')
+    assert seen >= 6, f'only {seen} console scripts found in the packages\' setup.cfg'
     assert not missing, f'executables without an interfaces_doc spec: {missing}'
 
 
