@@ -22,6 +22,7 @@ BENCHMARKS = {
     'mvbb': 'softhand_planner.benchmarks.mvbb_bench',
     'db': 'softhand_planner.benchmarks.db_bench',
     'shelf': 'softhand_task.benchmarks.shelf_bench',
+    'fuzz': 'softhand_task.benchmarks.fuzz_bench',
 }
 
 

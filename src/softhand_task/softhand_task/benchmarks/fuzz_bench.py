@@ -1,0 +1,338 @@
+"""Hostile input generated from interfaces_doc/: every node's subscriptions, services and parameters.
+
+For every node of interfaces_doc/*.yaml, started from its installed executable (sim_node headless with
+the camera off), the cases come from the spec, not from a list written by hand:
+
+- every subscription: for each field of its message type (rosidl's field types, nested messages and
+  sequences included) messages with hostile values, one field at a time (NaN, inf, 1e300, huge and
+  negative integers, long strings, empty and long sequences), then a flood of FLOOD_COUNT messages
+  as fast as they can be published;
+- every service: a default request and CONCURRENT calls at once, each answered within a bound;
+- every parameter: a value of the wrong type, one below and one above its range, NaN for a double,
+  and any write to a read-only one: each must be refused.
+
+After each node: its process is alive, its output holds no Python traceback, and it still answers a
+parameter read. A refused or clamped value is the expected outcome; a parameter write that succeeds is
+listed as accepted (a finding, not a crash).
+
+    python -m softhand_task.benchmarks.fuzz_bench [--json] [--nodes sim_node,planner_node] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import TimeoutError as FutureTimeout
+
+ROOT = pathlib.Path(__file__).resolve().parents[4]
+FLOOD_COUNT = 2000
+CONCURRENT = 8
+ANSWER_TIMEOUT = 30.0   # s for a service to answer: a dead or hung peer, not a duration
+NODE_ARGS = {'sim_node': {'gui': 'false', 'camera_rate': 0.0}}
+HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e300, -1e300)
+HOSTILE_INTS = {'int8': (-128, 127), 'uint8': (0, 255), 'int16': (-2**15, 2**15 - 1),
+                'uint16': (0, 2**16 - 1), 'int32': (-2**31, 2**31 - 1), 'uint32': (0, 2**32 - 1),
+                'int64': (-2**63, 2**63 - 1), 'uint64': (0, 2**64 - 1)}
+
+
+def _log(*a):
+    print(*a, file=sys.stderr, flush=True)
+
+
+def _msg_class(type_name: str):
+    """'geometry_msgs/msg/Pose' -> the message (or service) class."""
+    import importlib
+
+    pkg, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+
+
+def hostile_values(field_type: str) -> list:
+    """Hostile values for one rosidl field type ('double', 'string', 'sequence<double>', ...)."""
+    if field_type in ('double', 'float'):
+        return list(HOSTILE_FLOATS)
+    if field_type in HOSTILE_INTS:
+        return list(HOSTILE_INTS[field_type])
+    if field_type.startswith('string'):
+        return ['', 'x' * 10000, '../../etc/passwd', 'map']
+    if field_type == 'boolean':
+        return [True]
+    if field_type.startswith('sequence<'):
+        inner = field_type[len('sequence<'):-1].split(',')[0]
+        if inner in ('double', 'float'):
+            return [[], [math.nan] * 3, [1e300] * 1000]
+        if inner.startswith('string'):
+            return [[], ['', 'x' * 1000]]
+        if inner in HOSTILE_INTS:
+            return [[], [HOSTILE_INTS[inner][1]] * 100]
+        return [[]]
+    return []
+
+
+def hostile_messages(msg_class, prefix: str = '', depth: int = 0):
+    """(field path, message) pairs: a default message with one field (nested ones too) made hostile."""
+    fields = msg_class.get_fields_and_field_types()
+    for name, ftype in fields.items():
+        values = hostile_values(ftype)
+        for v in values:
+            msg = msg_class()
+            try:
+                setattr(msg, name, v)
+            except (TypeError, ValueError, AssertionError):
+                continue          # the message type itself refuses it: nothing reaches the node
+            yield f'{prefix}{name}={_short(v)}', msg
+        if not values and '/' in ftype and depth < 3 and not ftype.startswith('sequence'):
+            inner = _msg_class(ftype.replace('/', '/msg/', 1) if '/msg/' not in ftype else ftype)
+            for path, sub in hostile_messages(inner, f'{prefix}{name}.', depth + 1):
+                msg = msg_class()
+                setattr(msg, name, sub)
+                yield path, msg
+
+
+def _short(v) -> str:
+    text = repr(v)
+    return text if len(text) < 24 else text[:20] + '...'
+
+
+class _Node:
+    """A node process from its installed executable, its output in a log file."""
+
+    def __init__(self, spec: dict):
+        from softhand_task.launch.launcher import find_executable
+
+        cmd = [str(find_executable(spec['package'], spec['executable']))]
+        params = NODE_ARGS.get(spec['node'], {})
+        if params:
+            cmd += ['--ros-args'] + [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
+        self.log = tempfile.NamedTemporaryFile('w+b', prefix=f'fuzz-{spec["node"]}-', suffix='.log',
+                                               delete=False)
+        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+    def output(self) -> str:
+        self.log.flush()
+        return pathlib.Path(self.log.name).read_text(errors='replace')
+
+    def stop(self) -> None:
+        from softhand_sim.ros.domain import stop_process
+
+        stop_process(self.proc)
+
+
+NODE_ARGS['task_node'] = {'exit_on_finish': 'false'}   # a started task with no simulator fails, and stays
+
+
+class FuzzRun:
+    """The cases of one node's spec against its running process, from a probe node of our own."""
+
+    def __init__(self, spec: dict, quick: bool = False):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.spec, self.quick = spec, quick
+        self.name = spec['node']
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx)
+        self.probe = rclpy.create_node(f'fuzz_probe_{self.name}', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.probe)
+        self.cases, self.failures, self.accepted = 0, [], []
+
+    def close(self) -> None:
+        import rclpy
+
+        self.ex.shutdown()
+        self.probe.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+    def _wait(self, pred, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if pred():
+                return True
+            self.ex.spin_once(timeout_sec=0.02)
+        return bool(pred())
+
+    def _answer(self, client, request):
+        future = client.call_async(request)
+        if not self._wait(future.done, ANSWER_TIMEOUT):
+            return None
+        try:
+            return future.result()
+        except FutureTimeout:
+            return None
+
+    def responsive(self) -> bool:
+        """The node answers a parameter read (its executor is not stuck)."""
+        from rcl_interfaces.srv import GetParameters
+
+        cli = self.probe.create_client(GetParameters, f'/{self.name}/get_parameters')
+        if not cli.wait_for_service(timeout_sec=ANSWER_TIMEOUT):
+            return False
+        names = [p['name'] for p in self.spec['parameters'][:1]] or ['use_sim_time']
+        req = GetParameters.Request(names=names)
+        return self._answer(cli, req) is not None
+
+    # ---- the three kinds of cases ---------------------------------------------------------------
+    def subscriptions(self) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        for sub in self.spec['subscriptions']:
+            cls = _msg_class(sub['type'])
+            rel = ReliabilityPolicy.BEST_EFFORT if sub['qos']['reliability'] == 'best_effort' \
+                else ReliabilityPolicy.RELIABLE
+            pub = self.probe.create_publisher(cls, sub['name'], QoSProfile(depth=100, reliability=rel))
+            if not self._wait(lambda pub=pub: pub.get_subscription_count() > 0, ANSWER_TIMEOUT):
+                self.failures.append(f'{sub["name"]}: no subscriber matched')
+                continue
+            msgs = list(hostile_messages(cls))
+            for _path, msg in (msgs[::4] if self.quick else msgs):
+                pub.publish(msg)
+                self.cases += 1
+                self.ex.spin_once(timeout_sec=0.002)
+            flood = msgs[0][1] if msgs else cls()
+            for _ in range(FLOOD_COUNT // (10 if self.quick else 1)):
+                pub.publish(flood)
+            self.cases += 1
+            self._wait(lambda: False, 0.5)        # let the node take them
+            self.probe.destroy_publisher(pub)
+
+    def services(self) -> None:
+        for srv in self.spec['services']:
+            cls = _msg_class(srv['type'])
+            cli = self.probe.create_client(cls, srv['name'])
+            if not cli.wait_for_service(timeout_sec=ANSWER_TIMEOUT):
+                self.failures.append(f'{srv["name"]}: service not available')
+                continue
+            futures = [cli.call_async(cls.Request()) for _ in range(CONCURRENT)]
+            self.cases += CONCURRENT
+            if not self._wait(lambda futures=futures: all(f.done() for f in futures), ANSWER_TIMEOUT):
+                self.failures.append(f'{srv["name"]}: {sum(not f.done() for f in futures)} of {CONCURRENT} '
+                                     f'concurrent calls unanswered after {ANSWER_TIMEOUT:.0f} s')
+
+    def parameters(self) -> None:
+        from rcl_interfaces.srv import SetParameters
+
+        cli = self.probe.create_client(SetParameters, f'/{self.name}/set_parameters')
+        if not cli.wait_for_service(timeout_sec=ANSWER_TIMEOUT):
+            self.failures.append('set_parameters not available')
+            return
+        for p in self.spec['parameters']:
+            for label, value in _hostile_parameter_values(p):
+                res = self._answer(cli, SetParameters.Request(parameters=[_param_msg(p['name'], value)]))
+                self.cases += 1
+                if res is None:
+                    self.failures.append(f'parameter {p["name"]} = {label}: no answer')
+                elif res.results and res.results[0].successful:
+                    self.accepted.append(f'{p["name"]} = {label}')
+
+
+def _hostile_parameter_values(p: dict) -> list:
+    """(label, value) pairs a parameter of this spec entry must refuse."""
+    t = p['type']
+    out = [('a value of the wrong type', 'wrong' if t != 'string' else 7)]
+    rng = p.get('range')
+    if rng is not None and t in ('integer', 'double'):
+        lo, hi = rng[0], rng[1]
+        step = 1 if t == 'integer' else 1e-3 * max(1.0, abs(hi - lo))
+        cast = int if t == 'integer' else float
+        out += [('below its range', cast(lo - step)), ('above its range', cast(hi + step))]
+    if t == 'double' and rng is not None:
+        out.append(('NaN', math.nan))
+    if p.get('read_only'):
+        default = p.get('default')
+        if default is not None:
+            out.append(('its default, but read-only', default))
+    return out
+
+
+def _param_msg(name: str, value):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+
+    v = ParameterValue()
+    if isinstance(value, bool):
+        v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+    elif isinstance(value, int):
+        v.type, v.integer_value = ParameterType.PARAMETER_INTEGER, value
+    elif isinstance(value, float):
+        v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+    elif isinstance(value, str):
+        v.type, v.string_value = ParameterType.PARAMETER_STRING, value
+    elif isinstance(value, list) and all(isinstance(x, str) for x in value):
+        v.type, v.string_array_value = ParameterType.PARAMETER_STRING_ARRAY, value
+    elif isinstance(value, list) and all(isinstance(x, int) and not isinstance(x, bool) for x in value):
+        v.type, v.integer_array_value = ParameterType.PARAMETER_INTEGER_ARRAY, value
+    else:
+        v.type, v.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, [float(x) for x in value]
+    return Parameter(name=name, value=v)
+
+
+def fuzz_node(spec: dict, quick: bool = False) -> dict:
+    """Every case of one node's spec; the node's verdict."""
+    node = _Node(spec)
+    run = FuzzRun(spec, quick)
+    t0 = time.monotonic()
+    try:
+        ready = run.responsive()
+        if ready:
+            run.subscriptions()
+            run.services()
+            run.parameters()
+        alive = node.proc.poll() is None
+        answers = alive and run.responsive()
+    finally:
+        run.close()
+        node.stop()
+    out = node.output()
+    tracebacks = out.count('Traceback')
+    ok = ready and alive and answers and not tracebacks and not run.failures
+    return {'node': spec['node'], 'ok': ok, 'cases': run.cases, 'alive': alive, 'answers': answers,
+            'tracebacks': tracebacks, 'failures': run.failures, 'accepted': run.accepted,
+            'seconds': round(time.monotonic() - t0, 1),
+            'traceback_tail': out[out.rfind('Traceback'):][:1500] if tracebacks else ''}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='softhand bench fuzz', description=__doc__.split('\n')[0])
+    ap.add_argument('--json', action='store_true', help='one JSON object on stdout')
+    ap.add_argument('--nodes', default='', help='comma-separated node names (default: every spec)')
+    ap.add_argument('--quick', action='store_true', help='a quarter of the messages, a tenth of the flood')
+    args = ap.parse_args(argv)
+    from softhand_sim.ros.domain import reserve_ros_domain
+    from softhand_sim.ros.interface_spec import load_spec
+
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        reserve_ros_domain()
+    specs = load_spec(ROOT / 'interfaces_doc')
+    names = [n.strip() for n in args.nodes.split(',') if n.strip()] or sorted(specs)
+    unknown = [n for n in names if n not in specs]
+    if unknown:
+        print(f'softhand bench fuzz: no spec for {unknown}; specs: {", ".join(sorted(specs))}',
+              file=sys.stderr)
+        return 2
+    results = []
+    for n in names:
+        _log(f'fuzz: {n} ...')
+        results.append(fuzz_node(specs[n], args.quick))
+        r = results[-1]
+        _log(f'fuzz: {n}: {"ok" if r["ok"] else "FAILED"}, {r["cases"]} cases, {len(r["accepted"])} '
+             f'accepted, {r["seconds"]} s')
+    summary = {'nodes': results, 'cases': sum(r['cases'] for r in results),
+               'all_ok': all(r['ok'] for r in results)}
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        for r in results:
+            print(f'{r["node"]:16s} {"ok" if r["ok"] else "FAILED":7s} {r["cases"]:6d} cases  '
+                  f'accepted: {", ".join(r["accepted"]) or "none"}  {"; ".join(r["failures"])}')
+    return 0 if summary['all_ok'] else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
