@@ -144,8 +144,9 @@ parameters:
     units: ""
     description: >-
       ':'-separated folders whose mesh/URDF files a request may name by path (plan_grasps and
-      filter_grasps); "" = none, library ids only. Any ROS peer can send a request, so a path outside
-      these folders (symlinks and '..' resolved) is an error reply and nothing is read.
+      filter_grasps); "" = the user's softhand data folder ($XDG_DATA_HOME/softhand, else
+      ~/.local/share/softhand). Any ROS peer can send a request, so a path outside these folders
+      (symlinks and '..' resolved) is an error reply and nothing is read.
   - name: box_order
     type: string
     default: outermost

@@ -89,7 +89,7 @@ def test_a_bad_start_up_parameter_is_one_line_not_a_traceback(param):
     assert 'Traceback' not in run.stderr and param.split(':=')[0] in run.stderr
 
 
-def test_object_paths_are_read_only_inside_object_dirs(graph, tmp_path):
+def test_object_paths_are_read_only_inside_object_dirs(graph, tmp_path, monkeypatch):
     """Any ROS peer can send a request: a mesh path is read only inside the object_dirs folders."""
     import trimesh
     from rclpy.parameter import Parameter
@@ -103,6 +103,12 @@ def test_object_paths_are_read_only_inside_object_dirs(graph, tmp_path):
     assert len(_call(client_node, str(mesh), Pose()).plan.poses) == 0      # object_dirs '' by default
     with pytest.raises(ValueError, match='not inside object_dirs'):
         node.plan(str(mesh), node._settings())
+    # by default the user's softhand data folder is allowed
+    monkeypatch.setenv('XDG_DATA_HOME', str(tmp_path / 'xdg'))
+    user_mesh = tmp_path / 'xdg' / 'softhand' / 'block.obj'
+    user_mesh.parent.mkdir(parents=True)
+    trimesh.creation.box((0.05, 0.04, 0.06)).export(user_mesh)
+    assert node.plan(str(user_mesh), node._settings())[1]
     allowed = PlannerNode(parameter_overrides=[Parameter('object_dirs', value=str(mesh.parent))])
     try:
         _, cands = allowed.plan(str(mesh), allowed._settings())

@@ -120,14 +120,19 @@ class UnknownObjectError(KeyError):
         return str(self.args[0]) if self.args else ''
 
 
+def user_data_dir() -> pathlib.Path:
+    """The user's softhand data folder: $XDG_DATA_HOME/softhand, else ~/.local/share/softhand."""
+    xdg = os.environ.get('XDG_DATA_HOME')
+    base = pathlib.Path(xdg) if xdg else pathlib.Path.home() / '.local' / 'share'
+    return base / 'softhand'
+
+
 def default_db_path() -> pathlib.Path:
     """$SOFTHAND_GRASP_DB, else $XDG_DATA_HOME/softhand/grasps.sqlite, else ~/.local/share/softhand/..."""
     env = os.environ.get('SOFTHAND_GRASP_DB')
     if env:
         return pathlib.Path(env).expanduser()
-    xdg = os.environ.get('XDG_DATA_HOME')
-    base = pathlib.Path(xdg) if xdg else pathlib.Path.home() / '.local' / 'share'
-    return base / 'softhand' / 'grasps.sqlite'
+    return user_data_dir() / 'grasps.sqlite'
 
 
 def config_hash(config: dict) -> str:

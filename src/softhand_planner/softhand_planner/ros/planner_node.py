@@ -58,19 +58,28 @@ def _goal(request: GetPlan.Request, object_id: str, what: str):
     return T_wo, start
 
 
+def allowed_object_dirs(object_dirs: str) -> list:
+    """The folders object paths may be read from: object_dirs (':'-separated), or for '' the user's
+    softhand data folder ($XDG_DATA_HOME/softhand or ~/.local/share/softhand)."""
+    from softhand_planner.database.grasp_db import user_data_dir
+
+    dirs = [d for d in object_dirs.split(':') if d.strip()] or [str(user_data_dir())]
+    return [pathlib.Path(d).expanduser().resolve() for d in dirs]
+
+
 def object_spec(object_id: str, object_dirs: str):
     """The ObjectSpec of a request's object: a library id, or a mesh/URDF path inside one of the
-    folders of object_dirs (':'-separated; '' = none). Any ROS peer may send a request, so a path
-    outside those folders is refused before anything reads it (ValueError)."""
+    allowed_object_dirs. Any ROS peer may send a request, so a path outside those folders is refused
+    before anything reads it (ValueError)."""
     from softhand_sim.world.objects import MESH_SUFFIXES, get_object
 
     path = pathlib.Path(object_id)
     if '/' in object_id or path.suffix.lower() in (*MESH_SUFFIXES, '.urdf'):
         real = path.expanduser().resolve()
-        allowed = [pathlib.Path(d).expanduser().resolve() for d in object_dirs.split(':') if d.strip()]
+        allowed = allowed_object_dirs(object_dirs)
         if not any(real.is_relative_to(d) for d in allowed):
             raise ValueError(f'object path {object_id!r} is not inside object_dirs '
-                             f'({object_dirs or "none set"}): only library ids and files there are read')
+                             f'({", ".join(map(str, allowed))}): only library ids and files there are read')
         return get_object(str(real))
     return get_object(object_id)
 
@@ -181,8 +190,8 @@ class PlannerNode(Node):
         self.declare_parameter('rotation_weight', 0.1, descriptor(
             'ranking: score - weight * rotation distance to start (rad/pi)', 0.0, 10.0))
         self.declare_parameter('object_dirs', '', descriptor(
-            "':'-separated folders whose mesh/URDF files a request may name by path ('' = none: library "
-            'ids only)', read_only=True))
+            "':'-separated folders whose mesh/URDF files a request may name by path ('' = the user's "
+            'softhand data folder)', read_only=True))
         self.declare_parameter('max_markers', 200,
             descriptor('candidate frames drawn', 0, 1000, integer=True))
         # filter_grasps: the grasp database and the scene whose fixtures are the environment

@@ -293,6 +293,8 @@ def fuzz_node(spec: dict, quick: bool = False) -> dict:
     tracebacks = out.count('Traceback')
     ok = ready and alive and answers and not tracebacks and not run.failures
     return {'node': spec['node'], 'ok': ok, 'cases': run.cases, 'alive': alive, 'answers': answers,
+            'crashes': int(not alive) + tracebacks, 'hangs': int(alive and not answers) + len(run.failures),
+            'silent_accepts': len(run.accepted),
             'tracebacks': tracebacks, 'failures': run.failures, 'accepted': run.accepted,
             'seconds': round(time.monotonic() - t0, 1),
             'traceback_tail': out[out.rfind('Traceback'):][:1500] if tracebacks else ''}
@@ -323,8 +325,9 @@ def main(argv=None) -> int:
         r = results[-1]
         _log(f'fuzz: {n}: {"ok" if r["ok"] else "FAILED"}, {r["cases"]} cases, {len(r["accepted"])} '
              f'accepted, {r["seconds"]} s')
-    summary = {'nodes': results, 'cases': sum(r['cases'] for r in results),
-               'all_ok': all(r['ok'] for r in results)}
+    summary = {'cases': sum(r['cases'] for r in results),
+               **{k: sum(r[k] for r in results) for k in ('crashes', 'hangs', 'silent_accepts')},
+               'all_ok': all(r['ok'] for r in results), 'nodes': results}
     if args.json:
         print(json.dumps(summary))
     else:
