@@ -1,11 +1,12 @@
 """The simulation loop behind sim_node, without ROS: a thread that steps a SimWorld, paced to the wall
 clock (``RealTime``) or one step per controller answer (``LockStep``).
 
-Every control step the loop applies the latest commands of its ``CommandInbox`` (checked, clamped or
-rejected, counted), steps the world and has its face publish the state. Reset and step requests are
-queued and answered by the loop thread itself (the caller waits, bounded), so they never race the
-physics. A blown-up step resets the world and is reported. The loop talks to its ROS face through
-``LoopFace`` (commands in, state and log lines out) and reports a plain ``LoopStatus``.
+Every control step the loop applies the commands waiting in its ``CommandInbox`` in order (each
+checked, clamped or rejected, counted; the newest stands), steps the world and has its face publish
+the state. Reset and step requests are queued and answered by the loop thread itself (the caller
+waits, bounded), so they never race the physics. A blown-up step resets the world and is reported.
+The loop talks to its ROS face through ``LoopFace`` (commands in, state and log lines out) and
+reports a plain ``LoopStatus``.
 """
 
 from __future__ import annotations
@@ -378,7 +379,7 @@ class SimLoop:
                 done.set()
 
     def one_step(self) -> None:
-        """The latest commands applied, one control step, its state published (a blown-up step:
+        """The waiting commands applied, one control step, its state published (a blown-up step:
         the world reset instead)."""
         self._apply_commands()
         t0 = time.perf_counter()

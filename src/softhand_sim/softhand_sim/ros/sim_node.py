@@ -3,11 +3,11 @@
 A thin ROS face over the simulation loop (softhand_sim.emulator.sim_loop), which runs the physics in
 its own thread, paced to the wall clock or lock-step. The loop takes the command messages itself, once
 per control step, from subscriptions no executor runs (``PolledGroup``), so a flood of commands costs
-it one check per control step, not one executor wake-up per message; this node converts them to the
-loop's plain values. Every control step the loop applies the latest commands, steps the emulator
-(10 x 1 ms), and has this node publish /clock, joint_states and the palm pose; the other topics follow
-at their rates. Services hand their request to the loop and wait for it (bounded), so they never race
-the physics.
+it no executor wake-up per message; this node converts them to the loop's plain values. Every control
+step the loop checks and counts every command that arrived (the newest of each kind stands), steps the
+emulator (10 x 1 ms), and has this node publish /clock, joint_states and the palm pose; the other
+topics follow at their rates. Services hand their request to the loop and wait for it (bounded), so
+they never race the physics.
 """
 
 from __future__ import annotations
