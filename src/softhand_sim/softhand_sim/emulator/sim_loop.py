@@ -470,18 +470,42 @@ class SimLoop:
 
     def _apply_commands(self) -> None:
         """The inbox's commands, in the order synergy, wrist pose, twist (a pose cancels a twist)."""
-        box = self.inbox
+        box, w = self.inbox, self.world
         self.face.take_commands()
         synergies, poses, twists = box.take()
-        for sigma in synergies:
-            self.command_synergy(sigma, 'synergy')
-        moved = [self.command_wrist(p.position, p.quaternion, p.frame, 'wrist_pose') for p in poses]
-        if any(moved):
+        # every command is checked and counted; only the newest valid one of each kind reaches the world
+        # (the ones before it would be overwritten within this step: a flood costs checks, not physics)
+        sigma = self._newest_valid(synergies, check_synergy, 'synergy', 'synergy', 'synergy', 'synergy range')
+        if sigma is not None:
+            w.command_synergy(sigma)
+        pose = self._newest_valid(poses, lambda c: check_pose(c.position, c.quaternion, c.frame, w.workspace),
+                                  'wrist_pose', 'wrist_pose')
+        if pose is not None:
+            w.command_wrist_pose(pose)
             twists = []                # a wrist pose cancels the twists that came with it
-        for twist in twists:
-            self._command_twist(twist)
-        if not twists and self.world.twist_active and time.monotonic() - box.twist_wall > self.twist_timeout:
-            self.world.stop_twist()   # the teleop went quiet: hold the hand where it is
+        twist = self._newest_valid(twists, lambda c: check_twist(
+            c.linear, c.angular, c.frame, w.hand_frame, w.emulator.base_pose(), w.max_linear_speed,
+            w.max_angular_speed), 'wrist_twist', 'wrist_twist')
+        if twist is not None:
+            w.command_twist(*twist)
+        elif not twists and w.twist_active and time.monotonic() - box.twist_wall > self.twist_timeout:
+            w.stop_twist()   # the teleop went quiet: hold the hand where it is
+
+    def _newest_valid(self, commands, check, kind: str, source: str, reject_key: str | None = None,
+                      clamp_key: str | None = None):
+        """The checked value of the newest command that passes check(command) -> (value..., warnings),
+        or None; each one is checked, its clamps and rejections counted and warned (throttled by key,
+        or by the text's start)."""
+        newest = None
+        for c in commands:
+            try:
+                *value, warns = check(c)
+            except CommandError as e:
+                self.reject(source, reject_key or str(e)[:40], str(e))
+                continue
+            self._clamped(kind, warns, clamp_key)
+            newest = value[0] if len(value) == 1 else tuple(value)
+        return newest
 
     # ---- diagnostics ----------------------------------------------------------------------------
     def diagnostics_due(self, now: float) -> bool:
