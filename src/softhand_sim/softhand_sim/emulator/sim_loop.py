@@ -431,42 +431,19 @@ class SimLoop:
             self.clamped[kind] += 1
             self.throttled(key or text[:40], text)
 
-    def command_synergy(self, value, source: str) -> None:
-        """A synergy command from ``source`` (a topic): clamped or rejected, warned and counted."""
-        try:
-            sigma, warns = check_synergy(value)
-            self.world.command_synergy(sigma)
-            self._clamped('synergy', warns, 'synergy range')
-        except CommandError as e:
-            self.reject(source, 'synergy', str(e))
-
-    def command_wrist(self, position, quaternion, frame: str, source: str) -> bool:
-        """A wrist pose command from ``source``: checked as check_pose does. True when it was used (it
-        then cancels a twist)."""
-        try:
-            pose, warns = check_pose(position, quaternion, frame, self.world.workspace)
-            self.world.command_wrist_pose(pose)
-            self._clamped('wrist_pose', warns)
-            return True
-        except CommandError as e:
-            self.reject(source, str(e)[:40], str(e))
-            return False
-
-    def _command_twist(self, cmd: TwistCommand) -> None:
-        w = self.world
-        try:
-            v, om, warns = check_twist(cmd.linear, cmd.angular, cmd.frame, w.hand_frame,
-                                       w.emulator.base_pose(), w.max_linear_speed, w.max_angular_speed)
-            w.command_twist(v, om)
-            self._clamped('wrist_twist', warns)
-        except CommandError as e:
-            self.reject('wrist_twist', str(e)[:40], str(e))
-
     def apply_step_command(self, cmd: StepCommand) -> None:
+        """A lock-step answer's synergy and wrist pose, checked and counted as the topics' commands."""
+        w = self.world
         if cmd.synergy is not None:
-            self.command_synergy(cmd.synergy, 'step_command')
+            sigma = self._newest_valid([cmd.synergy], check_synergy, 'synergy', 'step_command', 'synergy',
+                                       'synergy range')
+            if sigma is not None:
+                w.command_synergy(sigma)
         if cmd.wrist is not None:
-            self.command_wrist(cmd.wrist[0], cmd.wrist[1], cmd.frame, 'step_command')
+            pose = self._newest_valid([cmd.wrist], lambda c: check_pose(c[0], c[1], cmd.frame, w.workspace),
+                                      'wrist_pose', 'step_command')
+            if pose is not None:
+                w.command_wrist_pose(pose)
 
     def _apply_commands(self) -> None:
         """The inbox's commands, in the order synergy, wrist pose, twist (a pose cancels a twist)."""
