@@ -70,11 +70,11 @@ publishers:
     rate: diagnostics_rate (1 Hz of wall time), and at once after an explosion
     frame: ""
     units: ""
-    description: "One status 'sim_node: simulation' with real_time_factor (achieved) and its target, step_time_ms (mean physics time per control step) and its max, sim_time, steps, paused, explosions, last_explosion, scene, seed, rejected_commands, clamped_commands, wrist_held (the wrist target waits at its 3 cm leash from the palm: the hand is blocked and presses with the servo's bounded force), joint_limit_excess_max_rad (the largest excess of a hand joint past its limit since the node started), contact_solver_steps (control steps run at the contact solver iterations). ERROR for 5 s after an explosion (the world was reset), WARN when the paced rate is under 90 % of its target."
+    description: "One status 'sim_node: simulation' with real_time_factor (achieved) and its target, step_time_ms (mean physics time per control step) and its max, sim_time, steps, paused, explosions, last_explosion, scene, seed, rejected_commands, clamped_commands, wrist_held (the wrist target waits at its 3 cm leash from the palm: the hand is blocked and presses with the servo's bounded force), joint_limit_excess_max_rad (the largest excess of a hand joint past its limit since the node started), contact_solver_steps (control steps run at the contact solver iterations), camera frames (images rendered: only while someone subscribes). ERROR for 5 s after an explosion (the world was reset), WARN when the paced rate is under 90 % of its target."
   - name: /camera/image_raw
     type: sensor_msgs/msg/Image
     qos: {reliability: best_effort, durability: volatile, depth: 5}
-    rate: camera_rate (5 Hz of wall time); only created when headless (no GUI)
+    rate: camera_rate (5 Hz of wall time) while subscribed; only created when headless (no GUI)
     frame: camera_optical_frame
     units: rgb8
     description: The scene from a fixed camera behind and above the start (pybullet's tiny renderer).
@@ -245,7 +245,7 @@ parameters:
     range: [0.0, 100.0, 0.0]
     read_only: true
     units: Hz (wall time)
-    description: Rate of camera images when headless; 0 = off. Each 320 x 240 frame costs about 25 ms of the physics thread.
+    description: Rate of camera images when headless; 0 = off. A frame is rendered only while camera/image_raw or camera/camera_info has a subscriber (each 320 x 240 frame costs about 25 ms of the physics thread).
   - name: diagnostics_rate
     type: double
     default: 1.0
@@ -277,8 +277,9 @@ parameters:
 notes: >
   Bad input never stops the simulation: each rejected, normalised or clamped command is counted in
   /diagnostics and named in a warning throttled to one per 2 s per kind of problem. Commands are taken
-  by the physics loop once per control step (depth 1, the latest wins), so command floods cost the
-  loop nothing per message. A blown-up step (softhand_sim.emulator.hand_emulator.SimulationExploded, or an object
+  by the physics loop once per control step: every one that arrived (up to the depth of 100 per kind)
+  is read, checked and counted, and only the newest valid one is applied, so a flood costs checks,
+  not physics. A blown-up step (softhand_sim.emulator.hand_emulator.SimulationExploded, or an object
   thrown beyond 100 m) is logged, reported as ERROR on /diagnostics, and the world is rebuilt with the
   same seed. The task node and the planner read object identities from the scene markers (namespace
   objects, text = id, marker id k = pose k of object_poses) and the poses from object_poses, which a

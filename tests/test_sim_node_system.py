@@ -227,12 +227,16 @@ def test_synergy_wrist_clock_pause_step_reset(probe):
 @pytest.mark.slow
 def test_stock_ros_tools_drive_and_see_the_hand(probe):
     """cmd_vel (geometry_msgs/Twist in the hand's base frame, what teleop_twist_keyboard sends) moves the
-    hand; every camera image comes with a camera_info of the same stamp on an optical frame."""
+    hand; every camera image comes with a camera_info of the same stamp on an optical frame; no frame is
+    rendered while nobody subscribes to the camera."""
     from geometry_msgs.msg import Twist
     from sensor_msgs.msg import CameraInfo, Image
 
     with sim_process(real_time_factor=1.0, scene='table', gui='false', camera_rate=5.0):
         wrist = Recorder(probe, PoseStamped, '/wrist_pose')
+        diag = Recorder(probe, DiagnosticArray, '/diagnostics')
+        probe.wait_for(lambda: len(diag) >= 2, 60, 'diagnostics')
+        assert _diag(diag.last)['camera frames'] == '0'   # 5 Hz for a second and more, nobody watching
         images = Recorder(probe, Image, '/camera/image_raw', BEST_EFFORT)
         infos = Recorder(probe, CameraInfo, '/camera/camera_info', BEST_EFFORT)
         probe.wait_for(lambda: len(wrist) > 5 and len(images) >= 2 and len(infos) >= 2, 60, 'first messages')

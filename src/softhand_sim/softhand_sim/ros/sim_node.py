@@ -141,6 +141,7 @@ class SimNode(Node):
         self._every = {k: max(1, round(1.0 / (gp(k) * dt))) if gp(k) > 0 else 0
                        for k in ('contacts_rate', 'object_pose_rate', 'scene_rate')}
         self._camera_size = (int(gp('camera_width')), int(gp('camera_height')))
+        self.camera_frames = 0   # frames rendered (only while subscribed)
         self._scene_cache = (None, None)   # (the scene, its markers)
         self.loop = SimLoop(self.world, self, LockStep() if self.lockstep else RealTime(),
                             real_time_factor=gp('real_time_factor'), seed=gp('seed'),
@@ -385,6 +386,11 @@ class SimNode(Node):
         self.contacts_pub.publish(arr)
 
     def publish_camera(self) -> None:
+        """A frame only when someone subscribes (image_transport's lazy rule): a frame costs the physics
+        thread more than a control step."""
+        if not (self.camera_pub.get_subscription_count() or self.camera_info_pub.get_subscription_count()):
+            return
+        self.camera_frames += 1
         width, height = self._camera_size
         rgb = self.world.render(width, height)
         img = Image(height=height, width=width, encoding='rgb8', is_bigendian=0, step=3 * width)
@@ -403,7 +409,8 @@ class SimNode(Node):
     def publish_diagnostics(self, status: LoopStatus) -> None:
         st = DiagnosticStatus(name='sim_node: simulation', hardware_id=f'softhand_sim/{self.world.hand_name}',
                               level=LEVELS[status.level], message=status.message,
-                              values=[KeyValue(key=k, value=v) for k, v in status.values.items()])
+                              values=[KeyValue(key=k, value=v) for k, v in status.values.items()]
+                              + [KeyValue(key='camera frames', value=str(self.camera_frames))])
         arr = DiagnosticArray(status=[st])
         stamp_msg(self.world.sim_time_ns, arr.header.stamp)
         self.diag_pub.publish(arr)
