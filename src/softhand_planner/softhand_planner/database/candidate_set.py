@@ -11,8 +11,9 @@ import numpy as np
 from softhand_sim.poses import Pose
 
 # variations per box: above the paper's 40, since the added rolls, finger shifts and faces make up to 60
-# base poses of one box, and the paper's x_t / alpha_t variations of them need room too
-SAMPLES_PER_BOX = 120
+# base poses of one box, and the paper's x_t / alpha_t variations of them need room too; a one-box object
+# (a book, a cereal box) gets its whole budget from that box
+SAMPLES_PER_BOX = 300
 
 
 def planner_candidates(obj, hand_model, max_candidates: int, seed: int) -> list:

@@ -37,7 +37,7 @@ ROOT = pathlib.Path(os.environ.get('SOFTHAND_ROOT', pathlib.Path.cwd()))
 STRIP_FRAMES = 8
 # the shipped grasp database of the demo's objects (database.cli.DEMO_OBJECTS), in softhand_task/data
 DEMO_DB = pathlib.Path(__file__).resolve().parents[1] / 'data' / 'shelf_demo_grasps.sqlite'
-DEMO_DB_CANDIDATES = 150    # candidates simulated per object (the builder's default is 40: in the
+DEMO_DB_CANDIDATES = 300    # candidates simulated per object (the builder's default is 40: in the
                             # shelf's clutter most are blocked, the more the better)
 
 
