@@ -113,6 +113,18 @@ class GraspDBError(RuntimeError):
     """A database file that cannot be used: not SQLite, damaged, foreign, too new, or missing."""
 
 
+def _sqlite_failure(path, exc: sqlite3.Error) -> GraspDBError:
+    """The one-line reason for a failed SQLite call: a full disk, a write refused or an I/O error is not
+    damage (the file is intact: a transaction is whole or absent), and says so."""
+    name = getattr(exc, 'sqlite_errorname', '') or ''
+    if name == 'SQLITE_FULL' or name.startswith('SQLITE_IOERR'):
+        return GraspDBError(f'{path}: cannot write ({exc}): is the disk full, or a file size limit '
+                            f'reached? Nothing half-written is kept: a re-run resumes')
+    if name.startswith(('SQLITE_READONLY', 'SQLITE_CANTOPEN', 'SQLITE_PERM')):
+        return GraspDBError(f'{path}: cannot write or open it ({exc}): check the folder\'s permissions')
+    return GraspDBError(f'{path} is damaged or not a grasp database: {exc}')
+
+
 class UnknownObjectError(KeyError):
     """An object (or object and hand) the database holds no trials for."""
 
@@ -250,7 +262,7 @@ class GraspDB:
             self._open(check)
         except sqlite3.DatabaseError as exc:
             self._close_quietly()
-            raise GraspDBError(f'{self.path} is damaged or not a grasp database: {exc}') from exc
+            raise _sqlite_failure(self.path, exc) from exc
         except GraspDBError:
             self._close_quietly()
             raise
@@ -348,14 +360,18 @@ class GraspDB:
         if self.readonly:
             raise GraspDBError(f'{self.path} is open read-only')
         con = self._con
-        con.execute('BEGIN IMMEDIATE')
         try:
-            out = fn(con)
-            con.execute('COMMIT')
-            return out
-        except BaseException:
-            con.execute('ROLLBACK')
-            raise
+            con.execute('BEGIN IMMEDIATE')
+            try:
+                out = fn(con)
+                con.execute('COMMIT')
+                return out
+            except BaseException:
+                if con.in_transaction:
+                    con.execute('ROLLBACK')
+                raise
+        except sqlite3.OperationalError as exc:
+            raise _sqlite_failure(self.path, exc) from exc
 
     # -- writing -------------------------------------------------------------------------------------
     def set_current(self, prov: Provenance, config: dict, candidates: int) -> None:
