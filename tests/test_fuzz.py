@@ -29,3 +29,22 @@ def test_every_node_survives_its_hostile_inputs(node):
     r = fuzz_node(SPECS[node], quick=True)
     assert r['ok'], r
     assert r['cases'] >= 20 and not r['accepted'], r
+
+
+def test_start_up_values_are_the_refused_ones():
+    from softhand_task.benchmarks.fuzz_startup import startup_values
+
+    spec = {'name': 'rate', 'type': 'double', 'range': [0.0, 10.0, 0.0], 'read_only': True, 'default': 1.0}
+    texts = dict(startup_values(spec))
+    assert texts == {'a value of the wrong type': 'wrong', 'below its range': '-0.01',
+                     'above its range': '10.01', 'NaN': '.nan'}   # a read-only default is no case
+
+
+@pytest.mark.parametrize('node', sorted(SPECS))
+def test_every_node_refuses_bad_start_up_values_in_one_line(node):
+    from softhand_task.benchmarks.fuzz_bench import node_command
+    from softhand_task.benchmarks.fuzz_startup import fuzz_startup
+
+    r = fuzz_startup(SPECS[node], node_command(SPECS[node]), quick=True)
+    assert r['startup_cases'] >= 1, r
+    assert not r['startup_crashes'] and not r['startup_accepted'], r

@@ -9,7 +9,8 @@ the camera off), the cases come from the spec, not from a list written by hand:
   as fast as they can be published;
 - every service: a default request and CONCURRENT calls at once, each answered within a bound;
 - every parameter: a value of the wrong type, one below and one above its range, NaN for a double,
-  and any write to a read-only one: each must be refused.
+  and any write to a read-only one: each must be refused; and the same values given at start-up
+  (softhand_task.benchmarks.fuzz_startup), each of which must stop the node with one line.
 
 After each node: its process is alive, its output holds no Python traceback, and it still answers a
 parameter read. A refused or clamped value is the expected outcome; a parameter write that succeeds is
@@ -30,6 +31,8 @@ import sys
 import tempfile
 import time
 from concurrent.futures import TimeoutError as FutureTimeout
+
+from softhand_task.benchmarks.fuzz_startup import fuzz_startup
 
 ROOT = pathlib.Path(__file__).resolve().parents[4]
 FLOOD_COUNT = 2000
@@ -101,16 +104,20 @@ def _short(v) -> str:
     return text if len(text) < 24 else text[:20] + '...'
 
 
+def node_command(spec: dict) -> list:
+    """The node's installed executable with the suite's parameters, ending in its ``--ros-args`` list."""
+    from softhand_task.launch.launcher import find_executable
+
+    params = NODE_ARGS.get(spec['node'], {})
+    return ([str(find_executable(spec['package'], spec['executable'])), '--ros-args']
+            + [a for k, v in params.items() for a in ('-p', f'{k}:={v}')])
+
+
 class _Node:
     """A node process from its installed executable, its output in a log file."""
 
     def __init__(self, spec: dict):
-        from softhand_task.launch.launcher import find_executable
-
-        cmd = [str(find_executable(spec['package'], spec['executable']))]
-        params = NODE_ARGS.get(spec['node'], {})
-        if params:
-            cmd += ['--ros-args'] + [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
+        cmd = node_command(spec)
         self.log = tempfile.NamedTemporaryFile('w+b', prefix=f'fuzz-{spec["node"]}-', suffix='.log',
                                                delete=False)
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
@@ -304,7 +311,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='softhand bench fuzz', description=__doc__.split('\n')[0])
     ap.add_argument('--json', action='store_true', help='one JSON object on stdout')
     ap.add_argument('--nodes', default='', help='comma-separated node names (default: every spec)')
-    ap.add_argument('--quick', action='store_true', help='a quarter of the messages, a tenth of the flood')
+    ap.add_argument('--quick', action='store_true', help='a quarter of the messages, a tenth of the flood, '
+                    'two start-up cases a node')
+    ap.add_argument('--no-startup', action='store_true', help='skip the start-up cases (a start per case)')
     args = ap.parse_args(argv)
     from softhand_sim.ros.domain import reserve_ros_domain
     from softhand_sim.ros.interface_spec import load_spec
@@ -321,10 +330,18 @@ def main(argv=None) -> int:
     results = []
     for n in names:
         _log(f'fuzz: {n} ...')
-        results.append(fuzz_node(specs[n], args.quick))
-        r = results[-1]
+        r = fuzz_node(specs[n], args.quick)
+        if not args.no_startup:
+            start = fuzz_startup(specs[n], node_command(specs[n]), args.quick)
+            r.update(start)
+            r['cases'] += start['startup_cases']
+            r['crashes'] += len(start['startup_crashes'])
+            r['silent_accepts'] += len(start['startup_accepted'])
+            r['accepted'] += start['startup_accepted']
+            r['ok'] = r['ok'] and not start['startup_crashes'] and not start['startup_accepted']
+        results.append(r)
         _log(f'fuzz: {n}: {"ok" if r["ok"] else "FAILED"}, {r["cases"]} cases, {len(r["accepted"])} '
-             f'accepted, {r["seconds"]} s')
+             f'accepted, {r["seconds"] + r.get("startup_seconds", 0.0):.1f} s')
     summary = {'cases': sum(r['cases'] for r in results),
                **{k: sum(r[k] for r in results) for k in ('crashes', 'hangs', 'silent_accepts')},
                'all_ok': all(r['ok'] for r in results), 'nodes': results}
