@@ -22,6 +22,9 @@ def test_the_cases_come_from_the_message_types():
     from geometry_msgs.msg import PoseStamped
     poses = dict(hostile_messages(PoseStamped))
     assert math.isnan(poses['pose.orientation.w=nan'].pose.orientation.w)
+    zero = poses['pose.orientation=zero'].pose.orientation
+    assert (zero.x, zero.y, zero.z, zero.w) == (0.0, 0.0, 0.0, 0.0)
+    assert 'pose.orientation=unnormalised' in poses
 
 
 @pytest.mark.parametrize('node', sorted(SPECS))
@@ -42,9 +45,8 @@ def test_start_up_values_are_the_refused_ones():
 
 @pytest.mark.parametrize('node', sorted(SPECS))
 def test_every_node_refuses_bad_start_up_values_in_one_line(node):
-    from softhand_task.benchmarks.fuzz_bench import node_command
     from softhand_task.benchmarks.fuzz_startup import fuzz_startup
 
-    r = fuzz_startup(SPECS[node], node_command(SPECS[node]), quick=True)
+    r = fuzz_startup(SPECS[node], quick=True)
     assert r['startup_cases'] >= 1, r
     assert not r['startup_crashes'] and not r['startup_accepted'], r

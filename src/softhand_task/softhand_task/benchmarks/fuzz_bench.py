@@ -5,8 +5,8 @@ the camera off), the cases come from the spec, not from a list written by hand:
 
 - every subscription: for each field of its message type (rosidl's field types, nested messages and
   sequences included) messages with hostile values, one field at a time (NaN, inf, 1e300, huge and
-  negative integers, long strings, empty and long sequences), then a flood of FLOOD_COUNT messages
-  as fast as they can be published;
+  negative integers, long strings, empty and long sequences, so arrays of mismatched lengths), zero
+  and unnormalised quaternions, then a flood of FLOOD_COUNT messages as fast as they can be published;
 - every service: a default request and CONCURRENT calls at once, each answered within a bound;
 - every parameter: a value of the wrong type, one below and one above its range, NaN for a double,
   and any write to a read-only one: each must be refused; and the same values given at start-up
@@ -79,8 +79,15 @@ def hostile_values(field_type: str) -> list:
     return []
 
 
+# whole values of a nested type that no field alone makes hostile: a rotation of no length or of length 2
+WHOLE_VALUES = {'Quaternion': (('zero', {'x': 0.0, 'y': 0.0, 'z': 0.0, 'w': 0.0}),
+                               ('unnormalised', {'x': 1.0, 'y': 1.0, 'z': 1.0, 'w': 1.0}))}
+
+
 def hostile_messages(msg_class, prefix: str = '', depth: int = 0):
     """(field path, message) pairs: a default message with one field (nested ones too) made hostile."""
+    for label, values in WHOLE_VALUES.get(msg_class.__name__, ()):
+        yield f'{prefix.rstrip(".") or "message"}={label}', msg_class(**values)
     fields = msg_class.get_fields_and_field_types()
     for name, ftype in fields.items():
         values = hostile_values(ftype)
@@ -104,11 +111,12 @@ def _short(v) -> str:
     return text if len(text) < 24 else text[:20] + '...'
 
 
-def node_command(spec: dict) -> list:
-    """The node's installed executable with the suite's parameters, ending in its ``--ros-args`` list."""
+def node_command(spec: dict, leave_out: str = '') -> list:
+    """The node's installed executable with the suite's parameters (but ``leave_out``, the one a case
+    sets), ending in its ``--ros-args`` list."""
     from softhand_task.launch.launcher import find_executable
 
-    params = NODE_ARGS.get(spec['node'], {})
+    params = {k: v for k, v in NODE_ARGS.get(spec['node'], {}).items() if k != leave_out}
     return ([str(find_executable(spec['package'], spec['executable'])), '--ros-args']
             + [a for k, v in params.items() for a in ('-p', f'{k}:={v}')])
 
@@ -332,7 +340,7 @@ def main(argv=None) -> int:
         _log(f'fuzz: {n} ...')
         r = fuzz_node(specs[n], args.quick)
         if not args.no_startup:
-            start = fuzz_startup(specs[n], node_command(specs[n]), args.quick)
+            start = fuzz_startup(specs[n], args.quick)
             r.update(start)
             r['cases'] += start['startup_cases']
             r['crashes'] += len(start['startup_crashes'])

@@ -59,16 +59,17 @@ def start_refused(command: list, name: str, timeout: float = STARTUP_TIMEOUT) ->
     return ('refused' if name in text else 'crash'), 2, text
 
 
-def fuzz_startup(spec: dict, base_command: list, quick: bool = False) -> dict:
-    """Every start-up case of one node's spec (quick: the first case of its first two parameters).
-    base_command: the node's start command, ending in its ``--ros-args`` list."""
+def fuzz_startup(spec: dict, quick: bool = False) -> dict:
+    """Every start-up case of one node's spec (quick: the first case of its first two parameters)."""
+    from softhand_task.benchmarks.fuzz_bench import node_command
+
     t0 = time.monotonic()
     params = spec['parameters'][:2] if quick else spec['parameters']
     cases, crashes, accepted = 0, [], []
     for p in params:
         values = startup_values(p)
         for label, text in values[:1] if quick else values:
-            cmd = base_command + ['-p', f'{p["name"]}:={text}']
+            cmd = node_command(spec, leave_out=p['name']) + ['-p', f'{p["name"]}:={text}']
             verdict, status, out = start_refused(cmd, p['name'])
             cases += 1
             case = f'{p["name"]} = {label} ({text})'
