@@ -1,10 +1,11 @@
-"""The grasp_db CLI: stats, export, check (provenance), prune, sheet, clear errors; and, slow, a real
-physics build killed with SIGKILL and resumed by the CLI."""
+"""The grasp_db CLI: stats, export, check (provenance), prune, sheet, clear errors; and, slow, real
+physics builds killed with SIGKILL, or stopped by a full disk, and resumed by the CLI."""
 
 import csv
 import io
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -132,3 +133,30 @@ def test_real_build_killed_and_resumed_by_the_cli(tmp_path, capsys):
     assert img.size[0] == 2 * 96
     lo, hi = img.convert('L').getextrema()
     assert hi - lo > 50   # a rendered picture, not a blank tile
+
+
+@pytest.mark.slow
+def test_a_full_disk_stops_a_real_build_in_one_line_and_loses_nothing(tmp_path, capsys):
+    """A build whose writes fail past 150 kB (RLIMIT_FSIZE stands in for a full disk) exits 2 with one
+    line, not a traceback, and not calling the file damaged; the rows it stored are whole; the next
+    build completes the set and leaves them as they were."""
+    db = tmp_path / 'full.sqlite'
+    args = ['--objects', 'soap_bar', 'foam_brick', '--max-candidates', '4', '--workers', '0', '--no-progress',
+            '--no-shake']
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+
+    def full_disk():   # past the limit a write fails with EFBIG instead of killing the process
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (150_000, 150_000))
+    cmd = [sys.executable, '-m', 'softhand_planner.database.cli', 'build', '--db', str(db), *args]
+    full = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600, preexec_fn=full_disk)
+    lines = [ln for ln in full.stderr.splitlines() if ln.strip() and 'pybullet build time' not in ln]
+    assert full.returncode == 2 and 'Traceback' not in full.stderr, full.stderr
+    assert len(lines) == 1 and 'cannot write' in lines[0] and 'damaged' not in lines[0], lines
+    with GraspDB(db) as g:   # opens with its quick_check: intact
+        before = g.rows(deterministic=True)
+    assert 1 <= len(before) < 8
+    assert main(['build', '--db', str(db), *args]) == 0
+    with GraspDB(db) as g:
+        after = g.rows(deterministic=True)
+    assert len(after) == 8 and all(r in after for r in before)
