@@ -32,16 +32,29 @@ def test_pure_cores_do_not_import_rclpy():
     assert not offenders, f'rclpy imported outside node modules: {offenders}'
 
 
-def test_pybullet_only_behind_the_engine_boundary():
-    """pybullet is imported by softhand_sim's engine/ room alone (a second engine goes beside it)."""
+# each engine's boundary modules in softhand_sim/engine/: they alone import that engine
+ENGINE_BOUNDARY = {
+    'pybullet': ('physics.py', 'spawn.py', 'render.py'),
+    'mujoco': ('mujoco_engine.py', 'mujoco_hand.py'),
+}
+
+
+def test_each_engine_only_behind_its_boundary():
+    """pybullet is imported by softhand_sim/engine's pybullet modules alone, mujoco by its mujoco modules
+    alone (everything else reaches an engine through a World: softhand_sim.engine)."""
     offenders = []
     for path in (ROOT / 'src').glob('*/*/**/*.py'):
         parts = path.relative_to(ROOT / 'src').parts
-        if parts[1] != parts[0] or parts[2] == 'engine':   # tests and setup.py may use pybullet
+        if parts[1] != parts[0]:   # tests and setup.py may use an engine
             continue
-        if re.search(r'^\s*(import pybullet|from pybullet\w* import)', path.read_text(), re.M):
-            offenders.append(str(path.relative_to(ROOT)))
-    assert not offenders, f'pybullet imported outside softhand_sim/engine: {offenders}'
+        text = path.read_text()
+        in_engine = parts[0] == 'softhand_sim' and parts[2:-1] == ('engine',)
+        for engine, modules in ENGINE_BOUNDARY.items():
+            if in_engine and path.name in modules:
+                continue
+            if re.search(rf'^\s*(import {engine}\b|from {engine}\w* import)', text, re.M):
+                offenders.append(f'{path.relative_to(ROOT)} imports {engine}')
+    assert not offenders, f'an engine imported outside its boundary modules: {offenders}'
 
 
 def test_every_project_import_resolves():

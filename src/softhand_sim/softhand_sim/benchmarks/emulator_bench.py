@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softhand_sim.engine import physics, spawn
+from softhand_sim.engine import as_world, physics, spawn
 from softhand_sim.poses import Pose
 
 
@@ -41,11 +41,12 @@ class TrialObject:
     def rest_pose(self) -> Pose:
         return Pose((0.0, 0.0, self.bottom))
 
-    def spawn(self, client_id: int, pose: Pose, friction: float | None = None) -> int:
+    def spawn(self, client_id, pose: Pose, friction: float | None = None) -> int:
         mu = self.friction if friction is None else friction
+        world = as_world(client_id)
         if self.kind == 'urdf':
-            return spawn.load_urdf_object(client_id, self.path, pose, self.mass, (3e-4, 3e-4, 2e-4), mu)
-        return spawn.spawn_primitive(client_id, self.kind, self.size, self.mass, pose, mu)
+            return world.load_urdf_object(self.path, pose, self.mass, (3e-4, 3e-4, 2e-4), mu)
+        return world.spawn_primitive(self.kind, self.size, self.mass, pose, mu)
 
 
 def cylinder(radius: float = 0.03, height: float = 0.12, mass: float = 0.2) -> TrialObject:

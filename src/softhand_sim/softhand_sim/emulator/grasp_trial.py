@@ -15,9 +15,9 @@ within the threshold of the hand after it). A grasp that drops the object during
 success that did not survive the shake. ``closed_q`` is the hand's joint configuration once closed on
 the object (before the lift), for environment checks of the closed hand (the object stops the fingers).
 
-``GraspTrialWorld`` keeps one pybullet world (plane, hand, current object) and resets it between
-trials with saveState/restoreState (reloading a world costs ~50 ms a trial). restoreState restores the
-bodies but not the contact cache, so the state is saved with nothing touching and the contacts a
+``GraspTrialWorld`` keeps one physics world (plane, hand, current object) of either engine and resets it
+between trials with a saved state (reloading a world costs ~50 ms a trial). pybullet's restoreState
+restores the bodies but not the contact cache, so the state is saved with nothing touching and the contacts a
 trial left are dropped before the next: a reused world repeats a fresh one bit for bit.
 """
 
@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from softhand_sim.emulator.hand_emulator import HandEmulator, SimulationExploded
-from softhand_sim.engine import physics
+from softhand_sim.engine import DEFAULT_ENGINE, as_world, make_world, physics
 from softhand_sim.hand.model import HandModel, load_hand_model
 from softhand_sim.poses import Pose
 
@@ -97,21 +97,27 @@ def _hand_lowest_z(model: HandModel, base: Pose) -> float:
 
 
 class GraspTrialWorld:
-    """One pybullet world (plane, hand, object) reused across trials.
+    """One physics world (plane, hand, object) reused across trials.
 
-    hand: hand name, URDF path or HandModel. client: an existing client id, taken over (the world resets
-    it with resetSimulation whenever the object changes); default a new DIRECT client owned and closed by
-    this world, with `solver_iterations`. emulator_kwargs go to HandEmulator.
+    hand: hand name, URDF path or HandModel. engine: 'pybullet' (default) or 'mujoco'. client: an
+    existing World or pybullet client id, taken over (the world is emptied whenever the object changes);
+    default a new world of `engine` owned and closed by this one, with `solver_iterations` (pybullet's;
+    MuJoCo keeps its own settings). emulator_kwargs go to HandEmulator.
     """
 
     def __init__(self, hand, *, client: int | None = None, gui: bool = False, plane_friction: float = 0.5,
                  settings: TrialSettings | None = None, solver_iterations: int = physics.SOLVER_ITERATIONS,
-                 **emulator_kwargs):
+                 engine: str = DEFAULT_ENGINE, **emulator_kwargs):
         self.model = hand if isinstance(hand, HandModel) else load_hand_model(hand)
         self.settings = settings or TrialSettings()
         self._own_client = client is None
-        self.cid = physics.make_client(gui=gui, solver_iterations=solver_iterations) if client is None \
-            else int(client)
+        if client is None:
+            kw = {'gui': gui, 'solver_iterations': solver_iterations} if engine == 'pybullet' else {}
+            self.world = make_world(engine, **kw)
+        else:
+            self.world = as_world(client)
+        self.engine = self.world.engine
+        self.cid = getattr(self.world, 'cid', self.world)
         self._plane_friction = plane_friction
         self._solver_iterations = solver_iterations
         self._emulator_kwargs = emulator_kwargs
@@ -127,23 +133,24 @@ class GraspTrialWorld:
         starts from the same saved state whatever ran before (determinism)."""
         if self.emulator is not None:
             self.emulator.close()
-        physics.reset_world(self.cid, self._solver_iterations)
-        self.plane = physics.load_plane(self.cid, self._plane_friction)
-        self.emulator = HandEmulator(self.cid, self.model, PARK_POSE, **self._emulator_kwargs)
+        w = self.world
+        w.reset(self._solver_iterations)
+        self.plane = w.load_plane(self._plane_friction)
+        self.emulator = HandEmulator(w, self.model, PARK_POSE, **self._emulator_kwargs)
         self._obj_body = None
         self._state = None
         if obj is None:
             return
-        self._obj_body = obj.spawn(self.cid, obj.rest_pose())
+        self._obj_body = obj.spawn(w if w.engine != 'pybullet' else self.cid, obj.rest_pose())
         for _ in range(300):                 # let the object settle on the plane (0.3 s)
-            physics.step(self.cid)
-        self._settled = physics.body_pose(self.cid, self._obj_body)
+            w.step()
+        self._settled = w.body_pose(self._obj_body)
         self._rest_z = float(self._settled.position[2])
         # the state is saved with nothing touching: a trial starts from contacts made afresh, never
         # from the contact cache (warm-start impulses) of whatever ran before
-        physics.reset_body(self.cid, self._obj_body, OBJECT_PARK)
-        physics.drop_stale_contacts(self.cid)
-        self._state = physics.save_state(self.cid)
+        w.reset_body(self._obj_body, OBJECT_PARK)
+        w.drop_stale_contacts()
+        self._state = w.save_state()
 
     def _prepare(self, obj) -> None:
         """The world as built: restored with every body apart, the previous trial's contacts dropped,
@@ -152,9 +159,10 @@ class GraspTrialWorld:
         if key != self._obj_key or self._state is None:
             self._build(obj)
             self._obj_key = key
-        physics.restore_state(self.cid, self._state)
-        physics.drop_stale_contacts(self.cid)
-        physics.reset_body(self.cid, self._obj_body, self._settled)
+        w = self.world
+        w.restore_state(self._state)
+        w.drop_stale_contacts()
+        w.reset_body(self._obj_body, self._settled)
 
     def run(self, obj, grasp: Pose, *, seed: int = 0, shake: bool = False, on_step=None) -> TrialResult:
         """One trial of `grasp` (pose of H in the object frame) on `obj` (ObjectSpec-like).
@@ -190,7 +198,7 @@ class GraspTrialWorld:
         if self.emulator is not None:
             self.emulator.close()
         if self._own_client:
-            physics.disconnect(self.cid)
+            self.world.close()
 
     def __enter__(self):
         return self
@@ -206,7 +214,7 @@ class _Trial:
 
     def __init__(self, world: GraspTrialWorld, base: Pose, on_step, wall0: float):
         self.world, self.st, self.em = world, world.settings, world.emulator
-        self.cid, self.body = world.cid, world._obj_body
+        self.w, self.body = world.world, world._obj_body
         self.base, self.on_step, self.wall0 = base, on_step, wall0
         self.t_start = self.em.time
         self.pen = 0.0                 # deepest penetration of the hand into the object so far
@@ -219,7 +227,7 @@ class _Trial:
                closed_q=...) -> TrialResult:
         em, st = self.em, self.st
         hand_rise = float(em.base_pose().position[2] - self.base.position[2])
-        rise = float(physics.body_pose(self.cid, self.body).position[2] - self.world._rest_z)
+        rise = float(self.w.body_pose(self.body).position[2] - self.world._rest_z)
         return TrialResult(bool(success), rise, hand_rise, rise - (hand_rise - st.threshold), float(slip),
                            int(self.n_contacts if contact_count is None else contact_count), self.pen,
                            em.time - self.t_start, time.perf_counter() - self.wall0, shake_ok, reason,
@@ -234,7 +242,7 @@ class _Trial:
                                contact_count=0, closed_q=None)
         em.set_base_pose(self.base)
         em.reset_state()
-        depth = -physics.min_distance(self.cid, em.body_id, self.body)
+        depth = -self.w.min_distance(em.body_id, self.body)
         if depth > self.st.max_start_penetration:
             self.pen = depth
             return self.result(False, f'hand_in_object: the open hand overlaps the object by '
@@ -243,16 +251,16 @@ class _Trial:
 
     def steps(self, duration, stop=None, phase='') -> bool:
         """Control steps for ``duration`` s of sim time; True when ``stop(contacts)`` ended them early."""
-        em, cid, body = self.em, self.cid, self.body
+        em, w, body = self.em, self.w, self.body
         n = max(1, int(round(duration / em.control_dt)))
         for _ in range(n):
             em.control_step()
             if self.on_step is not None:
                 self.on_step(phase, em)
-            cs = physics.contact_points(cid, em.body_id, body)
+            cs = w.contact_points(em.body_id, body)
             for c in cs:
                 self.pen = max(self.pen, -c[8])
-            if not all(abs(v) < 100.0 for v in physics.body_position(cid, body)):   # NaN fails too
+            if not all(abs(v) < 100.0 for v in w.body_position(body)):   # NaN fails too
                 raise SimulationExploded('the object left the world (non-finite or > 100 m)')
             if stop is not None and stop(cs):
                 return True
@@ -261,7 +269,7 @@ class _Trial:
     def palm_coords(self) -> np.ndarray:
         """The object's CoM in the palm frame, R^T (p - o), from plain tuples (it runs every step)."""
         o, (x, y, z, w) = self.em.hand.base_pose_raw()
-        p = physics.body_position(self.cid, self.body)
+        p = self.w.body_position(self.body)
         return np.array(physics.quat_rotate((-x, -y, -z, w), (p[0] - o[0], p[1] - o[1], p[2] - o[2])))
 
     def slip(self) -> float:
@@ -270,7 +278,7 @@ class _Trial:
     def lagging(self, _cs=None) -> bool:
         """The object lags the hand by more than the threshold: it cannot catch up (a failure)."""
         hand_rise = self.em.hand.base_pose_raw()[0][2] - self.base.position[2]
-        rise = physics.body_position(self.cid, self.body)[2] - self.world._rest_z
+        rise = self.w.body_position(self.body)[2] - self.world._rest_z
         return hand_rise - rise > self.st.threshold
 
     def settle(self) -> None:
@@ -288,7 +296,7 @@ class _Trial:
             _, dq = em.underactuated_state()
             return float(np.abs(dq).max()) < st.still_joint_speed
         self.steps(st.close_time, closed, 'close')
-        self.n_contacts = len(physics.contact_points(self.cid, em.body_id, self.body))
+        self.n_contacts = len(self.w.contact_points(em.body_id, self.body))
         names, q_now, _, _ = em.joint_state()
         self.closed_q = {n: float(v) for n, v in zip(names, q_now) if n not in self.world.model.actuated}
         self.p_grasp = self.palm_coords()
@@ -345,10 +353,11 @@ class _Trial:
 
 def grasp_trial(hand, obj, grasp: Pose, *, seed: int = 0, shake: bool = False, client: int | None = None,
                 settings: TrialSettings | None = None, world: GraspTrialWorld | None = None,
-                **emulator_kwargs) -> TrialResult:
+                engine: str = DEFAULT_ENGINE, **emulator_kwargs) -> TrialResult:
     """Run one grasp trial. hand: name, URDF path or HandModel; obj: ObjectSpec-like (spawn, rest_pose,
-    mass, id); grasp: pose of the grasp frame H in the object frame. Pass `world` to reuse one."""
+    mass, id); grasp: pose of the grasp frame H in the object frame; engine: 'pybullet' or 'mujoco'.
+    Pass `world` to reuse one."""
     if world is not None:
         return world.run(obj, grasp, seed=seed, shake=shake)
-    with GraspTrialWorld(hand, client=client, settings=settings, **emulator_kwargs) as w:
+    with GraspTrialWorld(hand, client=client, settings=settings, engine=engine, **emulator_kwargs) as w:
         return w.run(obj, grasp, seed=seed, shake=shake)

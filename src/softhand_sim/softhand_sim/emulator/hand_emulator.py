@@ -18,7 +18,9 @@ and is coupled to it by a JOINT_GEAR constraint, so for a pair tau_c is the mean
 about its two axes (the pair's generalised force per half). The synergy joint (the virtual wire) is a
 rate-limited position servo whose angle is sigma; the palm is servoed every substep (a PID wrench on the
 floating base, as the 2016 floating-base PD) along a minimum-jerk path or an online-tracked goal.
-All pybullet calls go through ``softhand_sim.engine.physics``.
+The engine is the world's (softhand_sim.engine: a World and its HandBody); the law is the same on
+every engine. On MuJoCo the engine itself compensates gravity (gravcomp on the hand's bodies), holds the
+palm to its target (a weld to a mocap body) and couples the rolling pairs (joint equalities).
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import numpy as np
 
 from softhand_sim.emulator.contact_torques import ContactTorqueMap
 from softhand_sim.emulator.wrist_tracker import WristTracker
-from softhand_sim.engine import physics
+from softhand_sim.engine import as_world, physics
 from softhand_sim.hand.model import HandModel, load_hand_model
 from softhand_sim.hand.synergy import AdaptiveSynergy
 from softhand_sim.poses import Pose
@@ -56,9 +58,10 @@ class Contact:
 
 
 class HandEmulator:
-    """A compliant underactuated hand in a pybullet client.
+    """A compliant underactuated hand in a physics world.
 
-    Parameters: client_id, model (HandModel or URDF path / hand name), base_pose (palm link frame);
+    Parameters: client_id (a World of any engine, or a pybullet client id), model (HandModel or URDF
+    path / hand name), base_pose (palm link frame);
     keywords: contact_feedback (True), gravity_compensation (True), friction ({link: mu}, default the
     model's), synergy_speed (sigma units/s of the tendon servo, 2.0), limit_margin (rad, 0.01: the
     spring target q_rest + E^-1 R^T f is clamped this far inside the joint limits) and limit_stiffness
@@ -92,6 +95,8 @@ class HandEmulator:
             model = load_hand_model(model)
         self.model = model
         self.cid = client_id
+        self.world = as_world(client_id)
+        self._step = self.world.step
         self.contact_feedback = bool(contact_feedback)
         self.gravity_compensation = bool(gravity_compensation)
         if not (synergy_speed > 0 and wrist_speed > 0 and wrist_angular_speed > 0):
@@ -99,9 +104,9 @@ class HandEmulator:
         self.synergy_speed = float(synergy_speed)
         self.wrist_speed, self.wrist_angular_speed = float(wrist_speed), float(wrist_angular_speed)
         base_pose = base_pose or Pose()
-        self.hand = physics.HandBody(client_id, model, base_pose, friction, base_servo,
-                                     force_limit=base_force_limit, torque_limit=base_torque_limit,
-                                     hand_pair_filter=hand_pair_filter)
+        self.hand = self.world.hand_body(model, base_pose, friction, base_servo, force_limit=base_force_limit,
+                                         torque_limit=base_torque_limit, hand_pair_filter=hand_pair_filter)
+        self.hand.compensate_gravity(self.gravity_compensation)
         self.body_id = self.hand.body
         self._index_tables()
         # the law (eqs. 4, 6-8), R(q) re-evaluated every substep when given
@@ -266,7 +271,7 @@ class HandEmulator:
         h.apply_torques(self._drive_idx, tau)
         h.servo_base()
         t1, c1 = time.perf_counter(), time.process_time()
-        physics.step(self.cid)
+        self._step()
         t2, c2 = time.perf_counter(), time.process_time()
         self._t += self.physics_dt
         st = self.step_timing
@@ -277,15 +282,16 @@ class HandEmulator:
     def _check_speeds(self, dq) -> None:
         """Raise SimulationExploded on a NaN joint speed, one past pybullet's clamp, or one held at the
         clamp for more than SATURATED_SUBSTEPS substeps."""
-        cap = 0.99 * physics.VELOCITY_CAP
+        vcap = self.world.velocity_cap
+        cap = 0.99 * vcap
         if not (max(dq) < cap and min(dq) > -cap and sum(dq) == sum(dq)):   # the sum catches NaN
             v = next(v for v in dq if not abs(v) < cap)
             self._saturated += 1
             # a speed past pybullet's own clamp, or NaN, is garbage at once; a joint held at the clamp is
             # a contact spike (a phalanx pinched between the object and a shelf board: pybullet clamps
             # it and the solver settles it within a few substeps), garbage only when it lasts
-            if not abs(v) <= 1.01 * physics.VELOCITY_CAP or self._saturated > SATURATED_SUBSTEPS:
-                self._explode(f'a joint speed reads {v} rad/s (pybullet caps at {physics.VELOCITY_CAP}) '
+            if not abs(v) <= 1.01 * vcap or self._saturated > SATURATED_SUBSTEPS:
+                self._explode(f'a joint speed reads {v} rad/s ({self.world.engine} caps at {vcap}) '
                               f'for {self._saturated} substep(s)')
         else:
             self._saturated = 0
@@ -353,7 +359,9 @@ class HandEmulator:
 
     def contacts(self) -> list:
         """Contacts of the last substep (empty with contact_feedback off: then read fresh)."""
-        cs = self.contact_map.last_contacts if self.contact_feedback else self.hand.contacts()
+        cs = self.contact_map.last_contacts if self.contact_feedback else None
+        if cs is None:
+            cs = self.hand.contacts()
         out = []
         for c in cs:
             fx, fy, fz = physics.contact_force_on_a(c)

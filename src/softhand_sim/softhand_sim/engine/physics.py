@@ -391,6 +391,9 @@ class HandBody:
         pb.setJointMotorControl2(self.body, index, pb.POSITION_CONTROL, targetPosition=target, force=force,
                                  maxVelocity=max_velocity, positionGain=gain, physicsClientId=self.cid)
 
+    def compensate_gravity(self, on: bool) -> None:
+        """pybullet does not compensate gravity itself: the emulator adds gravity_torques (eq. 6)."""
+
     def gravity_torques(self, q_all, base_quat) -> tuple:
         """G(q) for every movable joint (index order), the palm oriented by base_quat."""
         if base_quat != self._g_quat:

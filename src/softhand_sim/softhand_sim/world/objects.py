@@ -12,7 +12,8 @@ Every object is an :class:`ObjectSpec` in its own *object frame*, whose origin i
 Generated files (collision OBJ files, V-HACD output) live in the cache directory
 (``$SOFTHAND_CACHE``, else ``$XDG_CACHE_HOME/softhand``, else ``~/.cache/softhand``), never in the
 source tree, keyed by the mesh hash, so :meth:`ObjectSpec.spawn` is cheap to call again.
-Pybullet is imported only by :meth:`ObjectSpec.spawn` and the V-HACD step.
+The engine is reached only by :meth:`ObjectSpec.spawn` (through the world's boundary, either engine:
+MuJoCo takes the same convex pieces as meshes) and the V-HACD step (pybullet's).
 """
 
 from __future__ import annotations
@@ -258,16 +259,17 @@ class ObjectSpec:
                                                                 include_texture=False))
         return path
 
-    def spawn(self, client_id: int, pose: Pose, friction: float | None = None, visual: bool = True) -> int:
-        """Create the object as a dynamic body at ``pose`` (object frame in world); return its id."""
-        from softhand_sim.engine import spawn  # the engine only when a world is built
+    def spawn(self, client_id, pose: Pose, friction: float | None = None, visual: bool = True) -> int:
+        """Create the object as a dynamic body at ``pose`` (object frame in world) in a World or pybullet
+        client; return its id."""
+        from softhand_sim.engine import as_world  # the engine only when a world is built
 
         primitive = all(part.kind != 'convex' for part in self.parts)
         evals, evecs = np.linalg.eigh(self.inertia())
         if np.linalg.det(evecs) < 0:
             evecs[:, 2] *= -1.0
-        body = spawn.dynamic_body(
-            int(client_id), mass=self.mass, pose=pose,
+        body = as_world(client_id).dynamic_body(
+            mass=self.mass, pose=pose,
             friction=self.friction if friction is None else friction,
             inertia_diagonal=np.maximum(evals, 1e-8).tolist(),
             inertia_quaternion=Pose.from_matrix(_hom(evecs)).quaternion.tolist(),
@@ -275,7 +277,7 @@ class ObjectSpec:
             collision_mesh=None if primitive else self.collision_file(),
             visual_mesh=self.visual_file() if visual else None, rgba=self.rgba)
         if body < 0:
-            raise ObjectError(f'pybullet could not build the collision shape of {self.id!r}')
+            raise ObjectError(f'the engine could not build the collision shape of {self.id!r}')
         return body
 
 

@@ -328,14 +328,15 @@ class Scene:
     def object_ids(self) -> list:
         return [o.id for o in self.objects]
 
-    def spawn(self, client: int, friction: float = FIXTURE_FRICTION) -> SceneBodies:
-        """Create the fixtures (static boxes) and spawn the objects at their poses in an engine client."""
-        from softhand_sim.engine import spawn
+    def spawn(self, client, friction: float = FIXTURE_FRICTION) -> SceneBodies:
+        """Create the fixtures (static boxes) and spawn the objects at their poses in a World or pybullet
+        client."""
+        from softhand_sim.engine import as_world
 
         bodies = SceneBodies(client)
+        world = as_world(client)
         for fx in self.fixtures:
-            bodies.fixture_bodies.append(spawn.static_box(client, fx.half_extents(), fx.pose, friction,
-                                                          fx.color))
+            bodies.fixture_bodies.append(world.static_box(fx.half_extents(), fx.pose, friction, fx.color))
         for obj, pose in zip(self.objects, self.object_poses):
             bodies.object_bodies.append(obj.spawn(client, pose))
         return bodies
