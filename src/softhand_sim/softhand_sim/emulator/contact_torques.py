@@ -103,7 +103,13 @@ class ContactTorqueMap:
         """One contact query: per touched hand link the summed world force F and moment about the world
         origin M = sum p x F, as [Fx, Fy, Fz, Mx, My, Mz]. The force on the hand link is the normal part
         plus s (f1 d1 + f2 d2), s = sign((d1 x d2) . n) (physics.contact_force_on_a, inlined: it runs for
-        every contact of every substep)."""
+        every contact of every substep). An engine that sums them itself (a HandBody with
+        link_wrenches: MuJoCo, numpy over its contact arrays) gives them directly; last_contacts is then
+        None (read hand.contacts() for the tuples)."""
+        engine_sums = getattr(self.hand, 'link_wrenches', None)
+        if engine_sums is not None:
+            self.last_contacts, self.per_link, self.tau_c = None, engine_sums(), None
+            return self.per_link
         cs = self.hand.contacts()
         self.last_contacts = cs
         per_link = {}

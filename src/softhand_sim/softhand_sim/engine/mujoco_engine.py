@@ -1,0 +1,472 @@
+"""The MuJoCo World: an MjSpec edited as bodies are spawned, compiled when it is next stepped or read.
+
+Settings that grasped (a probe of the same hand and grasp-and-lift, MuJoCo 4.0): 1 ms steps, the Newton
+solver with 100 iterations, 50 line-search iterations and tolerance 1e-8, elliptic friction cones with
+impratio 10 (pyramidal cones let the phalanges slide over a rim), condim 3, the default solimp and a
+5 ms contact time constant (CONTACT_SOLREF). Hand geoms never touch each other (contype/conaffinity bits; pybullet's self-collision is
+off too). Friction: MuJoCo takes the larger of two geoms' coefficients, pybullet their product.
+Contacts are handed out in pybullet's tuple layout (engine/world.py) so the contact-torque map reads
+one format; a contact's force in its frame (normal, tangent 1, tangent 2; the normal from geom 1 to
+geom 2) acts on geom 2, the opposite on geom 1.
+"""
+
+from __future__ import annotations
+
+import math
+import pathlib
+import xml.etree.ElementTree as ET
+
+import mujoco as mj
+import numpy as np
+
+from softhand_sim.poses import Pose
+
+PHYSICS_DT = 0.001
+GRAVITY = -9.81
+SOLVER_ITERATIONS = 100
+LS_ITERATIONS = 50
+TOLERANCE = 1e-8
+IMPRATIO = 10.0
+VELOCITY_CAP = 100.0          # rad/s: no engine clamp here; a hand joint this fast has blown up
+WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 3   # world bodies touch everything
+HAND_CONTYPE, HAND_CONAFFINITY = 2, 1     # hand geoms touch the world, never the hand
+TORSION_FRICTION, ROLLING_FRICTION = 0.005, 0.0001   # MuJoCo's defaults (unused at condim 3)
+# contact time constant 5 ms (the palm weld's): with MuJoCo's default 20 ms the phalanges sank 8-11 mm into
+# the grasped objects (the links weigh grams, and a soft contact's stiffness scales with the mass it
+# moves); 5 ms keeps it near 2 mm and lifted 12 of 12 of the bench grid. The default solimp.
+CONTACT_SOLREF = (0.005, 1.0)
+CONTACT_SOLIMP = (0.9, 0.95, 0.001, 0.5, 2.0)
+_NO_CONTACTS = ()
+
+
+def wxyz(q) -> list:
+    """(x, y, z, w) -> [w, x, y, z] (MuJoCo's order)."""
+    return [float(q[3]), float(q[0]), float(q[1]), float(q[2])]
+
+
+def xyzw(q) -> tuple:
+    """[w, x, y, z] -> (x, y, z, w) (the project's order)."""
+    return (float(q[1]), float(q[2]), float(q[3]), float(q[0]))
+
+
+def obj_pieces(path) -> list:
+    """The 'o' blocks of an OBJ file as (vertices, faces) with faces indexing the block's own vertices:
+    each block is one convex piece (V-HACD output, the cached decompositions, pybullet's mug)."""
+    verts, blocks = [], [[]]
+    for line in pathlib.Path(path).read_text().splitlines():
+        parts = line.split()
+        if not parts:
+            continue
+        if parts[0] == 'v':
+            verts.append([float(x) for x in parts[1:4]])
+        elif parts[0] == 'o' and blocks[-1]:
+            blocks.append([])
+        elif parts[0] == 'f':
+            idx = [int(p.split('/')[0]) for p in parts[1:]]
+            idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
+            blocks[-1] += [(idx[0], idx[k], idx[k + 1]) for k in range(1, len(idx) - 1)]
+    out = []
+    for faces in blocks:
+        used = sorted({i for f in faces for i in f})
+        if len(used) < 4:
+            continue
+        local = {i: k for k, i in enumerate(used)}
+        out.append((np.array([verts[i] for i in used]), [[local[i] for i in f] for f in faces]))
+    return out
+
+
+class _Body:
+    """One spawned body: its MjSpec name, whether it is free, its inertial frame in its own frame."""
+
+    def __init__(self, name: str, free: bool, local_inertial: Pose | None = None):
+        self.name, self.free = name, free
+        self.local_inertial = local_inertial          # None: the inertial frame is the body frame
+        self.geoms = []                               # geom names
+        self.qadr = self.dadr = self.bid = -1
+
+
+class MujocoWorld:
+    """A MuJoCo model and data as a World (engine/world.py). Bodies are added to the MjSpec and the model
+    is recompiled (state kept) at the next step or query; handles are small integers."""
+
+    engine = 'mujoco'
+    physics_dt = PHYSICS_DT
+    velocity_cap = VELOCITY_CAP
+
+    def __init__(self, integrator: str = 'implicitfast', iterations: int = SOLVER_ITERATIONS):
+        self.integrator, self.iterations = integrator, int(iterations)
+        self.reset()
+
+    # ---- model life cycle ---------------------------------------------------------------------------
+    def reset(self, solver_iterations: int | None = None) -> None:
+        """An empty world (solver_iterations is pybullet's; MuJoCo keeps its measured settings)."""
+        spec = mj.MjSpec()
+        spec.compiler.degree = False
+        spec.compiler.autolimits = True
+        o = spec.option
+        o.timestep = PHYSICS_DT
+        o.gravity = [0.0, 0.0, GRAVITY]
+        o.integrator = {'euler': mj.mjtIntegrator.mjINT_EULER,
+                        'implicitfast': mj.mjtIntegrator.mjINT_IMPLICITFAST}[self.integrator]
+        o.solver = mj.mjtSolver.mjSOL_NEWTON
+        o.iterations, o.ls_iterations, o.tolerance = self.iterations, LS_ITERATIONS, TOLERANCE
+        o.cone = mj.mjtCone.mjCONE_ELLIPTIC
+        o.impratio = IMPRATIO
+        self.spec, self.model, self.data = spec, None, None
+        self._bodies, self._hands, self._states = {}, [], {}
+        self._next, self._dirty, self._stale = 0, True, True
+        self.geom_handle = np.zeros(0, dtype=int)
+        self._geom_handle_list = []
+        self.diverged = False
+
+    def _handle(self) -> int:
+        h = self._next
+        self._next += 1
+        return h
+
+    def compiled(self):
+        """(model, data), recompiled first when bodies were added."""
+        if self._dirty:
+            self._compile()
+        return self.model, self.data
+
+    def _compile(self) -> None:
+        if self.model is None:
+            self.model = self.spec.compile()
+            self.data = mj.MjData(self.model)
+        else:
+            self.model, self.data = self.spec.recompile(self.model, self.data)
+        m = self.model
+        self.geom_handle = np.full(m.ngeom, -1, dtype=int)
+        for h, b in self._bodies.items():
+            for g in b.geoms:
+                self.geom_handle[m.geom(g).id] = h
+            if b.free:
+                b.bid = m.body(b.name).id
+                jid = m.body_jntadr[b.bid]
+                b.qadr, b.dadr = int(m.jnt_qposadr[jid]), int(m.jnt_dofadr[jid])
+        self._geom_handle_list = self.geom_handle.tolist()
+        for hand in self._hands:
+            hand.resolve(m, self.data)
+        self._dirty = False
+        mj.mj_forward(m, self.data)
+        self._stale = False
+
+    def _kinematics(self) -> None:
+        """Geom and body frames for the current qpos (after resets, before the next step)."""
+        m, d = self.compiled()
+        if self._stale:
+            mj.mj_kinematics(m, d)
+            self._stale = False
+
+    def set_solver_iterations(self, iterations: int) -> None:
+        """pybullet's knob; MuJoCo's Newton solver keeps its iterations (it stops once converged)."""
+
+    def close(self) -> None:
+        self.model = self.data = None
+
+    # ---- stepping and state -------------------------------------------------------------------------
+    def step(self) -> None:
+        m, d = self.compiled()
+        for hand in self._hands:
+            hand.pre_step()
+        mj.mj_step(m, d)
+        d.qfrc_applied[:] = 0.0               # torques last one step, as in pybullet
+        self._stale = False
+        if d.warning[mj.mjtWarning.mjWARN_BADQACC].number:
+            self.diverged = True              # MuJoCo reset the state itself: the run is garbage
+
+    def save_state(self) -> int:
+        m, d = self.compiled()
+        spec = mj.mjtState.mjSTATE_INTEGRATION | mj.mjtState.mjSTATE_WARMSTART
+        arr = np.empty(mj.mj_stateSize(m, spec))
+        mj.mj_getState(m, d, arr, spec)
+        key = len(self._states) + 1
+        while key in self._states:
+            key += 1
+        self._states[key] = (spec, arr, [h.snapshot() for h in self._hands])
+        return key
+
+    def restore_state(self, state: int) -> None:
+        m, d = self.compiled()
+        spec, arr, hands = self._states[state]
+        mj.mj_setState(m, d, arr, spec)
+        for h, snap in zip(self._hands, hands):
+            h.restore(snap)
+        d.warning[mj.mjtWarning.mjWARN_BADQACC].number = 0
+        self.diverged = False
+        self._stale = True
+
+    def remove_state(self, state: int) -> None:
+        self._states.pop(state, None)
+
+    def drop_stale_contacts(self) -> None:
+        """Nothing to drop: MuJoCo finds its contacts afresh every step."""
+
+    # ---- bodies -------------------------------------------------------------------------------------
+    def _geom(self, parent, handle: int, kind: str, size, friction: float, pos=(0, 0, 0),
+              quat=(0, 0, 0, 1), contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY, name=None, **kw):
+        """A geom of a spawned body: kind box (full extents), sphere (r,), cylinder / capsule (r, length)
+        as pybullet takes them, plane, or mesh (meshname given)."""
+        types = {'box': mj.mjtGeom.mjGEOM_BOX, 'sphere': mj.mjtGeom.mjGEOM_SPHERE,
+                 'cylinder': mj.mjtGeom.mjGEOM_CYLINDER, 'capsule': mj.mjtGeom.mjGEOM_CAPSULE,
+                 'plane': mj.mjtGeom.mjGEOM_PLANE, 'mesh': mj.mjtGeom.mjGEOM_MESH}
+        if kind == 'box':
+            size = [s / 2 for s in size]
+        elif kind in ('cylinder', 'capsule'):
+            size = [size[0], size[1] / 2, 0.0]
+        elif kind == 'sphere':
+            size = [size[0], 0.0, 0.0]
+        name = name or f'g{handle}_{len(self._bodies[handle].geoms)}'
+        g = parent.add_geom(name=name, type=types[kind], size=list(size) + [0.0] * (3 - len(size)),
+                            pos=list(map(float, pos)), quat=wxyz(quat), condim=3,
+                            friction=[float(friction), TORSION_FRICTION, ROLLING_FRICTION],
+                            contype=contype, conaffinity=conaffinity, solref=list(CONTACT_SOLREF),
+                            solimp=list(CONTACT_SOLIMP), **kw)
+        self._bodies[handle].geoms.append(name)
+        return g
+
+    def _free_body(self, pose: Pose, inertial: Pose | None = None):
+        h = self._handle()
+        name = f'b{h}'
+        body = self.spec.worldbody.add_body(name=name, pos=pose.position.tolist(), quat=wxyz(pose.quaternion))
+        body.add_freejoint(name=f'{name}_free')
+        self._bodies[h] = _Body(name, True, inertial)
+        self._dirty = True
+        return h, body
+
+    def load_plane(self, friction: float = 0.5) -> int:
+        h = self._handle()
+        self._bodies[h] = _Body(f'plane{h}', False)
+        self._geom(self.spec.worldbody, h, 'plane', [0.0, 0.0, 1.0], friction)
+        self._dirty = True
+        return h
+
+    def static_box(self, half_extents, pose: Pose, friction: float, rgba) -> int:
+        h = self._handle()
+        self._bodies[h] = _Body(f'fixture{h}', False)
+        self._geom(self.spec.worldbody, h, 'box', [2.0 * float(v) for v in half_extents], friction,
+                   pose.position.tolist(), pose.quaternion.tolist(), rgba=list(rgba))
+        self._dirty = True
+        return h
+
+    def spawn_primitive(self, kind: str, size, mass: float, pose: Pose, friction: float = 0.8) -> int:
+        """A dynamic primitive (pybullet's sizes), inertia from its shape and mass, origin at the COM."""
+        if kind not in ('box', 'cylinder', 'sphere'):
+            raise ValueError(f'unknown primitive kind {kind!r} (box, cylinder, sphere)')
+        h, body = self._free_body(pose)
+        self._geom(body, h, kind, size, friction, mass=float(mass))
+        return h
+
+    def dynamic_body(self, *, mass: float, pose: Pose, friction: float, inertia_diagonal,
+                     inertia_quaternion, primitives=None, collision_mesh=None, visual_mesh=None,
+                     rgba=(0.7, 0.7, 0.7, 1.0)) -> int:
+        """spawn.dynamic_body's body: primitives (kind, size, T) or the convex pieces of an OBJ as meshes,
+        the principal inertia given (body origin at the centre of mass)."""
+        h, body = self._free_body(pose, Pose((0.0, 0.0, 0.0), inertia_quaternion))
+        body.mass = float(mass)
+        body.inertia = [float(v) for v in inertia_diagonal]
+        body.iquat = wxyz(inertia_quaternion)
+        body.explicitinertial = True
+        if primitives is not None:
+            for kind, size, t in primitives:
+                p = Pose.from_matrix(t)
+                self._geom(body, h, kind, size, friction, p.position.tolist(), p.quaternion.tolist(),
+                           rgba=list(rgba))
+        else:
+            self._mesh_geoms(body, h, collision_mesh, friction, 1.0, rgba)
+        return h
+
+    def _mesh_geoms(self, body, h: int, path, friction: float, scale: float, rgba) -> None:
+        for k, (v, f) in enumerate(obj_pieces(path)):
+            mesh = self.spec.add_mesh(name=f'm{h}_{k}', uservert=(v * scale).reshape(-1).tolist(),
+                                      userface=[i for tri in f for i in tri],
+                                      inertia=mj.mjtMeshInertia.mjMESH_INERTIA_CONVEX)
+            self._geom(body, h, 'mesh', [0.0, 0.0, 0.0], friction, meshname=mesh.name, rgba=list(rgba),
+                       mass=0.0)
+
+    def load_urdf_object(self, path: str, pose: Pose, mass=None, inertia=None, friction=None) -> int:
+        """A one-link object URDF (pybullet_data's mug): its collision meshes / primitives, inertial and
+        lateral friction, optionally overridden; pose is the link frame, as pybullet's loadURDF."""
+        root = ET.parse(path).getroot()
+        link = root.find('link')
+        base = pathlib.Path(path).parent
+        ine = link.find('inertial')
+        com = [float(x) for x in ine.find('origin').get('xyz', '0 0 0').split()] if ine is not None and \
+            ine.find('origin') is not None else [0.0, 0.0, 0.0]
+        m = float(ine.find('mass').get('value')) if ine is not None else 1.0
+        i_el = ine.find('inertia') if ine is not None else None
+        diag = [float(i_el.get(k)) for k in ('ixx', 'iyy', 'izz')] if i_el is not None else [1e-4] * 3
+        fr = link.find('contact/lateral_friction')
+        mu = float(friction) if friction is not None else (float(fr.get('value')) if fr is not None else 0.5)
+        h, body = self._free_body(pose, Pose(com))
+        body.mass = float(mass) if mass is not None else m
+        body.inertia = [float(v) for v in (inertia if inertia is not None else diag)]
+        body.ipos = com
+        body.explicitinertial = True
+        for col in link.findall('collision'):
+            geo = col.find('geometry')[0]
+            if geo.tag == 'mesh':
+                scale = float(geo.get('scale', '1 1 1').split()[0])
+                self._mesh_geoms(body, h, base / geo.get('filename'), mu, scale, (0.7, 0.7, 0.7, 1.0))
+            else:
+                raise ValueError(f'{path}: collision {geo.tag!r} is not supported on MuJoCo yet')
+        return h
+
+    def hand_body(self, model, base_pose: Pose, friction=None, base_servo: str = 'force', **kwargs):
+        """The hand of model at base_pose (mujoco_hand.MujocoHand: the palm welded to a mocap target,
+        rolling pairs as joint equalities, gravity compensated by the engine)."""
+        from softhand_sim.engine.mujoco_hand import MujocoHand
+        h = self._handle()
+        self._bodies[h] = _Body(f'hand{h}', False)
+        hand = MujocoHand(self, h, model, base_pose, friction, base_servo)
+        self._hands.append(hand)
+        self._dirty = True
+        self._compile()
+        return hand
+
+    def add_hand_geom(self, body, h: int, kind, size, friction, pos, quat, name) -> None:
+        """A hand link's collision shape (called by MujocoHand)."""
+        self._geom(body, h, kind, size, friction, pos, quat, HAND_CONTYPE, HAND_CONAFFINITY, name=name)
+
+    # ---- body queries -------------------------------------------------------------------------------
+    def _frame(self, body: int) -> tuple:
+        """(position, quaternion xyzw) of a free body's own frame from qpos (current, not last step's)."""
+        self.compiled()
+        b = self._bodies[body]
+        if body in (h.body for h in self._hands):
+            return next(h for h in self._hands if h.body == body).base_pose_raw()
+        q = self.data.qpos[b.qadr:b.qadr + 7]
+        return (float(q[0]), float(q[1]), float(q[2])), xyzw(q[3:7])
+
+    def body_frame_pose(self, body: int) -> Pose:
+        p, q = self._frame(body)
+        return Pose(p, q)
+
+    def body_pose(self, body: int) -> Pose:
+        """The base inertial frame (centre of mass, principal axes where given), as pybullet reports it."""
+        b = self._bodies[body]
+        frame = self.body_frame_pose(body)
+        return frame if b.local_inertial is None else frame * b.local_inertial
+
+    def body_position(self, body: int) -> tuple:
+        b = self._bodies[body]
+        if b.local_inertial is None or not np.any(b.local_inertial.position):
+            return self._frame(body)[0]
+        return tuple(self.body_pose(body).position.tolist())
+
+    def body_velocity(self, body: int) -> tuple:
+        """(linear, angular) world velocity of the body frame (MuJoCo's free joint: angular is local)."""
+        self.compiled()
+        b = self._bodies[body]
+        v = self.data.qvel[b.dadr:b.dadr + 6]
+        r = Pose((0, 0, 0), self._frame(body)[1]).rotation()
+        return tuple(v[:3].tolist()), tuple((r @ v[3:6]).tolist())
+
+    def reset_body_frame(self, body: int, pose: Pose) -> None:
+        self.compiled()
+        b = self._bodies[body]
+        d = self.data
+        d.qpos[b.qadr:b.qadr + 3] = pose.position
+        d.qpos[b.qadr + 3:b.qadr + 7] = wxyz(pose.quaternion)
+        d.qvel[b.dadr:b.dadr + 6] = 0.0
+        self._stale = True
+
+    def reset_body(self, body: int, pose: Pose) -> None:
+        """Place the base inertial frame (as body_pose reads it) at pose, at rest."""
+        b = self._bodies[body]
+        self.reset_body_frame(body, pose if b.local_inertial is None else pose * b.local_inertial.inverse())
+
+    def remove_body(self, body: int) -> None:
+        b = self._bodies.pop(body)
+        if b.free:
+            self.spec.delete(self.spec.body(b.name))
+        else:
+            for g in b.geoms:
+                self.spec.delete(self.spec.geom(g))
+        self._dirty = True
+
+    def aabb(self, body: int) -> tuple:
+        """World axis-aligned bounds of a body's geoms (from their bounding boxes)."""
+        self._kinematics()
+        m, d = self.model, self.data
+        lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+        for g in np.flatnonzero(self.geom_handle == body):
+            r = d.geom_xmat[g].reshape(3, 3)
+            c = d.geom_xpos[g] + r @ m.geom_aabb[g, :3]
+            e = np.abs(r) @ m.geom_aabb[g, 3:]
+            lo, hi = np.minimum(lo, c - e), np.maximum(hi, c + e)
+        return tuple(lo.tolist()), tuple(hi.tolist())
+
+    # ---- contacts -----------------------------------------------------------------------------------
+    def _contacts_of(self, body_a: int, body_b: int | None = None) -> list:
+        """The last step's contacts of body_a (with body_b), body_a as A, as (geom of A, other handle,
+        position, normal toward A, d1, d2, fn, f1, f2, distance). A is geom 2: the frame force acts on it;
+        A is geom 1: minus that, written with n and d1 flipped and f2 negated, so that (d1 x d2) . n
+        stays +1 (pybullet's sign rule then gives s = 1). Plain Python: a dozen contacts, where numpy's
+        per-call cost exceeds the arithmetic."""
+        m, d = self.compiled()
+        if d.ncon == 0:
+            return []
+        con = d.contact
+        gh = self._geom_handle_list
+        sel = [(i, g1, g2) for i, (g1, g2) in enumerate(con.geom.tolist())
+               if gh[g1] == body_a or gh[g2] == body_a]
+        if body_b is not None:
+            sel = [c for c in sel if gh[c[1]] == body_b or gh[c[2]] == body_b]
+        if not sel:
+            return []
+        frame, pos, dist = con.frame.tolist(), con.pos.tolist(), con.dist.tolist()
+        adr, efc = con.efc_address.tolist(), d.efc_force
+        out = []
+        for i, g1, g2 in sel:
+            fr, e = frame[i], adr[i]
+            fn, f1, f2 = efc[e:e + 3].tolist() if e >= 0 else (0.0, 0.0, 0.0)
+            if gh[g2] == body_a:
+                out.append((g2, gh[g1], pos[i], (fr[0], fr[1], fr[2]), (fr[3], fr[4], fr[5]),
+                            (fr[6], fr[7], fr[8]), fn, f1, f2, dist[i]))
+            else:
+                out.append((g1, gh[g2], pos[i], (-fr[0], -fr[1], -fr[2]), (-fr[3], -fr[4], -fr[5]),
+                            (fr[6], fr[7], fr[8]), fn, f1, -f2, dist[i]))
+        return out
+
+    def contact_points(self, body_a: int, body_b: int | None = None, link_of_geom=None) -> tuple:
+        """The last step's contacts of body_a (with body_b), pybullet's tuple layout, body_a as A."""
+        return tuple((0, body_a, o, -1 if link_of_geom is None else link_of_geom[g], -1, tuple(p), tuple(p),
+                      n, ds, fn, f1, d1, f2, d2)
+                     for g, o, p, n, d1, d2, fn, f1, f2, ds in self._contacts_of(body_a, body_b))
+
+    def link_wrenches(self, body_a: int, link_of_geom) -> dict:
+        """Per link of body_a that carries contact force: the summed world force F on it and moment about
+        the world origin M = sum p x F, [Fx, Fy, Fz, Mx, My, Mz] (the contact-torque map's input)."""
+        per_link = {}
+        for g, _, (px, py, pz), n, d1, d2, fn, f1, f2, _ in self._contacts_of(body_a):
+            if fn == 0.0 and f1 == 0.0 and f2 == 0.0:
+                continue                      # a contact within the margin that carries no force
+            fx = fn * n[0] + f1 * d1[0] + f2 * d2[0]
+            fy = fn * n[1] + f1 * d1[1] + f2 * d2[1]
+            fz = fn * n[2] + f1 * d1[2] + f2 * d2[2]
+            li = link_of_geom[g]
+            acc = per_link.get(li)
+            if acc is None:
+                per_link[li] = [fx, fy, fz, py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx]
+            else:
+                acc[0] += fx
+                acc[1] += fy
+                acc[2] += fz
+                acc[3] += py * fz - pz * fy
+                acc[4] += pz * fx - px * fz
+                acc[5] += px * fy - py * fx
+        return per_link
+
+    def min_distance(self, body_a: int, body_b: int, max_distance: float = 0.0) -> float:
+        """Smallest signed distance between the geoms of two bodies (negative = penetration); inf beyond
+        max_distance."""
+        self._kinematics()
+        m, d = self.model, self.data
+        ga = np.flatnonzero(self.geom_handle == body_a)
+        gb = np.flatnonzero(self.geom_handle == body_b)
+        cap = max_distance + 1e-6
+        best = min((mj.mj_geomDistance(m, d, int(i), int(j), cap, None) for i in ga for j in gb),
+                   default=math.inf)
+        return best if best <= max_distance else math.inf
