@@ -1,12 +1,16 @@
 """Emulator benchmark: speed (free closure, grasp-and-lift), per-step overhead over bare stepping,
-a grid of grasp trials (cylinder, box, pybullet mug), free-closure error and hold jitter.
+a grid of grasp trials (cylinder, box, pybullet mug), free-closure error, the 2016 parameters' check
+and hold jitter, on each physics engine side by side in one run.
 
     python -m softhand_sim.benchmarks.emulator_bench [--json] [--hand softhand] [--skip-grid]
-        [--skip-compare] [--repeats N]
+        [--skip-compare] [--repeats N] [--engines pybullet,mujoco]
 
 With --json exactly one JSON object goes to stdout (progress to stderr). Wall-time keys are the issue's
-(rtf_grasp, raw_step_us, ...); each has a cpu_* twin measured with time.process_time. `compare` holds the
-settings side by side (solver iterations, base servo, geometry refresh, hand-pair filter) from one run.
+(rtf_grasp, raw_step_us, ...); each has a cpu_* twin measured with time.process_time. `engines` holds
+each engine's figures and `rtf_grasp_ratio` (cpu_rtf_grasp_ratio) is MuJoCo's over pybullet's; the
+engines' grasp rounds alternate, so a load that drifts on the shared machine hits both alike. The
+top-level figures are pybullet's (as before the second engine). `compare` holds pybullet's settings
+side by side (solver iterations, base servo, geometry refresh, hand-pair filter) from one run.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from softhand_sim.engine import as_world, physics, spawn
+from softhand_sim.engine import ENGINES, as_world, check_engine, make_world, physics, spawn
 from softhand_sim.poses import Pose
 
 
@@ -101,14 +105,17 @@ def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def bench_free(hand: str) -> dict:
+TILTED = Pose((0.0, 0.0, 0.6), (0.2, -0.5, 0.1, 0.84))
+
+
+def bench_free(hand: str, engine: str = 'pybullet') -> dict:
     """Free closure in the air (palm tilted): real-time factor and the error against q_rest + D sigma."""
     from softhand_sim.emulator.hand_emulator import HandEmulator
     from softhand_sim.hand.model import load_hand_model
     model = load_hand_model(hand)
-    cid = physics.make_client()
+    world = make_world(engine)
     try:
-        em = HandEmulator(cid, model, Pose((0.0, 0.0, 0.6), (0.2, -0.5, 0.1, 0.84)))
+        em = HandEmulator(world, model, TILTED)
         err, sim, wall, cpu = 0.0, 0.0, 0.0, 0.0
         for sigma in (0.25, 0.5, 1.0):
             em.command_synergy(sigma)
@@ -123,8 +130,30 @@ def bench_free(hand: str) -> dict:
             err = max(err, float(np.abs(q - ref).max()))
         em.close()
     finally:
-        physics.disconnect(cid)
+        world.close()
     return {'rtf_free': sim / wall, 'cpu_rtf_free': sim / cpu, 'free_closure_error_rad': err}
+
+
+def bench_2016(engine: str = 'pybullet') -> dict:
+    """The 2016 parameters (R E^-1 R^T = 15.93, synergy_reduction 7): at sigma = 1 every flexion joint of
+    the free hand settles at 0.439 rad; the largest deviation after 1.5 s."""
+    from softhand_sim.emulator.hand_emulator import HandEmulator
+    from softhand_sim.hand import softhand, write_urdf
+    from softhand_sim.hand.model import load_hand_model
+    model = load_hand_model(write_urdf(softhand.generate(softhand.SoftHandParams.original_2016()),
+                                       'softhand_2016'))
+    world = make_world(engine)
+    try:
+        em = HandEmulator(world, model, TILTED)
+        em.command_synergy(1.0)
+        for _ in range(150):
+            em.control_step()
+        q, _ = em.underactuated_state()
+        em.close()
+    finally:
+        world.close()
+    flex = [k for k, n in enumerate(model.underactuated) if 'abd' not in n]
+    return {'closure_2016_error_rad': float(np.abs(q[flex] - 0.439).max())}
 
 
 def _held_trial(world, obj, grasp) -> dict:
@@ -159,10 +188,10 @@ def _held_world(hand: str, **kw):
     return GraspTrialWorld(hand, settings=TrialSettings(still_time=10.0, hold_time=0.5), **kw)
 
 
-def bench_grasp(hand: str) -> dict:
+def bench_grasp(hand: str, engine: str = 'pybullet') -> dict:
     """Grasp-and-lift of the 6 cm cylinder with the default settings; the box hold's jitter beside it
     (the box is where fewer solver iterations first tremble)."""
-    with _held_world(hand) as world:
+    with _held_world(hand, engine=engine) as world:
         r = _held_trial(world, cylinder(), side_grasp(0.033, 0.0, toward_fingers=0.04))
         b = _held_trial(world, box(), side_grasp(0.028, 0.0, toward_fingers=0.04))
     return {'rtf_grasp': r['rtf'], 'cpu_rtf_grasp': r['cpu_rtf'], 'grasp_success': r['success'],
@@ -211,13 +240,13 @@ def bench_compare(hand: str, repeats: int = 2) -> dict:
     return {'compare': out}
 
 
-def bench_grid(hand: str) -> dict:
+def bench_grid(hand: str, engine: str = 'pybullet') -> dict:
     from softhand_sim.emulator.grasp_trial import GraspTrialWorld
     placements = grid(pybullet_mug())
     rows = []
     t0, c0 = time.perf_counter(), time.process_time()
     sim = 0.0
-    with GraspTrialWorld(hand) as world:
+    with GraspTrialWorld(hand, engine=engine) as world:
         for obj, g in placements:
             r = world.run(obj, g)
             sim += r.sim_time
@@ -239,6 +268,41 @@ def bench_grid(hand: str) -> dict:
 TARGETS = {'rtf_grasp': ('>=', 2.0), 'overhead_ratio': ('<=', 1.25), 'lifts': ('>=', 10),
            'explosions': ('<=', 0), 'free_closure_error_rad': ('<=', 0.02), 'hold_jitter_rad_s': ('<=', 0.1),
            'cpu_rtf_grasp': ('>=', 2.0), 'cpu_overhead_ratio': ('<=', 1.25)}
+# the second engine's targets, on every engine, and the speed ratio MuJoCo / pybullet
+ENGINE_TARGETS = {'lifts': ('>=', 11), 'explosions': ('<=', 0), 'free_closure_error_rad': ('<=', 0.02),
+                  'closure_2016_error_rad': ('<=', 0.02), 'hold_jitter_rad_s': ('<=', 0.1)}
+RATIO_TARGETS = {'rtf_grasp_ratio': ('>=', 4.0), 'cpu_rtf_grasp_ratio': ('>=', 4.0)}
+GRASP_MEDIAN_KEYS = ('rtf_grasp', 'cpu_rtf_grasp', 'raw_step_us', 'emulated_step_us', 'overhead_ratio',
+                     'cpu_raw_step_us', 'cpu_emulated_step_us', 'cpu_overhead_ratio', 'hold_jitter_rad_s',
+                     'hold_jitter_box_rad_s', 'grasp_tendon_force')
+
+
+def _met(values: dict, targets: dict) -> dict:
+    return {k: (values[k] >= v if op == '>=' else values[k] <= v) for k, (op, v) in targets.items()
+            if k in values}
+
+
+def bench_engines(hand: str, engines, repeats: int, skip_grid: bool) -> dict:
+    """Each engine's free closure, 2016 check and grid, and its cylinder grasp / box hold in `repeats`
+    rounds that alternate the engines' order (medians): {engine: figures}."""
+    out = {e: {} for e in engines}
+    for e in engines:
+        _log(f'{e}: free closure, 2016 parameters ...')
+        out[e].update(bench_free(hand, e))
+        out[e].update(bench_2016(e))
+    rounds = {e: [] for e in engines}
+    for rep in range(repeats):
+        for e in (engines if rep % 2 == 0 else engines[::-1]):
+            _log(f'{e}: grasp and lift of a 6 cm cylinder, box hold ({rep + 1}/{repeats}) ...')
+            rounds[e].append(bench_grasp(hand, e))
+    for e in engines:
+        out[e].update({k: float(np.median([r[k] for r in rounds[e]])) for k in GRASP_MEDIAN_KEYS})
+        out[e]['grasp_success'] = all(r['grasp_success'] for r in rounds[e])
+        if not skip_grid:
+            _log(f'{e}: grid of 12 placements ...')
+            out[e].update(bench_grid(hand, e))
+        out[e]['targets_met'] = _met(out[e], ENGINE_TARGETS)
+    return out
 
 
 def main(argv=None) -> int:
@@ -246,40 +310,52 @@ def main(argv=None) -> int:
     ap.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     ap.add_argument('--hand', default='softhand', help='hand name or URDF path (default softhand)')
     ap.add_argument('--skip-grid', action='store_true', help='skip the 12-placement grid')
-    ap.add_argument('--skip-compare', action='store_true', help='skip the side-by-side settings comparison')
-    ap.add_argument('--repeats', type=int, default=2, help='runs per compared variant (median; default 2)')
+    ap.add_argument('--skip-compare', action='store_true', help="skip pybullet's side-by-side settings")
+    ap.add_argument('--repeats', type=int, default=2,
+                    help='grasp rounds per engine and runs per compared variant (median; default 2)')
+    ap.add_argument('--engines', default=','.join(ENGINES),
+                    help=f'comma-separated engines side by side (default {",".join(ENGINES)})')
     args = ap.parse_args(argv)
     if args.repeats < 1:
         ap.error('--repeats must be >= 1')
+    engines = [e.strip() for e in args.engines.split(',') if e.strip()]
+    try:
+        engines = [check_engine(e) for e in dict.fromkeys(engines)]
+    except ValueError as e:
+        ap.error(str(e))
+    if not engines:
+        ap.error('--engines names no engine')
     out = {'hand': args.hand, 'physics_dt': physics.PHYSICS_DT, 'substeps': 10,
            'solver_iterations': physics.SOLVER_ITERATIONS, 'contact_feedback': True, 'base_servo': 'force',
-           'cpu_count': os.cpu_count(), 'load_average_start': round(os.getloadavg()[0], 2)}
-    _log('free closure ...')
-    out.update(bench_free(args.hand))
-    _log('grasp and lift of a 6 cm cylinder, box hold ...')
-    out.update(bench_grasp(args.hand))
-    if not args.skip_grid:
-        _log('grid of 12 placements ...')
-        out.update(bench_grid(args.hand))
-    if not args.skip_compare:
-        _log('settings side by side ...')
+           'cpu_count': os.cpu_count(), 'load_average_start': round(os.getloadavg()[0], 2),
+           'engine_list': engines}
+    per_engine = bench_engines(args.hand, engines, args.repeats, args.skip_grid)
+    if 'pybullet' in per_engine:        # the top-level figures stay pybullet's
+        out.update({k: v for k, v in per_engine['pybullet'].items() if k != 'targets_met'})
+    out['engines'] = per_engine
+    if 'pybullet' in per_engine and 'mujoco' in per_engine:
+        pb, mj = per_engine['pybullet'], per_engine['mujoco']
+        out['rtf_grasp_ratio'] = mj['rtf_grasp'] / pb['rtf_grasp']
+        out['cpu_rtf_grasp_ratio'] = mj['cpu_rtf_grasp'] / pb['cpu_rtf_grasp']
+    if not args.skip_compare and 'pybullet' in engines:
+        _log('pybullet settings side by side ...')
         out.update(bench_compare(args.hand, args.repeats))
     # wall-time keys are the issue's; cpu_* divide by this process's CPU time (process_time): on this
     # shared 2-core machine the wall figures drop with other people's load, the CPU ones much less
     out['load_average_end'] = round(os.getloadavg()[0], 2)
-    out['targets_met'] = {k: (out[k] >= v if op == '>=' else out[k] <= v)
-                          for k, (op, v) in TARGETS.items() if k in out}
+    out['targets_met'] = {**_met(out, TARGETS), **_met(out, RATIO_TARGETS)}
     if args.json:
         print(json.dumps(out))
     else:
         print(f'{"metric":26s} {"value":>12s}  target')
         for k, v in out.items():
-            if k in ('grid', 'targets_met', 'compare'):
+            if k in ('grid', 'targets_met', 'compare', 'engines'):
                 continue
             tgt = ' '.join(map(str, TARGETS[k])) if k in TARGETS else ''
             val = f'{v:12.4g}' if isinstance(v, float) else f'{v!s:>12s}'
             ok = '' if k not in out['targets_met'] else ('  ok' if out['targets_met'][k] else '  MISSED')
             print(f'{k:26s} {val}  {tgt}{ok}')
+        _print_engines(out)
         if 'compare' in out:
             cols = ('cpu_rtf_grasp', 'rtf_grasp', 'cpu_raw_step_us', 'cpu_emulated_step_us',
                     'cpu_overhead_ratio', 'hold_jitter_rad_s', 'hold_jitter_box_rad_s', 'held')
@@ -289,6 +365,24 @@ def main(argv=None) -> int:
                 print(f'{name:22s} ' + ' '.join(f'{row[c]:14.4g}' if isinstance(row[c], float)
                                                  else f'{row[c]!s:>14s}' for c in cols))
     return 0
+
+
+def _print_engines(out: dict) -> None:
+    """The engines' figures in columns, each with its targets."""
+    engines = out['engines']
+    keys = [k for k in next(iter(engines.values())) if k not in ('grid', 'targets_met')]
+    print('\nengines side by side' + ''.join(f' {e:>12s}' for e in engines) + '  target')
+    for k in keys:
+        vals = ''.join(f' {engines[e].get(k, float("nan")):12.4g}' if isinstance(engines[e].get(k), float)
+                       else f' {engines[e].get(k)!s:>12s}' for e in engines)
+        tgt = ' '.join(map(str, ENGINE_TARGETS[k])) if k in ENGINE_TARGETS else ''
+        ok = ''.join('' if k not in engines[e]['targets_met'] else
+                     (' ok' if engines[e]['targets_met'][k] else ' MISSED') for e in engines)
+        print(f'{k:20s}{vals}  {tgt}{ok}')
+    for k in RATIO_TARGETS:
+        if k in out:
+            print(f'{k:20s} {out[k]:12.4g}  {" ".join(map(str, RATIO_TARGETS[k]))}'
+                  f'{" ok" if out["targets_met"][k] else " MISSED"}')
 
 
 if __name__ == '__main__':
