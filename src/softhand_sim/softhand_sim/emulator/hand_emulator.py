@@ -107,6 +107,8 @@ class HandEmulator:
         self.hand = self.world.hand_body(model, base_pose, friction, base_servo, force_limit=base_force_limit,
                                          torque_limit=base_torque_limit, hand_pair_filter=hand_pair_filter)
         self.hand.compensate_gravity(self.gravity_compensation)
+        # eq. 6's + G(q) from the law unless the engine compensates gravity itself (MuJoCo's gravcomp)
+        self._add_gravity = self.gravity_compensation and not self.hand.gravity_in_engine
         self.body_id = self.hand.body
         self._index_tables()
         # the law (eqs. 4, 6-8), R(q) re-evaluated every substep when given
@@ -237,7 +239,7 @@ class HandEmulator:
         target = self.wrist.advance(self._t)
         if target is not None:
             h.move_base(*target)
-        q, dq, _, _ = zip(*h.joint_states(self._movable))
+        q, dq = h.joint_positions_velocities(self._movable)
         self._q, self._dq = q, dq
         self._check_speeds(dq)
         q_u = [q[i] for i in self._u_pos]
@@ -257,7 +259,7 @@ class HandEmulator:
         f = self._f = law.tendon_force(s, contact)
         tau_u = law.joint_torques(f, q_u)
         # eq. 6: + G(q), matched halves get their partner's torque
-        if self.gravity_compensation:   # the palm's commanded orientation: the servo holds it to ~1 mrad
+        if self._add_gravity:   # the palm's commanded orientation: the servo holds it to ~1 mrad
             g = self._g
             if g is None or self._g_age >= self.geometry_refresh:
                 # G(q) on the geometry schedule: it moves ~1e-4 N m in 5 ms of finger motion

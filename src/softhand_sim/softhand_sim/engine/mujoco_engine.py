@@ -3,11 +3,11 @@
 Settings that grasped (a probe of the same hand and grasp-and-lift, MuJoCo 4.0): 1 ms steps, the Newton
 solver with 100 iterations, 50 line-search iterations and tolerance 1e-8, elliptic friction cones with
 impratio 10 (pyramidal cones let the phalanges slide over a rim), condim 3, the default solimp and a
-5 ms contact time constant (CONTACT_SOLREF). Hand geoms never touch each other (contype/conaffinity bits; pybullet's self-collision is
-off too). Friction: MuJoCo takes the larger of two geoms' coefficients, pybullet their product.
-Contacts are handed out in pybullet's tuple layout (engine/world.py) so the contact-torque map reads
-one format; a contact's force in its frame (normal, tangent 1, tangent 2; the normal from geom 1 to
-geom 2) acts on geom 2, the opposite on geom 1.
+5 ms contact time constant (CONTACT_SOLREF). Hand geoms never touch each other (contype/conaffinity
+bits; pybullet's self-collision is off too). Friction: MuJoCo takes the larger of two geoms'
+coefficients, pybullet their product. Contacts are handed out in pybullet's tuple layout
+(engine/world.py) so the contact-torque map reads one format; a contact's force in its frame (normal,
+tangent 1, tangent 2; the normal from geom 1 to geom 2) acts on geom 2, the opposite on geom 1.
 """
 
 from __future__ import annotations
@@ -148,6 +148,7 @@ class MujocoWorld:
         self._geom_handle_list = self.geom_handle.tolist()
         for hand in self._hands:
             hand.resolve(m, self.data)
+        self._qfrc = self.data.qfrc_applied   # a view, valid while this data lives
         self._dirty = False
         mj.mj_forward(m, self.data)
         self._stale = False
@@ -167,14 +168,17 @@ class MujocoWorld:
 
     # ---- stepping and state -------------------------------------------------------------------------
     def step(self) -> None:
-        m, d = self.compiled()
+        if self._dirty:
+            self._compile()
+        d = self.data
         for hand in self._hands:
             hand.pre_step()
-        mj.mj_step(m, d)
-        d.qfrc_applied[:] = 0.0               # torques last one step, as in pybullet
+        t = d.time
+        mj.mj_step(self.model, d)
+        self._qfrc.fill(0.0)                  # torques last one step, as in pybullet
         self._stale = False
-        if d.warning[mj.mjtWarning.mjWARN_BADQACC].number:
-            self.diverged = True              # MuJoCo reset the state itself: the run is garbage
+        if d.time <= t:                       # MuJoCo reset a bad state itself (mjWARN_BADQACC)
+            self.diverged = True              # the run is garbage
 
     def save_state(self) -> int:
         m, d = self.compiled()
@@ -417,11 +421,11 @@ class MujocoWorld:
         if not sel:
             return []
         frame, pos, dist = con.frame.tolist(), con.pos.tolist(), con.dist.tolist()
-        adr, efc = con.efc_address.tolist(), d.efc_force
+        adr, efc = con.efc_address.tolist(), d.efc_force.tolist()
         out = []
         for i, g1, g2 in sel:
             fr, e = frame[i], adr[i]
-            fn, f1, f2 = efc[e:e + 3].tolist() if e >= 0 else (0.0, 0.0, 0.0)
+            fn, f1, f2 = (efc[e], efc[e + 1], efc[e + 2]) if e >= 0 else (0.0, 0.0, 0.0)
             if gh[g2] == body_a:
                 out.append((g2, gh[g1], pos[i], (fr[0], fr[1], fr[2]), (fr[3], fr[4], fr[5]),
                             (fr[6], fr[7], fr[8]), fn, f1, f2, dist[i]))
@@ -438,14 +442,37 @@ class MujocoWorld:
 
     def link_wrenches(self, body_a: int, link_of_geom) -> dict:
         """Per link of body_a that carries contact force: the summed world force F on it and moment about
-        the world origin M = sum p x F, [Fx, Fy, Fz, Mx, My, Mz] (the contact-torque map's input)."""
-        per_link = {}
-        for g, _, (px, py, pz), n, d1, d2, fn, f1, f2, _ in self._contacts_of(body_a):
+        the world origin M = sum p x F, [Fx, Fy, Fz, Mx, My, Mz] (the contact-torque map's input). The
+        frame force acts on geom 2, minus it on geom 1 (one loop: it runs every substep)."""
+        if self._dirty:
+            self._compile()
+        d = self.data
+        if d.ncon == 0:
+            return {}
+        con = d.contact
+        gh = self._geom_handle_list
+        per_link, frame = {}, None
+        for i, (g1, g2) in enumerate(con.geom.tolist()):
+            if gh[g2] == body_a:
+                g, sgn = g2, 1.0
+            elif gh[g1] == body_a:
+                g, sgn = g1, -1.0
+            else:
+                continue
+            if frame is None:
+                frame, pos, adr, efc = (con.frame.tolist(), con.pos.tolist(), con.efc_address.tolist(),
+                                        d.efc_force.tolist())
+            e = adr[i]
+            if e < 0:
+                continue
+            fn, f1, f2 = sgn * efc[e], sgn * efc[e + 1], sgn * efc[e + 2]
             if fn == 0.0 and f1 == 0.0 and f2 == 0.0:
                 continue                      # a contact within the margin that carries no force
-            fx = fn * n[0] + f1 * d1[0] + f2 * d2[0]
-            fy = fn * n[1] + f1 * d1[1] + f2 * d2[1]
-            fz = fn * n[2] + f1 * d1[2] + f2 * d2[2]
+            fr = frame[i]
+            fx = fn * fr[0] + f1 * fr[3] + f2 * fr[6]
+            fy = fn * fr[1] + f1 * fr[4] + f2 * fr[7]
+            fz = fn * fr[2] + f1 * fr[5] + f2 * fr[8]
+            px, py, pz = pos[i]
             li = link_of_geom[g]
             acc = per_link.get(li)
             if acc is None:

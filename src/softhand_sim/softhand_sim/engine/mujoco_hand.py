@@ -30,6 +30,8 @@ class MujocoHand:
     """The HandBody protocol (engine/world.py) on MuJoCo. base_servo and the servo's force bounds are
     pybullet's: here the weld holds the palm (its stiffness above)."""
 
+    gravity_in_engine = True      # gravcomp: the law adds no G(q)
+
     def __init__(self, world, handle: int, model, base_pose: Pose, friction=None, base_servo: str = 'force'):
         self.world, self.body, self.model = world, handle, model
         self.base_servo = base_servo
@@ -166,7 +168,21 @@ class MujocoHand:
         return tuple(v[:3].tolist()), tuple((r @ v[3:6]).tolist())
 
     # ---- joints -------------------------------------------------------------------------------------
-    def joint_states(self, indices) -> list:
+    def joint_positions_velocities(self, indices) -> tuple:
+        """(q, dq) lists of the joints at indices (joint_states' first two columns)."""
+        qadr, dadr, servos, plain = self._plan(indices)
+        d = self._d
+        q, dq = d.qpos[qadr].tolist(), d.qvel[dadr].tolist()
+        for p, k in servos:
+            s = self._servo[k]
+            q.insert(p, s[0])
+            dq.insert(p, s[1])
+        if self.world.diverged:               # MuJoCo reset a blown-up state: report it as blown up
+            dq = [float('nan')] * len(dq)
+        return q, dq
+
+    def _plan(self, indices) -> tuple:
+        """qpos and dof addresses of the physical joints among indices, and the servo positions."""
         key = tuple(indices)
         plan = self._state_cache.get(key)
         if plan is None:
@@ -175,7 +191,10 @@ class MujocoHand:
                                              np.array([self._dadr[k] for _, k in movable], dtype=int),
                                              [(p, k) for p, k in enumerate(indices) if k in self._servo],
                                              len(movable) == len(indices))
-        qadr, dadr, servos, plain = plan
+        return plan
+
+    def joint_states(self, indices) -> list:
+        qadr, dadr, servos, plain = self._plan(indices)
         d = self._d
         q, dq = d.qpos[qadr].tolist(), d.qvel[dadr].tolist()
         if self.world.diverged:               # MuJoCo reset a blown-up state: report it as blown up

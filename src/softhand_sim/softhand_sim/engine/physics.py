@@ -197,6 +197,8 @@ class HandBody:
     The base (palm) is servoed by a fixed constraint whose pivot is the palm *link* frame (not its COM).
     """
 
+    gravity_in_engine = False     # the emulator adds gravity_torques (eq. 6)
+
     def __init__(self, cid: int, model, base_pose: Pose, friction: dict | None = None,
                  base_servo: str = 'force', force_limit: float = BASE_FORCE_LIMIT,
                  torque_limit: float = BASE_TORQUE_LIMIT, hand_pair_filter: bool = True):
@@ -377,6 +379,11 @@ class HandBody:
     # ---- joints -----------------------------------------------------------------------------------
     def joint_states(self, indices) -> tuple:
         return pb.getJointStates(self.body, indices, physicsClientId=self.cid)
+
+    def joint_positions_velocities(self, indices) -> tuple:
+        """(q, dq) tuples of the joints at indices (joint_states' first two columns)."""
+        q, dq, _, _ = zip(*pb.getJointStates(self.body, indices, physicsClientId=self.cid))
+        return q, dq
 
     def reset_joints(self, q: dict) -> None:
         for name, v in q.items():
