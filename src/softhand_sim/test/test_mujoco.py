@@ -1,0 +1,135 @@
+"""The second engine: the same hands, law and grasp trials on MuJoCo."""
+
+import math
+
+import numpy as np
+import pytest
+
+from softhand_sim.benchmarks.emulator_bench import TILTED, box, cylinder, side_grasp
+from softhand_sim.emulator.grasp_trial import GraspTrialWorld
+from softhand_sim.emulator.hand_emulator import HandEmulator
+from softhand_sim.engine import as_world, check_engine, make_world
+from softhand_sim.hand import softhand, write_urdf
+from softhand_sim.hand.model import load_hand_model
+from softhand_sim.poses import Pose
+from softhand_sim.world.objects import get_object
+
+
+def run(em, seconds):
+    for _ in range(int(round(seconds / em.control_dt))):
+        em.control_step()
+
+
+def free_closure(engine, model, sigma, seconds=1.2):
+    world = make_world(engine)
+    try:
+        em = HandEmulator(world, model, TILTED)
+        em.command_synergy(sigma)
+        run(em, seconds)
+        q, dq = em.underactuated_state()
+        names, qa, _, _ = em.joint_state()
+        em.close()
+    finally:
+        world.close()
+    return q, dq, dict(zip(names, qa))
+
+
+def test_engine_names_are_checked():
+    assert check_engine('mujoco') == 'mujoco'
+    with pytest.raises(ValueError, match='known engines: pybullet, mujoco'):
+        make_world('ode')
+    w = make_world('mujoco')
+    assert as_world(w) is w and w.engine == 'mujoco' and w.physics_dt == 0.001
+
+
+def test_contact_force_on_a_resting_box_carries_its_weight():
+    """pybullet's tuple layout and sign rule: the force on A sums to the box's weight, upward, and the
+    plane gets the opposite."""
+    w = make_world('mujoco')
+    plane = w.load_plane(0.5)
+    body = w.spawn_primitive('box', (0.1, 0.1, 0.1), 1.0, Pose((0.0, 0.0, 0.05)))
+    for _ in range(200):
+        w.step()
+
+    def force_on(a):
+        f = np.zeros(3)
+        for c in w.contact_points(a):
+            n, fn, f1, d1, f2, d2 = (np.array(c[7]), c[9], c[10], np.array(c[11]), c[12], np.array(c[13]))
+            s = 1.0 if np.dot(np.cross(d1, d2), n) >= 0 else -1.0
+            f += fn * n + s * (f1 * d1 + f2 * d2)
+        return f
+    assert force_on(body) == pytest.approx([0.0, 0.0, 9.81], abs=0.02)
+    assert force_on(plane) == pytest.approx([0.0, 0.0, -9.81], abs=0.02)
+    assert w.body_pose(body).position[2] == pytest.approx(0.05, abs=0.002)
+
+
+@pytest.mark.parametrize('name', ['softhand', 'threefinger'])
+def test_free_closure_matches_the_law_and_pybullet(name):
+    """Without contact q = q_rest + D sigma (clamped to limits) within 0.02 rad on MuJoCo, the same as
+    pybullet's within 0.01 rad; the matched halves follow their partners; the synergy servo reads
+    sigma."""
+    m = load_hand_model(name)
+    ref = np.array([m.free_closure(0.6)[n] for n in m.underactuated])
+    q_mj, dq_mj, all_mj = free_closure('mujoco', m, 0.6)
+    q_pb, _, _ = free_closure('pybullet', m, 0.6)
+    assert np.abs(q_mj - ref).max() < 0.02
+    assert np.abs(q_mj - q_pb).max() < 0.01
+    assert np.abs(dq_mj).max() < 0.05
+    for mm, u in m.matched_to.items():
+        assert abs(all_mj[mm] - all_mj[u]) < 0.005
+    assert all_mj[m.synergy_joint] == pytest.approx(0.6, abs=0.01)
+
+
+def test_2016_parameters_settle_each_flexion_joint_at_0439(tmp_path):
+    text = softhand.generate(softhand.SoftHandParams.original_2016())
+    m = load_hand_model(write_urdf(text, 'h16', tmp_path))
+    q, _, _ = free_closure('mujoco', m, 1.0, 1.5)
+    flex = [k for k, n in enumerate(m.underactuated) if 'abd' not in n]
+    assert np.abs(q[flex] - 0.439).max() < 0.02
+
+
+def test_threefinger_hand_builds_with_its_bodies_and_joints():
+    m = load_hand_model('threefinger')
+    w = make_world('mujoco')
+    em = HandEmulator(w, m, Pose((0.0, 0.0, 0.5)))
+    physical = [n for n in m.movable_joints if n not in m.actuated]
+    assert w.model.njnt == len(physical) + 1                 # the hinges and the palm's free joint
+    assert w.model.neq == 1 + len(m.matched_to)              # the palm weld and the rolling pairs
+    assert sum(len(lk.shapes) for lk in m.links.values()) == w.model.ngeom
+    assert em.base_pose().position == pytest.approx([0.0, 0.0, 0.5], abs=1e-9)
+    run(em, 0.5)
+    assert em.base_pose().position == pytest.approx([0.0, 0.0, 0.5], abs=1e-4)   # the weld holds it
+
+
+@pytest.fixture(scope='module')
+def world():
+    w = GraspTrialWorld('softhand', engine='mujoco')
+    yield w
+    w.close()
+
+
+def test_grasp_lifts_a_box_by_contact_alone(world):
+    r = world.run(box(), side_grasp(0.028, 0.0, toward_fingers=0.04))
+    assert r.success and r.reason == 'held' and not r.exploded
+    assert r.object_rise > 0.15 and r.hand_rise == pytest.approx(0.2, abs=0.005)
+    assert r.contact_count >= 3 and 0.0 <= r.peak_penetration < 0.005 and r.slip < 0.05
+
+
+def test_missed_grasp_fails_and_the_world_repeats_itself(world):
+    """A reused world repeats a fresh one bit for bit (the state saved with nothing touching)."""
+    far = world.run(cylinder(), side_grasp(0.12, 0.0, toward_fingers=0.045))
+    assert not far.success and far.reason.startswith('dropped')
+    good = side_grasp(0.033, 0.0, toward_fingers=0.04)
+    a = world.run(cylinder(), good).as_dict()
+    with GraspTrialWorld('softhand', engine='mujoco') as fresh:
+        b = fresh.run(cylinder(), good).as_dict()
+    a.pop('wall_time')
+    b.pop('wall_time')
+    assert a == b and a['success']
+
+
+def test_mesh_object_of_convex_pieces_is_grasped(world):
+    """pybullet's mug from the object library: its cached convex pieces as MuJoCo meshes."""
+    mug = get_object('pb_mug')
+    r = world.run(mug, side_grasp(0.05, 0.0, yaw=math.pi / 2, toward_fingers=0.04))
+    assert r.success and not r.exploded and r.object_rise > 0.15
