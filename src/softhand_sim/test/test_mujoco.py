@@ -133,3 +133,44 @@ def test_mesh_object_of_convex_pieces_is_grasped(world):
     mug = get_object('pb_mug')
     r = world.run(mug, side_grasp(0.05, 0.0, yaw=math.pi / 2, toward_fingers=0.04))
     assert r.success and not r.exploded and r.object_rise > 0.15
+
+
+def test_an_object_away_from_the_origin_rests_where_it_was_spawned():
+    """The inertial frame sits at the object's frame wherever it is spawned (an unset MjSpec ipos took
+    the body's position: objects off the origin then tumbled away)."""
+    w = make_world('mujoco')
+    w.load_plane(0.8)
+    obj = get_object('large_clamp')
+    pose = Pose((0.7, -0.4, obj.rest_pose().position[2]), obj.rest_pose().quaternion)
+    body = obj.spawn(w, pose)
+    for _ in range(500):
+        w.step()
+    moved = w.body_frame_pose(body).position - pose.position
+    assert np.abs(moved[:2]).max() < 0.002 and abs(moved[2]) < 0.005
+    assert w.body_pose(body).position == pytest.approx(w.body_frame_pose(body).position, abs=1e-9)
+
+
+def test_sim_world_runs_the_shelf_on_mujoco():
+    """SimWorld(engine='mujoco'): the scene's objects settle where they were placed, as on pybullet, the
+    hand closes, and a restart repeats the run."""
+    from softhand_sim.emulator.sim_world import SimWorld
+
+    w = SimWorld('softhand', 'shelf', seed=0, engine='mujoco')
+    try:
+        placed = [p.position for p in w.scene.object_poses]
+        w.command_synergy(1.0)
+        for _ in range(60):
+            w.step()
+        for p, q in zip(placed, w.object_poses()):
+            assert np.abs(q.position - p).max() < 0.01
+        first = w.emulator.joint_state()[1]
+        poses = list(w.scene.object_poses)
+        w.restart(poses, w.scene.hand_start)
+        w.command_synergy(1.0)
+        for _ in range(60):
+            w.step()
+        assert w.emulator.joint_state()[1] == first
+        with pytest.raises(NotImplementedError):
+            w.render(32, 32)
+    finally:
+        w.close()

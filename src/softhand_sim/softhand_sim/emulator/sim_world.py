@@ -1,8 +1,8 @@
 """The simulated world behind sim_node, without ROS: a scene, the hand emulator, checked commands.
 
-``SimWorld`` owns one pybullet client with a scene (softhand_sim.world.scenes) and a HandEmulator; it steps
-one control step at a time, turns teleop twists into a moving wrist target, and rebuilds itself on
-reset or after a blown-up step. The ``check_*`` functions are the documented clamps and rejections of
+``SimWorld`` owns one physics world (pybullet by default, or MuJoCo) with a scene
+(softhand_sim.world.scenes) and a HandEmulator; it steps one control step at a time, turns teleop
+twists into a moving wrist target, and rebuilds itself on reset or after a blown-up step. The ``check_*`` functions are the documented clamps and rejections of
 bad commands: each returns the value to use and the warnings to log, or raises
 CommandError naming the problem. No rclpy here; sim_node is the thin ROS adapter.
 """
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from softhand_sim.emulator.hand_emulator import HandEmulator, SimulationExploded
-from softhand_sim.engine import physics
+from softhand_sim.engine import DEFAULT_ENGINE, check_engine, make_world, physics
 from softhand_sim.hand import hand_urdf_path
 from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose, PoseError
@@ -161,7 +161,7 @@ def _rotvec_quat(w, dt: float) -> np.ndarray:
 
 
 class SimWorld:
-    """One pybullet world: a scene and the hand. Build, step, command, read, reset.
+    """One physics world: a scene and the hand. Build, step, command, read, reset.
 
     hand: a name of softhand_sim.hand; scene: 'table' | 'shelf' | 'basket'; objects: ids (None = the
     scene's default set); seed: object placement; gui: open pybullet's GUI; workspace: a Workspace;
@@ -172,7 +172,8 @@ class SimWorld:
     solver_iterations / contact_solver_iterations: the solver's iterations normally and while the hand
     touches a fixture or a joint is past its limit. object_poses: the objects' world poses in the scene's
     order instead of the seeded placement; hand_start: the grasp frame H's world pose at the start
-    instead of the scene's (both for a copy of a running world, e.g. a rehearsal).
+    instead of the scene's (both for a copy of a running world, e.g. a rehearsal). engine: 'pybullet'
+    (default) or 'mujoco' (no GUI, no camera pictures there; the solver iterations are pybullet's).
     """
 
     def __init__(self, hand: str = 'softhand', scene: str = 'basket', objects=None, seed: int = 0,
@@ -182,7 +183,7 @@ class SimWorld:
                  wrist_torque_limit: float = physics.BASE_TORQUE_LIMIT,
                  solver_iterations: int = physics.SOLVER_ITERATIONS,
                  contact_solver_iterations: int = CONTACT_SOLVER_ITERATIONS,
-                 object_poses=None, hand_start: Pose | None = None):
+                 object_poses=None, hand_start: Pose | None = None, engine: str = DEFAULT_ENGINE):
         if not (max_linear_speed > 0 and max_angular_speed > 0):
             raise ValueError('max_linear_speed and max_angular_speed must be > 0')
         if not (leash > 0 and leash_angle > 0 and wrist_force_limit > 0 and wrist_torque_limit > 0):
@@ -206,6 +207,10 @@ class SimWorld:
         self.max_linear_speed = float(max_linear_speed)
         self.max_angular_speed = float(max_angular_speed)
         self.model = load_hand_model(hand_urdf_path(hand))
+        self.engine = check_engine(engine)
+        if self.gui and engine != 'pybullet':
+            raise ValueError(f'gui is pybullet\'s; the {engine} world has none')
+        self.world = None
         self.cid = None
         self.emulator = None
         self.scene = None
@@ -221,7 +226,11 @@ class SimWorld:
         self.close()
         self.seed = int(seed)
         self.scene = scene
-        self.cid = physics.make_client(self.gui, solver_iterations=self.solver_iterations)
+        if self.engine == 'pybullet':
+            self.world = make_world('pybullet', gui=self.gui, solver_iterations=self.solver_iterations)
+            self.cid = self.world.cid          # pybullet callers (pictures, tests) use the client id
+        else:
+            self.world = self.cid = make_world(self.engine)
         self._boost_until = -1
         self.bodies = scene.spawn(self.cid)
         h_start = self.hand_start if self.hand_start is not None else scene.hand_start
@@ -244,7 +253,7 @@ class SimWorld:
         self._lim_hi = np.array([lim[1] for _, lim in limited])
         self.body_names.update({b: o.id for b, o in zip(self.bodies.object_bodies, scene.objects)})
         self._step0 = self.steps
-        self._built_state = physics.save_state(self.cid)   # what restart() returns to
+        self._built_state = self.world.save_state()   # what restart() returns to
 
     def reset(self, seed: int | None = None) -> None:
         self.build(self.seed if seed is None else int(seed))
@@ -259,11 +268,12 @@ class SimWorld:
         poses = list(object_poses)
         if len(poses) != len(self.bodies.object_bodies):
             raise ValueError(f'restart needs {len(self.bodies.object_bodies)} object poses, got {len(poses)}')
-        physics.restore_state(self.cid, self._built_state)
-        physics.drop_stale_contacts(self.cid)   # exact when built with the bodies apart (WorldCache)
-        physics.set_solver_iterations(self.cid, self.solver_iterations)
+        w = self.world
+        w.restore_state(self._built_state)
+        w.drop_stale_contacts()   # exact when built with the bodies apart (WorldCache)
+        w.set_solver_iterations(self.solver_iterations)
         for body, pose in zip(self.bodies.object_bodies, poses):
-            physics.reset_body_frame(self.cid, body, pose)
+            w.reset_body_frame(body, pose)
         start = Pose.from_matrix(hand_start.matrix() @ np.linalg.inv(self.model.T_base_grasp))
         self.start_pose = start
         self.emulator.restart(start)
@@ -277,9 +287,9 @@ class SimWorld:
         if self.emulator is not None:
             self.emulator.close()
             self.emulator = None
-        if self.cid is not None:
-            physics.disconnect(self.cid)
-            self.cid = None
+        if self.world is not None:
+            self.world.close()
+            self.world = self.cid = None
 
     @property
     def control_dt(self) -> float:
@@ -379,7 +389,7 @@ class SimWorld:
             self.emulator.check_finite()
             for body in self.bodies.object_bodies:
                 try:
-                    pose = physics.body_pose(self.cid, body)
+                    pose = self.world.body_pose(body)
                 except PoseError as e:
                     raise SimulationExploded(f'object {self.body_names[body]!r}: {e}') from None
                 if np.any(np.abs(pose.position) > 100.0):
@@ -397,10 +407,10 @@ class SimWorld:
         boosted = self.steps <= self._boost_until
         if touching or excess > LIMIT_TOLERANCE:
             if not boosted:
-                physics.set_solver_iterations(self.cid, self.contact_solver_iterations)
+                self.world.set_solver_iterations(self.contact_solver_iterations)
             self._boost_until = self.steps + BOOST_HOLD
         elif boosted and self.steps == self._boost_until:
-            physics.set_solver_iterations(self.cid, self.solver_iterations)
+            self.world.set_solver_iterations(self.solver_iterations)
         if self.steps <= self._boost_until:
             self.boosted_steps += 1
 
@@ -413,7 +423,7 @@ class SimWorld:
     def object_poses(self) -> list:
         """Every object's frame in the world (the frame of its mesh and of its grasps), not pybullet's
         principal-axes inertial frame."""
-        return [physics.body_frame_pose(self.cid, b) for b in self.bodies.object_bodies]
+        return [self.world.body_frame_pose(b) for b in self.bodies.object_bodies]
 
     def camera_intrinsics(self, width: int, height: int) -> tuple:
         """(fx, fy, cx, cy) in pixels of render()'s camera."""
@@ -425,6 +435,8 @@ class SimWorld:
         """An RGB image (height, width, 3) uint8 of the scene from a fixed camera behind the start."""
         from softhand_sim.engine import render
 
+        if self.engine != 'pybullet':
+            raise NotImplementedError(f'camera pictures are pybullet\'s; none on {self.engine}')
         c = self.scene.hand_start.position
         look = self.scene.regions[next(iter(self.scene.regions))].centre()
         eye = np.array([c[0] - 0.6, c[1] - 0.6, c[2] + 0.5])

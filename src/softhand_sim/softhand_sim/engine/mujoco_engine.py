@@ -269,6 +269,7 @@ class MujocoWorld:
         the principal inertia given (body origin at the centre of mass)."""
         h, body = self._free_body(pose, Pose((0.0, 0.0, 0.0), inertia_quaternion))
         body.mass = float(mass)
+        body.ipos = [0.0, 0.0, 0.0]           # set it: an unset ipos takes the body's pos
         body.inertia = [float(v) for v in inertia_diagonal]
         body.iquat = wxyz(inertia_quaternion)
         body.explicitinertial = True
