@@ -2,9 +2,10 @@
 
 ``SimWorld`` owns one physics world (pybullet by default, or MuJoCo) with a scene
 (softhand_sim.world.scenes) and a HandEmulator; it steps one control step at a time, turns teleop
-twists into a moving wrist target, and rebuilds itself on reset or after a blown-up step. The ``check_*`` functions are the documented clamps and rejections of
-bad commands: each returns the value to use and the warnings to log, or raises
-CommandError naming the problem. No rclpy here; sim_node is the thin ROS adapter.
+twists into a moving wrist target, and rebuilds itself on reset or after a blown-up step. The
+``check_*`` functions are the documented clamps and rejections of bad commands: each returns the value
+to use and the warnings to log, or raises CommandError naming the problem. No rclpy here; sim_node is
+the thin ROS adapter.
 """
 
 from __future__ import annotations
