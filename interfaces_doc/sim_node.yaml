@@ -2,7 +2,7 @@ node: sim_node
 package: softhand_sim
 executable: sim_node
 description: >
-  The simulated hand and its world (pybullet, softhand_sim.emulator.hand_emulator) over ROS 2. The physics runs in
+  The simulated hand and its world (pybullet, or MuJoCo with engine:=mujoco; softhand_sim.emulator.hand_emulator) over ROS 2. The physics runs in
   its own thread, one control step (10 x 1 ms substeps) at a time, paced to the wall clock times
   real_time_factor (0 = as fast as possible); every step it publishes /clock, joint_states and the
   palm pose. Scenes (softhand_sim.world.scenes) are the table, the competition shelf with its box, and the
@@ -74,14 +74,14 @@ publishers:
   - name: /camera/image_raw
     type: sensor_msgs/msg/Image
     qos: {reliability: best_effort, durability: volatile, depth: 5}
-    rate: camera_rate (5 Hz of wall time); only created when headless (no GUI)
+    rate: camera_rate (5 Hz of wall time); only created when headless (no GUI) on pybullet
     frame: camera_optical_frame
     units: rgb8
     description: The scene from a fixed camera behind and above the start (pybullet's tiny renderer).
   - name: /camera/camera_info
     type: sensor_msgs/msg/CameraInfo
     qos: {reliability: best_effort, durability: volatile, depth: 5}
-    rate: with every camera/image_raw, the same stamp; only created when headless (no GUI)
+    rate: with every camera/image_raw, the same stamp; only created when headless (no GUI) on pybullet
     frame: camera_optical_frame
     units: pixels
     description: >-
@@ -161,6 +161,12 @@ parameters:
     read_only: true
     units: ""
     description: Comma-separated object ids (softhand_sim.world.objects); empty = the scene's default set.
+  - name: engine
+    type: string
+    default: pybullet
+    read_only: true
+    units: ""
+    description: The physics engine of the world, pybullet or mujoco (softhand_sim.engine); the same hand, law and scenes on both. MuJoCo has no GUI (gui auto means none, gui true is refused) and no camera topics.
   - name: seed
     type: integer
     default: 0
@@ -190,7 +196,7 @@ parameters:
     default: auto
     read_only: true
     units: ""
-    description: true, false or auto (the pybullet GUI when DISPLAY is set); a dynamically typed parameter, so gui:=true works. Without GUI, camera/image_raw is published.
+    description: true, false or auto (the pybullet GUI when DISPLAY is set); a dynamically typed parameter, so gui:=true works. Without GUI, camera/image_raw is published (on pybullet).
   - name: workspace
     type: double_array
     default: [-1.0, -1.5, 0.02, 2.0, 1.5, 1.5]

@@ -174,3 +174,47 @@ def test_sim_world_runs_the_shelf_on_mujoco():
             w.render(32, 32)
     finally:
         w.close()
+
+
+@pytest.mark.ros
+def test_sim_node_runs_on_mujoco_without_camera_topics():
+    """sim_node's read-only engine parameter: engine:=mujoco steps the same scene headless, with no
+    camera topics (the pictures are pybullet's); an unknown engine is refused at start-up."""
+    import sys
+    import time
+
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from softhand_sim.ros.sim_node import SimNode
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    switch = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    node = None
+    try:
+        with pytest.raises(ValueError, match='unknown physics engine'):
+            SimNode(context=context, parameter_overrides=[Parameter('engine', value='ode')])
+        node = SimNode(context=context, parameter_overrides=[
+            Parameter('engine', value='mujoco'), Parameter('real_time_factor', value=0.0),
+            Parameter('scene', value='table'), Parameter('gui', value='auto')])
+        executor.add_node(node)
+        end = time.monotonic() + 20
+        while node.world.steps < 30 and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        assert node.world.steps >= 30 and node.world.engine == 'mujoco'
+        assert node.camera_pub is None and node.camera_info_pub is None
+        topics = {name for name, _ in node.get_publisher_names_and_types_by_node('sim_node', '/')}
+        assert '/camera/image_raw' not in topics and '/object_poses' in topics
+        assert node.get_parameter('engine').value == 'mujoco'
+        placed = [p.position for p in node.world.scene.object_poses]
+        for p, q in zip(placed, node.world.object_poses()):
+            assert np.abs(q.position - p).max() < 0.01
+    finally:
+        if node is not None:
+            node.close()
+            executor.shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        sys.setswitchinterval(switch)

@@ -39,6 +39,7 @@ from softhand_sim.emulator.sim_loop import (
     TwistCommand,
 )
 from softhand_sim.emulator.sim_world import WORLD_FRAME, SimWorld, Workspace
+from softhand_sim.engine import DEFAULT_ENGINE, ENGINES, check_engine
 from softhand_sim.ros.common import (
     PolledGroup,
     descriptor,
@@ -106,14 +107,16 @@ class SimNode(Node):
     """The hand simulator node.
 
     Parameters: hand, scene ('table' | 'shelf' | 'basket'), objects (comma-separated ids, '' = the
-    scene's default set), seed (object placement; reset uses its current value), real_time_factor
+    scene's default set), engine ('pybullet' | 'mujoco': the physics engine of the world; MuJoCo has no
+    GUI and no camera), seed (object placement; reset uses its current value), real_time_factor
     (1.0 paces to the wall clock, 0 runs free; changeable at run time), lockstep (step only on a
     step_command answering the last state), gui (true | false | 'auto'),
     workspace ([xmin, ymin, zmin, xmax, ymax, zmax] of wrist targets), max_linear_speed,
     max_angular_speed, twist_timeout, contacts_rate, object_pose_rate, scene_rate (Hz of sim time),
     diagnostics_rate, camera_rate (Hz of wall time), camera_width, camera_height, contact_force_scale.
     Publishers: /clock, joint_states, wrist_pose, grasp_frame_pose, object_poses, contacts, scene,
-    robot_description (latched), /diagnostics, camera/image_raw and camera/camera_info (headless only).
+    robot_description (latched), /diagnostics, camera/image_raw and camera/camera_info (headless
+    pybullet only).
     Subscriptions: synergy_command, wrist_pose_command, wrist_twist_command, cmd_vel (Twist in the hand's
     base frame, as teleop_twist_keyboard sends it), step_command.
     Services: reset, pause, step.
@@ -133,7 +136,13 @@ class SimNode(Node):
         super().__init__('sim_node', **overrides)
         self._declare_parameters()
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.engine = check_engine(gp('engine'))
         self.gui = gui_wanted(gp('gui'))
+        if self.engine != 'pybullet':      # the GUI and the camera pictures are pybullet's
+            if self.gui and str(gp('gui')).strip().lower() != 'auto':
+                raise ValueError(f'gui is pybullet\'s; engine {self.engine!r} has none')
+            self.gui = False
+        self.camera = not self.gui and self.engine == 'pybullet'
         self.world = self._make_world(gp)
         self.lockstep = bool(gp('lockstep'))
         self.force_scale = float(gp('contact_force_scale'))
@@ -147,7 +156,7 @@ class SimNode(Node):
                             twist_timeout=gp('twist_timeout'),
                             diagnostics_period=1.0 / gp('diagnostics_rate'),
                             # the camera topic exists only headless (the GUI shows the world itself)
-                            camera_period=1.0 / gp('camera_rate') if gp('camera_rate') > 0 and not self.gui
+                            camera_period=1.0 / gp('camera_rate') if gp('camera_rate') > 0 and self.camera
                             else 0.0)
         self.inbox = self.loop.inbox
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -159,7 +168,7 @@ class SimNode(Node):
         self.description_pub.publish(String(data=self.world.model.urdf_path.read_text()))
         self.publish_scene()
         self.loop.start()
-        self.get_logger().info(f'{self.world.scene_name} scene, hand {self.world.hand_name}, '
+        self.get_logger().info(f'{self.world.scene_name} scene, hand {self.world.hand_name}, {self.engine}, '
                                f'seed {self.loop.seed}, real_time_factor {self.loop.real_time_factor:g}, '
                                f'{"GUI" if self.gui else "headless"}')
 
@@ -167,7 +176,8 @@ class SimNode(Node):
         objects = [o.strip() for o in gp('objects').split(',') if o.strip()]
         return SimWorld(hand=gp('hand'), scene=gp('scene'), objects=objects or None, seed=gp('seed'),
                         gui=self.gui, workspace=Workspace.from_list(gp('workspace')),
-                        max_linear_speed=gp('max_linear_speed'), max_angular_speed=gp('max_angular_speed'))
+                        max_linear_speed=gp('max_linear_speed'), max_angular_speed=gp('max_angular_speed'),
+                        engine=self.engine)
 
     def _make_publishers(self) -> None:
         self.clock_pub = self.create_publisher(Clock, '/clock', CLOCK_QOS)
@@ -179,9 +189,10 @@ class SimNode(Node):
         self.scene_pub = self.create_publisher(MarkerArray, 'scene', RELIABLE)
         self.description_pub = self.create_publisher(String, 'robot_description', LATCHED)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', RELIABLE)
-        self.camera_pub = None if self.gui else self.create_publisher(Image, 'camera/image_raw', BEST_EFFORT)
-        self.camera_info_pub = None if self.gui else self.create_publisher(CameraInfo, 'camera/camera_info',
-                                                                           BEST_EFFORT)
+        self.camera_pub = self.create_publisher(Image, 'camera/image_raw', BEST_EFFORT) if self.camera \
+            else None
+        self.camera_info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', BEST_EFFORT) \
+            if self.camera else None
 
     def _make_subscriptions(self) -> None:
         """The commands, in a PolledGroup: the loop thread takes them (take_commands), no executor."""
@@ -206,6 +217,8 @@ class SimNode(Node):
         d('hand', 'softhand', descriptor("hand name ('softhand', 'threefinger')", read_only=True))
         d('scene', 'basket', descriptor("'table', 'shelf' or 'basket'", read_only=True))
         d('objects', '', descriptor("comma-separated object ids, '' = scene default", read_only=True))
+        d('engine', DEFAULT_ENGINE, descriptor(f"physics engine ({', '.join(repr(e) for e in ENGINES)})",
+                                               read_only=True))
         d('seed', 0, descriptor('object placement seed; reset uses the current value', 0, 2**31 - 1,
                                 integer=True))
         d('real_time_factor', 1.0, descriptor('1.0 paces to the wall clock, 0 runs as fast as possible',
