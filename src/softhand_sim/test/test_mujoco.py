@@ -218,3 +218,11 @@ def test_sim_node_runs_on_mujoco_without_camera_topics():
             node.destroy_node()
         rclpy.try_shutdown(context=context)
         sys.setswitchinterval(switch)
+
+
+def test_threefinger_grasp_lifts_a_box_on_both_engines():
+    """The second hand needs no engine-specific file: the same grasp lifts on pybullet and MuJoCo."""
+    for engine in ('pybullet', 'mujoco'):
+        with GraspTrialWorld('threefinger', engine=engine) as w:
+            r = w.run(box(), side_grasp(0.03, 0.0, toward_fingers=0.0))
+        assert r.success and not r.exploded and r.object_rise > 0.15, (engine, r.reason)
