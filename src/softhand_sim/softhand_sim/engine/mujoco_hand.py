@@ -18,7 +18,7 @@ from __future__ import annotations
 import mujoco as mj
 import numpy as np
 
-from softhand_sim.engine.mujoco_engine import PHYSICS_DT, wxyz, xyzw
+from softhand_sim.engine.mujoco_engine import PHYSICS_DT, wxyz
 from softhand_sim.poses import Pose
 
 WELD_SOLREF = (0.005, 1.0)
@@ -120,7 +120,7 @@ class MujocoHand:
         body_link = {v: k for k, v in self._bid.items() if k not in self._actuated}
         self.link_of_geom = [body_link.get(b, -1) for b in model.geom_bodyid.tolist()]
         self._hand_bodies = [model.body(p + n).id for n in self._body_names]
-        self._dof_cache, self._state_cache = {}, {}
+        self._dof_cache, self._state_cache, self._frame_cache = {}, {}, {}
 
     # ---- world hooks --------------------------------------------------------------------------------
     def pre_step(self) -> None:
@@ -241,9 +241,13 @@ class MujocoHand:
     # ---- links and contacts -------------------------------------------------------------------------
     def link_frames(self, indices) -> list:
         """Link frames of the last step (the frames its contacts were found with): (position, xyzw)."""
+        key = tuple(indices)
+        bids = self._frame_cache.get(key)
+        if bids is None:
+            bids = self._frame_cache[key] = np.array([self._bid[i] for i in indices], dtype=int)
         d = self._d
-        xp, xq = d.xpos, d.xquat
-        return [(tuple(xp[self._bid[i]].tolist()), xyzw(xq[self._bid[i]])) for i in indices]
+        return [(tuple(p), (q[1], q[2], q[3], q[0]))
+                for p, q in zip(d.xpos[bids].tolist(), d.xquat[bids].tolist())]
 
     def contacts(self) -> tuple:
         return self.world.contact_points(self.body, None, self.link_of_geom)
