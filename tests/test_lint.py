@@ -35,7 +35,7 @@ def test_pure_cores_do_not_import_rclpy():
 # each engine's boundary modules in softhand_sim/engine/: they alone import that engine
 ENGINE_BOUNDARY = {
     'pybullet': ('physics.py', 'spawn.py', 'render.py'),
-    'mujoco': ('mujoco_engine.py', 'mujoco_hand.py'),
+    'mujoco': ('mujoco_engine.py', 'mujoco_spawn.py', 'mujoco_hand.py'),
 }
 
 

@@ -2,8 +2,9 @@
 
 Two engines stand behind one World protocol (world.py): 'pybullet' (the default; pybullet_engine.py
 over physics.py: client, stepping, bodies, contacts, the hand body; spawn.py: objects and fixtures;
-render.py: camera pictures) and 'mujoco' (mujoco_engine.py: the world and its bodies; mujoco_hand.py: the
-hand built from the same URDF and synergy block). Only those modules import their engine.
+render.py: camera pictures) and 'mujoco' (mujoco_engine.py: the world, its states, body reads and
+contacts; mujoco_spawn.py: the bodies spawned into it; mujoco_hand.py: the hand built from the same URDF
+and synergy block). Only those modules import their engine.
 ``make_world(engine)`` builds an empty world; ``as_world(client)`` takes a World, or a pybullet client id
 as older callers pass it.
 """

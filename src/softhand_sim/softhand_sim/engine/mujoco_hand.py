@@ -18,7 +18,8 @@ from __future__ import annotations
 import mujoco as mj
 import numpy as np
 
-from softhand_sim.engine.mujoco_engine import PHYSICS_DT, wxyz
+from softhand_sim.engine.mujoco_engine import PHYSICS_DT
+from softhand_sim.engine.mujoco_spawn import wxyz
 from softhand_sim.poses import Pose
 
 WELD_SOLREF = (0.005, 1.0)
