@@ -197,6 +197,8 @@ class HandBody:
     The base (palm) is servoed by a fixed constraint whose pivot is the palm *link* frame (not its COM).
     """
 
+    gravity_in_engine = False     # the emulator adds gravity_torques (eq. 6)
+
     def __init__(self, cid: int, model, base_pose: Pose, friction: dict | None = None,
                  base_servo: str = 'force', force_limit: float = BASE_FORCE_LIMIT,
                  torque_limit: float = BASE_TORQUE_LIMIT, hand_pair_filter: bool = True):
@@ -378,6 +380,11 @@ class HandBody:
     def joint_states(self, indices) -> tuple:
         return pb.getJointStates(self.body, indices, physicsClientId=self.cid)
 
+    def joint_positions_velocities(self, indices) -> tuple:
+        """(q, dq) tuples of the joints at indices (joint_states' first two columns)."""
+        q, dq, _, _ = zip(*pb.getJointStates(self.body, indices, physicsClientId=self.cid))
+        return q, dq
+
     def reset_joints(self, q: dict) -> None:
         for name, v in q.items():
             pb.resetJointState(self.body, self.joint_index[name], float(v), 0.0, physicsClientId=self.cid)
@@ -390,6 +397,9 @@ class HandBody:
                        gain: float = 0.1) -> None:
         pb.setJointMotorControl2(self.body, index, pb.POSITION_CONTROL, targetPosition=target, force=force,
                                  maxVelocity=max_velocity, positionGain=gain, physicsClientId=self.cid)
+
+    def compensate_gravity(self, on: bool) -> None:
+        """pybullet does not compensate gravity itself: the emulator adds gravity_torques (eq. 6)."""
 
     def gravity_torques(self, q_all, base_quat) -> tuple:
         """G(q) for every movable joint (index order), the palm oriented by base_quat."""
