@@ -89,11 +89,11 @@ def test_pool_serial_and_dask_agree(tmp_path):
     dask = tmp_path / 'd.sqlite'
     build(serial, ['soap', 'drill'], workers=0, max_candidates=5, **KW)
     rep = build(pool, ['soap', 'drill'], workers=2, max_candidates=5, **KW)
-    assert rep.engine == 'pool' and rep.trials_run == 10
+    assert rep.runner == 'pool' and rep.trials_run == 10
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   dashboard_address=None) as cluster:
         rep = build(dask, ['soap', 'drill'], scheduler=cluster.scheduler_address, max_candidates=5, **KW)
-    assert rep.engine == 'dask' and rep.workers == 2 and rep.trials_run == 10
+    assert rep.runner == 'dask' and rep.workers == 2 and rep.trials_run == 10
     tables = []
     for path in (serial, pool, dask):
         with GraspDB(path) as db:
@@ -246,3 +246,13 @@ def test_a_users_mesh_is_built_from_its_path(tmp_path, workers):
     assert not rep.errors and rep.trials_run == 2, rep.errors
     with GraspDB(tmp_path / 'g.sqlite', readonly=True) as db:
         assert len(db.rows('tall_tea_box')) == 2
+
+
+def test_the_physics_engine_is_part_of_a_rows_provenance(tmp_path):
+    from softhand_planner.database.builder import expected_provenance
+
+    pb, mj = (expected_provenance(['soap_bar'], config=TrialConfig('softhand', engine=e))[0]
+              for e in ('pybullet', 'mujoco'))
+    assert pb.config_hash != mj.config_hash and pb.code_version == mj.code_version
+    with pytest.raises(BuildError, match='unknown engine'):
+        build(tmp_path / 'x.sqlite', ['soap_bar'], config=TrialConfig('softhand', engine='ode'), workers=0)

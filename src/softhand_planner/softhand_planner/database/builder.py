@@ -51,14 +51,17 @@ class BuildError(RuntimeError):
 
 @dataclass(frozen=True)
 class TrialConfig:
-    """What every trial of a build shares: the hand, the shake test, extra grasp_trial options."""
+    """What every trial of a build shares: the hand, the shake test, extra grasp_trial options, the
+    physics engine (part of every row's provenance: one engine's label is not the other's)."""
 
     hand: str = 'softhand'
     shake: bool = True
     options: tuple = ()          # sorted (name, value) pairs passed to grasp_trial
+    engine: str = 'pybullet'     # softhand_sim.engine.ENGINES
 
     def as_dict(self, seed: int) -> dict:
-        return {'hand': self.hand, 'shake': self.shake, 'options': dict(self.options), 'seed': int(seed)}
+        return {'hand': self.hand, 'shake': self.shake, 'options': dict(self.options), 'seed': int(seed),
+                'engine': self.engine}
 
 
 @dataclass(frozen=True)
@@ -88,7 +91,7 @@ class BuildReport:
     """What a build did. elapsed counts the trial phase only (after every worker was ready)."""
 
     db_path: str
-    engine: str
+    runner: str                  # serial | pool | dask
     workers: int
     objects: list
     trials_total: int = 0
@@ -170,7 +173,8 @@ class _SimRunner:
             self.object_id = key
             self._drop_world()
         if self.world is None:
-            self.world = GraspTrialWorld(self.model, settings=TrialSettings(**dict(self.config.options)))
+            self.world = GraspTrialWorld(self.model, settings=TrialSettings(**dict(self.config.options)),
+                                         engine=self.config.engine)
         try:
             res = self.world.run(self.obj, Pose.from_list(spec.pose), seed=spec.seed, shake=self.config.shake)
         finally:
@@ -279,6 +283,9 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
         raise BuildError(f'max_candidates must be >= 1, got {max_candidates}')
     if not objects:
         raise BuildError('no objects to build')
+    from softhand_sim.engine import ENGINES
+    if config.engine not in ENGINES:
+        raise BuildError(f'unknown engine {config.engine!r}; engines: {", ".join(ENGINES)}')
     factory = factory or SimTrialFactory()
     candidates_fn = candidates_fn or planner_candidates
     code = code or code_version()
@@ -291,8 +298,8 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
     objs = _resolve_objects(objects, resolve)
     own_db = not isinstance(db, GraspDB)
     store = GraspDB(db) if own_db else db
-    engine = 'dask' if scheduler is not None else ('pool' if workers > 0 else 'serial')
-    report = BuildReport(str(store.path), engine, workers, [o.id for o in objs])
+    runner = 'dask' if scheduler is not None else ('pool' if workers > 0 else 'serial')
+    report = BuildReport(str(store.path), runner, workers, [o.id for o in objs])
     cfg = config.as_dict(seed)
     chash = config_hash(cfg)
     try:
@@ -313,7 +320,7 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
                     continue
                 specs.append(TrialSpec(obj.id, k, values, trial_seed(seed, obj.id, k), box, score,
                                        _source_of(obj)))
-        build_id = store.begin_build(config.hand, report.objects, cfg, code, engine)
+        build_id = store.begin_build(config.hand, report.objects, cfg, code, runner)
         status = 'failed'
         try:
             _execute(store, specs, provs, report, factory, config, workers, scheduler, progress)

@@ -35,6 +35,7 @@ from softhand_planner.database.grasp_db import (
     check_provenance,
     default_db_path,
 )
+from softhand_sim.engine import DEFAULT_ENGINE, ENGINES
 
 # The demo's five shelf objects (competition.md), as named in the object library.
 DEMO_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book')
@@ -56,7 +57,7 @@ def _objects(args) -> list:
 
 
 def _config(args) -> TrialConfig:
-    return TrialConfig(hand=args.hand, shake=not args.no_shake)
+    return TrialConfig(hand=args.hand, shake=not args.no_shake, engine=args.engine)
 
 
 def cmd_build(args) -> int:
@@ -68,7 +69,8 @@ def cmd_build(args) -> int:
             db.prune_stale()
         stats = {s['object_id']: s for s in db.stats(args.hand)}
     print(f'{rep.db_path}: {rep.trials_run} trials run, {rep.trials_skipped} already stored, '
-          f'{rep.successes} successes, {rep.trials_per_s:.2f} trials/s ({rep.engine}, {rep.workers} workers)')
+          f'{rep.successes} successes, {rep.trials_per_s:.2f} trials/s ({rep.runner}, {rep.workers} workers, '
+          f'{args.engine})')
     for oid in rep.objects:
         s = stats.get(oid)
         if s:
@@ -168,6 +170,9 @@ def _parser() -> argparse.ArgumentParser:
                            help='object set when --objects is not given (default: %(default)s)')
             s.add_argument('--seed', type=int, default=0)
             s.add_argument('--no-shake', action='store_true', help='skip the shake test')
+            s.add_argument('--engine', choices=ENGINES, default=DEFAULT_ENGINE,
+                           help='physics engine of the trials, part of their provenance '
+                                '(default: %(default)s)')
 
     s = sub.add_parser('build', help='simulate and store every candidate not stored yet')
     common(s, objects=True)
