@@ -194,6 +194,12 @@ parameters:
     read_only: true
     units: ""
     description: The simulator's scene whose fixtures a rehearsal copies (its objects are the ones the scene topic shows).
+  - name: engine
+    type: string
+    default: pybullet
+    read_only: true
+    units: ""
+    description: The simulator's physics engine (pybullet or mujoco, as sim_node's engine); the rehearsals run on it, since a rehearsal on another engine predicts nothing. An unknown engine stops the node at start-up with one line.
   - name: rehearse
     type: integer
     default: 10

@@ -38,8 +38,10 @@ class FakeWork:
 
     made = []
 
-    def __init__(self, pool, scene, objects, palm, object_id, grasps, cfg, *, limit, hand, confirm, report):
-        self.kw = dict(scene=scene, object_id=object_id, limit=limit, hand=hand, confirm=confirm)
+    def __init__(self, pool, scene, objects, palm, object_id, grasps, cfg, *, limit, hand, engine, confirm,
+                 report):
+        self.kw = dict(scene=scene, object_id=object_id, limit=limit, hand=hand, engine=engine,
+                       confirm=confirm)
         self.steps, self.choice_ = 2, (1, False)
         self.sim_time, self.played, self.progress_wall = 12.5, 3, 7.0
         self.cancelled = False
@@ -105,14 +107,14 @@ def test_a_rehearsed_reply_offers_the_chosen_grasp(work):
     task, clock = FakeTask(), Clock()
     pool = SimpleNamespace(events=[(0, 'worker 1 lost')], size=2)
     logs = []
-    r = PlannerReplies(task, pool, scene='shelf', hand='softhand', limit=4, confirm=True,
+    r = PlannerReplies(task, pool, scene='shelf', hand='softhand', engine='mujoco', limit=4, confirm=True,
                        log=lambda level, text: logs.append((level, text)), clock=clock)
     task.awaiting_plan = 1
     r.asked(_req(1))
     g = [Pose((1.0, 0.0, 0.7)), Pose((1.0, 0.1, 0.7))]
     r.answered(_req(1), {'soap': Pose()}, g, ['', 'side'])
     assert len(work) == 1 and work[0].kw == dict(scene='shelf', object_id='soap', limit=4, hand='softhand',
-                                                 confirm=True)
+                                                 engine='mujoco', confirm=True)
     assert not r.ready
     clock.now += 3.0
     r.step()

@@ -157,3 +157,19 @@ def test_tilt_is_tipping_not_a_turn_about_the_vertical():
     tipped = Pose((1.0, 0.0, 0.5), (math.sin(0.35), 0.0, 0.0, math.cos(0.35)))      # 40 deg about x
     assert tilt(still, turned) == pytest.approx(0.0, abs=1e-9)
     assert tilt(still, tipped) == pytest.approx(0.7, abs=1e-9) and tilt(still, tipped) > TOPPLE_ANGLE
+
+
+def test_a_rehearsal_runs_on_the_engine_it_is_given(soap):
+    """The rehearsal world is the real world's engine: a MuJoCo world is built for a MuJoCo rehearsal
+    (kept apart from the pybullet one), and a grasp on air fails there for the same reason."""
+    objects, grasps, palm = soap
+    cache = WorldCache()
+    try:
+        high = Pose(grasps[0].position + [0.0, 0.0, 0.12], grasps[0].quaternion)
+        r = rehearse(cache, objects, palm, 'soap_bar', high, engine='mujoco')
+        assert cache.world('shelf', 'softhand', objects, 'mujoco').engine == 'mujoco' and cache.builds == 1
+        assert not r.placed and ('not lifted' in r.reason or 'dropped' in r.reason), r.reason
+        cache.world('shelf', 'softhand', objects)          # the pybullet one: a second build
+        assert cache.builds == 2
+    finally:
+        cache.close()

@@ -37,6 +37,12 @@ ROOT = pathlib.Path(os.environ.get('SOFTHAND_ROOT', pathlib.Path.cwd()))
 STRIP_FRAMES = 8
 # the shipped grasp database of the demo's objects (database.cli.DEMO_OBJECTS), in softhand_task/data
 DEMO_DB = pathlib.Path(__file__).resolve().parents[1] / 'data' / 'shelf_demo_grasps.sqlite'
+def demo_db(engine: str = 'pybullet') -> pathlib.Path:
+    """The demo's grasp database for a physics engine: DEMO_DB for pybullet, a file beside it for another
+    (its labels are that engine's: part of every row's provenance)."""
+    return DEMO_DB if engine == 'pybullet' else DEMO_DB.with_name(f'{DEMO_DB.stem}_{engine}.sqlite')
+
+
 DEMO_DB_CANDIDATES = 300    # candidates simulated per object (the builder's default is 40: in the
                             # shelf's clutter most are blocked, the more the better)
 
@@ -67,18 +73,20 @@ class _Tee:
 
 
 def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
-                    max_candidates: int = DEMO_DB_CANDIDATES) -> dict:
-    """Check the demo's grasp database against the current provenance; rebuild it when not fresh.
+                    max_candidates: int = DEMO_DB_CANDIDATES, engine: str = 'pybullet') -> dict:
+    """Check the demo's grasp database (trials on ``engine``) against the current provenance; rebuild
+    it when not fresh.
 
     Returns {'path', 'fresh' (before any rebuild), 'problems', 'rebuilt', 'build_s'}. With rebuild
     False a stale database is reported, not touched. The build is the project's own
     (database.builder.build, deterministic: the same code gives the same rows)."""
-    from softhand_planner.database.builder import build, expected_provenance
+    from softhand_planner.database.builder import TrialConfig, build, expected_provenance
     from softhand_planner.database.cli import DEMO_OBJECTS
     from softhand_planner.database.grasp_db import GraspDB, GraspDBError, check_provenance
     from softhand_sim.engine import stdout_to_stderr
 
-    expected = expected_provenance(DEMO_OBJECTS)
+    config = TrialConfig(engine=engine)
+    expected = expected_provenance(DEMO_OBJECTS, config=config)
     info = {'path': str(path), 'fresh': False, 'problems': '', 'rebuilt': False, 'build_s': 0.0}
     if path.exists():
         try:
@@ -96,7 +104,8 @@ def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
     path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     with stdout_to_stderr():   # the builder's progress bar and pybullet's banner stay off stdout
-        build(path, list(DEMO_OBJECTS), workers=workers, max_candidates=max_candidates, progress=True)
+        build(path, list(DEMO_OBJECTS), config=config, workers=workers, max_candidates=max_candidates,
+              progress=True)
         with GraspDB(path) as db:
             db.prune_stale()
             rep = check_provenance(db, expected)

@@ -31,14 +31,16 @@ MAX_SIM = 400.0            # s of sim time one run may take
 
 
 def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARSALS, confirm: bool = True,
-             object_clearance: float = OBJECT_CLEARANCE, max_sim: float = MAX_SIM, log=None) -> dict:
-    """One shelf run of ``seed``. log(text), if given, gets a line per rehearsal and per object left.
-    Returns the score, what was placed, each object's record, the rehearsals the choices looked at, the
-    chosen ranks (1 = the planner's best), and the sim and wall seconds spent."""
+             object_clearance: float = OBJECT_CLEARANCE, max_sim: float = MAX_SIM, engine: str = 'pybullet',
+             log=None) -> dict:
+    """One shelf run of ``seed`` on ``engine`` (the real world's and the rehearsals'). log(text), if
+    given, gets a line per rehearsal and per object left. Returns the score, what was placed, each
+    object's record, the rehearsals the choices looked at, the chosen ranks (1 = the planner's best),
+    and the sim and wall seconds spent."""
     # long because plan() is the planner and the rehearsals of task_node in one closure over this
     # run's world, database rows and tallies
     wall0 = time.perf_counter()
-    world = SimWorld('softhand', 'shelf', seed=seed)
+    world = SimWorld('softhand', 'shelf', seed=seed, engine=engine)
     ids = [o.id for o in world.scene.objects]
     with GraspDB(db_path, readonly=True) as db:
         stored = {k: db.grasps(k, 'softhand', mesh_hash=get_object(k).mesh_hash,
@@ -68,7 +70,7 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
             return grasps, []
         t0 = time.perf_counter()
         work = RankedRehearsals(pool, 'shelf', poses, request.palm, request.object_id, grasps, cfg,
-                                limit=rehearse, confirm=confirm)
+                                limit=rehearse, confirm=confirm, engine=engine)
         k, last = work.run()
         spent['rehearsing_wall_s'] += time.perf_counter() - t0
         spent['rehearsal_sim_played_s'] += work.sim_time

@@ -276,13 +276,13 @@ class RankedRehearsals:
     rehearsal that failed to run is reported as an exception and skipped, as the rule says."""
 
     def __init__(self, pool: RehearsalPool, scene: str, objects: dict, palm, object_id: str, grasps,
-                 config=None, *, limit: int = REHEARSALS, hand: str = 'softhand', confirm: bool = True,
-                 max_sim_time: float = REHEARSAL_SIM_LIMIT, report=None):
+                 config=None, *, limit: int = REHEARSALS, hand: str = 'softhand', engine: str = 'pybullet',
+                 confirm: bool = True, max_sim_time: float = REHEARSAL_SIM_LIMIT, report=None):
         self.pool = pool
         self.grasps = list(grasps)
         self.rule = RankedChoice(len(self.grasps), limit, confirm)
-        self._base = dict(scene=scene, hand=hand, palm=palm, object_id=object_id, config=config,
-                          max_sim_time=max_sim_time)
+        self._base = dict(scene=scene, hand=hand, engine=engine, palm=palm, object_id=object_id,
+                          config=config, max_sim_time=max_sim_time)
         self._objects = {False: dict(objects), True: nudged(objects, object_id) if confirm else None}
         self._running: dict[Job, int] = {}      # job -> pool job id
         self._report = report

@@ -21,6 +21,7 @@ import time
 from dataclasses import dataclass
 
 from softhand_sim.emulator.sim_world import SimulationExploded, SimWorld
+from softhand_sim.engine import DEFAULT_ENGINE
 from softhand_sim.poses import Pose
 from softhand_task.machine.shelf_task import (
     Observation,
@@ -106,22 +107,23 @@ class Cancelled(Exception):
 
 class WorldCache:
     """One SimWorld kept between rehearsals and rebuilt only when the scene changes (its fixtures, the
-    hand, the set of objects): each rehearsal restarts it (SimWorld.restart) with the objects where the
-    scene shows them, so a rehearsal gives the same result whatever this world played before."""
+    hand, the set of objects, the physics engine): each rehearsal restarts it (SimWorld.restart) with
+    the objects where the scene shows them, so a rehearsal gives the same result whatever this world
+    played before."""
 
     def __init__(self):
         self._key = None
         self._world: SimWorld | None = None
         self.builds = 0
 
-    def world(self, scene: str, hand: str, object_ids) -> SimWorld:
+    def world(self, scene: str, hand: str, object_ids, engine: str = DEFAULT_ENGINE) -> SimWorld:
         ids = sorted(object_ids)
-        key = (scene, hand, tuple(ids))
+        key = (scene, hand, tuple(ids), engine)
         if key != self._key or self._world is None:
             self.close()
             # built with the objects apart, far from everything: restart places them
             parked = [Pose((10.0 + 2.0 * k, 0.0, 1.0)) for k in range(len(ids))]
-            self._world = SimWorld(hand, scene, objects=ids, object_poses=parked)
+            self._world = SimWorld(hand, scene, objects=ids, object_poses=parked, engine=engine)
             self._key = key
             self.builds += 1
         return self._world
@@ -134,10 +136,12 @@ class WorldCache:
 
 def rehearse(world: SimWorld | WorldCache, objects: dict, palm: Pose, object_id: str, grasp: Pose,
              config: TaskConfig | None = None, *, scene: str = 'shelf', hand: str = 'softhand',
-             max_sim_time: float = REHEARSAL_SIM_LIMIT, on_progress=None) -> Rehearsal:
+             engine: str = DEFAULT_ENGINE, max_sim_time: float = REHEARSAL_SIM_LIMIT,
+             on_progress=None) -> Rehearsal:
     """Play one attempt of ``grasp`` (H in the world) on ``object_id`` in a copy of the world.
 
-    world: a WorldCache (its world of ``scene`` with these objects) or a SimWorld holding exactly the
+    world: a WorldCache (its world of ``scene`` with these objects on ``engine``, which must be the real
+    world's: a rehearsal on another engine predicts nothing) or a SimWorld holding exactly the
     objects' ids, sorted; objects: object id -> world pose of every object the scene shows now; palm:
     H's world pose now (the hand is open there at the start). The attempt runs from parking to the
     check in the box, or to its first failure, at most max_sim_time. on_progress(sim seconds) is
@@ -147,7 +151,7 @@ def rehearse(world: SimWorld | WorldCache, objects: dict, palm: Pose, object_id:
         raise ValueError(f'rehearse: {object_id!r} is not among the scene\'s objects {sorted(objects)}')
     ids = sorted(objects)
     if isinstance(world, WorldCache):
-        world = world.world(scene, hand, ids)
+        world = world.world(scene, hand, ids, engine)
     world.restart([objects[k] for k in ids], palm)
     cfg = dataclasses.replace(config or TaskConfig(), max_attempts=1)
     geometry = TaskGeometry.from_scene(world.scene)

@@ -24,11 +24,12 @@ class PlannerReplies:
     no rehearsals, the planner's ranking as it is. ``log(level, text)`` gets the rehearsals' reports
     (level 'info', 'warning' or 'error')."""
 
-    def __init__(self, task, pool=None, *, scene: str = 'shelf', hand: str = 'softhand', limit: int = 0,
-                 confirm: bool = True, log=None, clock=time.monotonic):
+    def __init__(self, task, pool=None, *, scene: str = 'shelf', hand: str = 'softhand',
+                 engine: str = 'pybullet', limit: int = 0, confirm: bool = True, log=None,
+                 clock=time.monotonic):
         self.task = task              # the ShelfTask the replies go to
         self.pool = pool
-        self.scene, self.hand, self.limit, self.confirm = scene, hand, limit, confirm
+        self.scene, self.hand, self.engine, self.limit, self.confirm = scene, hand, engine, limit, confirm
         self.log = log or (lambda level, text: None)
         self.clock = clock
         self.rehearsals = []  # every rehearsal the choice looked at: object, rank, outcome, sim and wall s
@@ -90,8 +91,8 @@ class PlannerReplies:
                              f'({r.sim_time:.1f} s sim in {r.wall_time:.1f} s)')
 
         work = RankedRehearsals(self.pool, self.scene, objects, req.palm, req.object_id, grasps,
-                                self.task.cfg, limit=self.limit, hand=self.hand, confirm=self.confirm,
-                                report=report)
+                                self.task.cfg, limit=self.limit, hand=self.hand, engine=self.engine,
+                                confirm=self.confirm, report=report)
         self._rehearsing = (req, labels, grasps, work, self.clock())
 
     def step(self) -> None:

@@ -17,6 +17,7 @@ from std_msgs.msg import Float64, Header, String
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from softhand_sim.engine import check_engine
 from softhand_sim.poses import Pose, PoseError
 from softhand_sim.ros.common import (
     SceneObjects,
@@ -77,6 +78,7 @@ PARAMETERS = {
         15.0, 'wall seconds without sim time advancing (or without a first scene) before the task fails',
         dict(lo=1.0, hi=600.0)),
     'scene': ('shelf', "the simulator's scene (its fixtures and object set), which a rehearsal copies", {}),
+    'engine': ('pybullet', "the simulator's physics engine (pybullet | mujoco), the rehearsals' too", {}),
     'rehearse': (
         REHEARSALS, 'planner grasps played in a copy of the world before an attempt, best first, until one '
         "places the object (0 = off: the planner's ranking as it is)", dict(lo=0, hi=20, integer=True)),
@@ -120,7 +122,7 @@ class TaskNode(Node):
     seed gives the same run. Without it the machine ticks tick_rate times a second of wall time against a
     free-running simulator.
 
-    Parameters: seed (the scene seed, recorded in the summary), scene,
+    Parameters: seed (the scene seed, recorded in the summary), scene, engine,
     autostart, max_attempts, hand, tick_rate, lockstep, planner_service, planner_timeout,
     planner_retries, sim_timeout, rehearse, rehearse_confirm, rehearsal_workers, summary_path,
     exit_on_finish.
@@ -148,6 +150,7 @@ class TaskNode(Node):
         self.scene_name = str(gp('scene').value)
         self.rehearse = int(gp('rehearse').value)
         self.hand = str(gp('hand').value)
+        self.engine = check_engine(str(gp('engine').value))
         self.lockstep = bool(gp('lockstep').value)
         self.workers = _worker_count(int(gp('rehearsal_workers').value))
         cfg = TaskConfig(max_attempts=int(gp('max_attempts').value),
@@ -162,8 +165,8 @@ class TaskNode(Node):
         pool = RehearsalPool(self.workers, stall_timeout=max(STALL_TIMEOUT, cfg.planner_timeout)) \
             if self.rehearse else None
         self.replies = PlannerReplies(self.task, pool, scene=self.scene_name, hand=self.hand,
-                                      limit=self.rehearse, confirm=bool(gp('rehearse_confirm').value),
-                                      log=self._log)
+                                      engine=self.engine, limit=self.rehearse,
+                                      confirm=bool(gp('rehearse_confirm').value), log=self._log)
         self.report = RunReport(self.task, self.seed, str(gp('summary_path').value))
 
         self.palm: Pose | None = None
