@@ -4,6 +4,9 @@ Measures, in one run:
 - trials_per_s_1, trials_per_s_2: real grasp trials per second with a process pool of one and of two
   workers on the same object and candidates (the trial phase, after every worker holds its world);
   scaling = their quotient; the two tables must agree row for row (rows_agree).
+- engines: the same 2-worker build on MuJoCo right after pybullet's: trials_per_s_2_mujoco,
+  engine_speedup (MuJoCo / pybullet trials per second) and engine_agreement (the share of candidates
+  whose success label the two engines agree on).
 - success_rate, objects_with_success, objects: a build of the default object set (every object the
   library lists) with --per-object candidates each.
 - filter_ms_1000: the scene filter on 1000 grasps read from a database, for an object on the
@@ -21,7 +24,8 @@ import sys
 import tempfile
 import time
 
-TARGETS = {'trials_per_s_2': 1.5, 'scaling': 1.7, 'filter_ms_1000': 100.0, 'objects_with_success_frac': 0.9}
+TARGETS = {'trials_per_s_2': 1.5, 'scaling': 1.7, 'filter_ms_1000': 100.0, 'objects_with_success_frac': 0.9,
+           'engine_speedup': 4.0}
 
 
 def _log(*a):
@@ -51,6 +55,28 @@ def bench_speed(tmp: str, object_id: str, n: int, progress: bool) -> dict:
     t1 = out['trials_per_s_1']
     out['scaling'] = round(out['trials_per_s_2'] / t1, 3) if t1 > 0 else 0.0
     return out
+
+
+def bench_engines(tmp: str, object_id: str, n: int, progress: bool, pybullet_rate: float) -> dict:
+    """The speed build of bench_speed on MuJoCo, with two workers; its labels against pybullet's."""
+    from softhand_planner.database.builder import TrialConfig, build
+    from softhand_planner.database.grasp_db import GraspDB
+
+    path = f'{tmp}/speed_mujoco.sqlite'
+    rep = build(path, [object_id], config=TrialConfig(engine='mujoco'), workers=2, max_candidates=n,
+                progress=progress)
+    _log(f'engines: MuJoCo, 2 workers: {rep.trials_run} trials in {rep.elapsed:.1f} s '
+         f'({rep.trials_per_s:.2f}/s)')
+    labels = []
+    for db_path in (f'{tmp}/speed_2.sqlite', path):
+        with GraspDB(db_path) as db:
+            labels.append({(r['candidate_index'], r['pose_key']): r['success'] for r in db.rows()})
+    common = set(labels[0]) & set(labels[1])
+    agree = sum(labels[0][k] == labels[1][k] for k in common)
+    return {'trials_per_s_2_mujoco': round(rep.trials_per_s, 3),
+            'engine_speedup': round(rep.trials_per_s / pybullet_rate, 3) if pybullet_rate > 0 else 0.0,
+            'engine_agreement': round(agree / len(common), 3) if common else 0.0,
+            'engine_compared': len(common)}
 
 
 def bench_success(db_path: str, objects, per_object: int, workers: int, progress: bool) -> dict:
@@ -124,7 +150,7 @@ def main(argv=None) -> int:
     p.add_argument('--db', help='database for the success build (reused and resumed; default: temporary)')
     p.add_argument('--filter-object', default='power_drill')
     p.add_argument('--repeats', type=int, default=7)
-    p.add_argument('--skip', nargs='*', default=[], choices=('speed', 'success', 'filter'))
+    p.add_argument('--skip', nargs='*', default=[], choices=('speed', 'engines', 'success', 'filter'))
     args = p.parse_args(argv)
     progress = sys.stderr.isatty()
     result = {}
@@ -133,6 +159,9 @@ def main(argv=None) -> int:
             result.update(bench_filter(tmp, args.filter_object, args.repeats))
         if 'speed' not in args.skip:
             result.update(bench_speed(tmp, args.speed_object, args.speed_trials, progress))
+            if 'engines' not in args.skip:
+                result.update(bench_engines(tmp, args.speed_object, args.speed_trials, progress,
+                                            result['trials_per_s_2']))
         if 'success' not in args.skip:
             from softhand_sim.world.objects import list_objects
             objects = list(args.objects or list_objects())
@@ -142,6 +171,8 @@ def main(argv=None) -> int:
     if 'trials_per_s_2' in result:
         checks['trials_per_s_2'] = result['trials_per_s_2'] >= TARGETS['trials_per_s_2']
         checks['scaling'] = result['scaling'] >= TARGETS['scaling']
+    if 'engine_speedup' in result:
+        checks['engine_speedup'] = result['engine_speedup'] >= TARGETS['engine_speedup']
     if 'filter_ms_1000' in result:
         checks['filter_ms_1000'] = result['filter_ms_1000'] <= TARGETS['filter_ms_1000']
     if 'objects' in result:
@@ -155,6 +186,8 @@ def main(argv=None) -> int:
         return 0
     print(f'{"metric":28s} {"value":>12s} {"target":>10s}  ok')
     for key, target in (('trials_per_s_1', None), ('trials_per_s_2', '>= 1.5'), ('scaling', '>= 1.7'),
+                        ('trials_per_s_2_mujoco', None), ('engine_speedup', '>= 4'),
+                        ('engine_agreement', None),
                         ('success_rate', None), ('objects_with_success', '>= 90 %'), ('objects', None),
                         ('filter_ms_1000', '<= 100')):
         if key in result:
