@@ -30,7 +30,7 @@ def test_the_cases_come_from_the_message_types():
 @pytest.mark.parametrize('node', sorted(SPECS))
 def test_every_node_survives_its_hostile_inputs(node):
     r = fuzz_node(SPECS[node], quick=True)
-    assert r['ok'], r
+    assert r['ok'], {k: r[k] for k in ('alive', 'answers', 'failures', 'output_tail')}
     assert r['cases'] >= 20 and not r['accepted'], r
 
 

@@ -8,6 +8,7 @@ import time
 import pytest
 
 from softhand_sim.poses import Pose
+from softhand_sim.ros.domain import cpu_seconds
 from softhand_sim.world.scenes import build_scene
 from softhand_task.rehearsal.pool import RehearsalPool, default_workers
 
@@ -31,11 +32,6 @@ def _wait(pool, job_id, states, bound=120.0):
         assert time.monotonic() < end, f'job {job_id} still {pool.status(job_id).state}'
         pool.poll(0.05)
     return pool.status(job_id)
-
-
-def _cpu_seconds(pid: int) -> float:
-    fields = open(f'/proc/{pid}/stat').read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def test_default_size_is_the_cores_less_one():
@@ -65,9 +61,9 @@ def test_a_cancelled_rehearsal_stops_using_cpu_within_a_second(job):
         while pool.busy():
             pool.poll(0.02)
         assert time.monotonic() - t0 < 1.0
-        cpu = _cpu_seconds(pid)
+        cpu = cpu_seconds(pid)
         time.sleep(0.5)
-        assert _cpu_seconds(pid) - cpu < 0.05        # idle: waiting for the next job
+        assert cpu_seconds(pid) - cpu < 0.05        # idle: waiting for the next job
         assert pool.status(a).state == 'cancelled' and pool.alive() == 1
         # the worker plays the next job as usual
         assert _wait(pool, pool.submit(**job), ('done', 'failed')).state == 'done'

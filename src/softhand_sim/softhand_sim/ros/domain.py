@@ -5,7 +5,8 @@ hand). ``reserve_ros_domain`` takes a free domain through ROS's own coordinator 
 the lock launch_testing and colcon test use: a port bound per domain), held for the life of the
 calling process, and exports it, so every node process started afterwards inherits it; discovery
 stays on localhost. Tests (every conftest) and the demo use it, so they never collide with each other
-nor with another ROS test suite on the machine. ``stop_process`` stops a node process as Ctrl-C would.
+nor with another ROS test suite on the machine. ``stop_process`` stops a node process as Ctrl-C would;
+``cpu_seconds`` is a process's sign of life for waits that must detect a hung peer, not a slow one.
 """
 
 from __future__ import annotations
@@ -58,3 +59,17 @@ def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
             proc.kill()
             proc.wait(5)
     return proc.returncode
+
+
+def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system) the process has used, in s; -1.0 once it is gone.
+
+    A peer starting or working on a starved machine gains CPU time slowly but surely; one that is dead
+    or blocked gains none. Waits count their timeout from the last time this grew.
+    """
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            fields = f.read().rsplit(')', 1)[1].split()
+    except (OSError, IndexError):
+        return -1.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')

@@ -37,7 +37,10 @@ from softhand_task.benchmarks.fuzz_startup import fuzz_startup
 ROOT = pathlib.Path(__file__).resolve().parents[4]
 FLOOD_COUNT = 2000
 CONCURRENT = 8
-ANSWER_TIMEOUT = 30.0   # s for a service to answer: a dead or hung peer, not a duration
+# A node is hung when it neither answers nor gains CPU time for ANSWER_TIMEOUT s: on a starved machine
+# it starts and answers slowly, but keeps gaining CPU. HUNG_LIMIT bounds a node that spins without answering.
+ANSWER_TIMEOUT = 30.0
+HUNG_LIMIT = 600.0
 NODE_ARGS = {'sim_node': {'gui': 'false', 'camera_rate': 0.0}}
 HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e300, -1e300)
 HOSTILE_INTS = {'int8': (-128, 127), 'uint8': (0, 255), 'int16': (-2**15, 2**15 - 1),
@@ -146,11 +149,11 @@ NODE_ARGS['task_node'] = {'exit_on_finish': 'false'}   # a started task with no 
 class FuzzRun:
     """The cases of one node's spec against its running process, from a probe node of our own."""
 
-    def __init__(self, spec: dict, quick: bool = False):
+    def __init__(self, spec: dict, pid: int, quick: bool = False):
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        self.spec, self.quick = spec, quick
+        self.spec, self.pid, self.quick = spec, pid, quick
         self.name = spec['node']
         self.ctx = rclpy.context.Context()
         rclpy.init(context=self.ctx)
@@ -166,17 +169,27 @@ class FuzzRun:
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
 
-    def _wait(self, pred, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if pred():
-                return True
+    def _wait(self, pred, timeout: float = ANSWER_TIMEOUT) -> bool:
+        """Spin until pred(); False after `timeout` s in which the node gained no CPU time."""
+        from softhand_sim.ros.domain import cpu_seconds
+
+        start = last_sign = time.monotonic()
+        cpu = cpu_seconds(self.pid)
+        while not pred():
+            now, used = time.monotonic(), cpu_seconds(self.pid)
+            if used > cpu:
+                cpu, last_sign = used, now
+            if now - last_sign > timeout or now - start > HUNG_LIMIT:
+                return bool(pred())
             self.ex.spin_once(timeout_sec=0.02)
-        return bool(pred())
+        return True
+
+    def _wait_for_service(self, client) -> bool:
+        return self._wait(client.service_is_ready)
 
     def _answer(self, client, request):
         future = client.call_async(request)
-        if not self._wait(future.done, ANSWER_TIMEOUT):
+        if not self._wait(future.done):
             return None
         try:
             return future.result()
@@ -188,7 +201,7 @@ class FuzzRun:
         from rcl_interfaces.srv import GetParameters
 
         cli = self.probe.create_client(GetParameters, f'/{self.name}/get_parameters')
-        if not cli.wait_for_service(timeout_sec=ANSWER_TIMEOUT):
+        if not self._wait_for_service(cli):
             return False
         names = [p['name'] for p in self.spec['parameters'][:1]] or ['use_sim_time']
         req = GetParameters.Request(names=names)
@@ -203,7 +216,7 @@ class FuzzRun:
             rel = ReliabilityPolicy.BEST_EFFORT if sub['qos']['reliability'] == 'best_effort' \
                 else ReliabilityPolicy.RELIABLE
             pub = self.probe.create_publisher(cls, sub['name'], QoSProfile(depth=100, reliability=rel))
-            if not self._wait(lambda pub=pub: pub.get_subscription_count() > 0, ANSWER_TIMEOUT):
+            if not self._wait(lambda pub=pub: pub.get_subscription_count() > 0):
                 self.failures.append(f'{sub["name"]}: no subscriber matched')
                 continue
             msgs = list(hostile_messages(cls))
@@ -215,27 +228,29 @@ class FuzzRun:
             for _ in range(FLOOD_COUNT // (10 if self.quick else 1)):
                 pub.publish(flood)
             self.cases += 1
-            self._wait(lambda: False, 0.5)        # let the node take them
+            end = time.monotonic() + 0.5          # let the node take them (its answers come later)
+            while time.monotonic() < end:
+                self.ex.spin_once(timeout_sec=0.02)
             self.probe.destroy_publisher(pub)
 
     def services(self) -> None:
         for srv in self.spec['services']:
             cls = _msg_class(srv['type'])
             cli = self.probe.create_client(cls, srv['name'])
-            if not cli.wait_for_service(timeout_sec=ANSWER_TIMEOUT):
+            if not self._wait_for_service(cli):
                 self.failures.append(f'{srv["name"]}: service not available')
                 continue
             futures = [cli.call_async(cls.Request()) for _ in range(CONCURRENT)]
             self.cases += CONCURRENT
-            if not self._wait(lambda futures=futures: all(f.done() for f in futures), ANSWER_TIMEOUT):
+            if not self._wait(lambda futures=futures: all(f.done() for f in futures)):
                 self.failures.append(f'{srv["name"]}: {sum(not f.done() for f in futures)} of {CONCURRENT} '
-                                     f'concurrent calls unanswered after {ANSWER_TIMEOUT:.0f} s')
+                                     'concurrent calls unanswered by a node gaining no CPU time')
 
     def parameters(self) -> None:
         from rcl_interfaces.srv import SetParameters
 
         cli = self.probe.create_client(SetParameters, f'/{self.name}/set_parameters')
-        if not cli.wait_for_service(timeout_sec=ANSWER_TIMEOUT):
+        if not self._wait_for_service(cli):
             self.failures.append('set_parameters not available')
             return
         for p in self.spec['parameters']:
@@ -291,11 +306,13 @@ def _param_msg(name: str, value):
 def fuzz_node(spec: dict, quick: bool = False) -> dict:
     """Every case of one node's spec; the node's verdict."""
     node = _Node(spec)
-    run = FuzzRun(spec, quick)
+    run = FuzzRun(spec, node.proc.pid, quick)
     t0 = time.monotonic()
     try:
         ready = run.responsive()
-        if ready:
+        if not ready:
+            run.failures.append('no answer to a parameter read after start-up')
+        else:
             run.subscriptions()
             run.services()
             run.parameters()
@@ -312,7 +329,8 @@ def fuzz_node(spec: dict, quick: bool = False) -> dict:
             'silent_accepts': len(run.accepted),
             'tracebacks': tracebacks, 'failures': run.failures, 'accepted': run.accepted,
             'seconds': round(time.monotonic() - t0, 1),
-            'traceback_tail': out[out.rfind('Traceback'):][:1500] if tracebacks else ''}
+            'traceback_tail': out[out.rfind('Traceback'):][:1500] if tracebacks else '',
+            'output_tail': '' if ok else out[-800:]}
 
 
 def main(argv=None) -> int:
