@@ -26,16 +26,21 @@ BENCHMARKS = {
 }
 
 
-def cmd_run(args) -> int:
+def _exec(package: str, executable: str, argv, cmd: str = 'run') -> int:
+    """Replace this process by an installed executable, resolved as `ros2 run` does."""
     from softhand_task.launch.launcher import find_executable
 
     try:
-        exe = find_executable(args.package, args.executable)
+        exe = find_executable(package, executable)
     except LookupError as e:
-        print(f'softhand run: {e}', file=sys.stderr)
+        print(f'softhand {cmd}: {e}', file=sys.stderr)
         return 2
-    os.execv(str(exe), [str(exe), *args.args])
+    os.execv(str(exe), [str(exe), *argv])
     return 0  # not reached
+
+
+def cmd_run(args) -> int:
+    return _exec(args.package, args.executable, args.args)
 
 
 def cmd_launch(args) -> int:
@@ -46,6 +51,35 @@ def cmd_launch(args) -> int:
               file=sys.stderr)
         return 2
     return launch(PROFILES[args.profile], extra_args=args.args)
+
+
+def _exec_node(executable: str, params: dict, cmd: str) -> int:
+    """Replace this process by one of softhand_sim's nodes with these parameters."""
+    return _exec('softhand_sim', executable,
+                 ['--ros-args', *[a for k, v in params.items() for a in ('-p', f'{k}:={v}')]], cmd)
+
+
+def cmd_record(args) -> int:
+    if not args.out.endswith('.mcap'):
+        print(f'softhand record: the bag is one .mcap file, got --out {args.out}', file=sys.stderr)
+        return 2
+    params = {'out': os.path.abspath(args.out), 'topics': ','.join(args.topics)}
+    if args.exclude is not None:
+        params['exclude'] = ','.join(args.exclude)
+    if args.no_tf:
+        params['tf'] = 'false'
+    return _exec_node('recorder', params, 'record')
+
+
+def cmd_play(args) -> int:
+    if not os.path.isfile(args.bag):
+        print(f'softhand play: no bag file {args.bag}', file=sys.stderr)
+        return 2
+    if not args.rate >= 0:
+        print('softhand play: --rate must be >= 0', file=sys.stderr)
+        return 2
+    return _exec_node('player', {'bag': os.path.abspath(args.bag), 'rate': args.rate,
+                                 'topics': ','.join(args.topics or [])}, 'play')
 
 
 def cmd_bench(args) -> int:
@@ -151,6 +185,17 @@ def main(argv=None) -> int:
     s.add_argument('profile')
     s.add_argument('args', nargs=argparse.REMAINDER, help='extra arguments, e.g. seed:=3')
     s.set_defaults(func=cmd_launch)
+    s = sub.add_parser('record', help='record topics of the graph (default: all) into an MCAP bag, with TF')
+    s.add_argument('topics', nargs='*', help='topics to record (default: every topic)')
+    s.add_argument('--out', required=True, help='the bag file, FILE.mcap (must not exist)')
+    s.add_argument('--exclude', nargs='*', help='topics left out (default: /parameter_events)')
+    s.add_argument('--no-tf', action='store_true', help='do not compute /tf and /tf_static')
+    s.set_defaults(func=cmd_record)
+    s = sub.add_parser('play', help='publish a recorded bag again on its topics, with /clock')
+    s.add_argument('bag', help='FILE.mcap')
+    s.add_argument('--rate', type=float, default=1.0, help='speed: 1 as recorded, 0 as fast as possible')
+    s.add_argument('--topics', nargs='*', help='only these topics (default: every recorded topic)')
+    s.set_defaults(func=cmd_play)
     s = sub.add_parser('bench', help='run a benchmark: ' + ', '.join(BENCHMARKS))
     s.add_argument('name')
     s.add_argument('--json', action='store_true', help='print one JSON object')

@@ -80,3 +80,18 @@ def test_sigint_stops_every_node(tmp_path):
     for pid in pids:
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_record_adds_a_recorder_started_first(tmp_path):
+    from softhand_task.launch.launcher import with_recorder
+
+    profile = with_recorder(PROFILES['shelf'], tmp_path / 'run.mcap')
+    assert profile[0].executable == 'recorder' and profile[0].params['out'] == str(tmp_path / 'run.mcap')
+    assert profile[1:] == PROFILES['shelf']
+    _script(tmp_path, 'recorder', 'import sys, time\nprint("rec", *sys.argv[1:], flush=True)\ntime.sleep(60)')
+    _script(tmp_path, 'task', 'import time\ntime.sleep(0.5)')
+    out = io.StringIO()
+    rc = launch([NodeProcess('p', 'task', 'task', ends_profile=True)], [f'record:={tmp_path}/x.mcap'],
+                resolve=_resolver(tmp_path), out=out, stop_timeout=3.0)
+    assert rc == 0
+    assert f'[recorder] rec --ros-args -p out:={tmp_path}/x.mcap' in out.getvalue()

@@ -94,12 +94,14 @@ def _origin(el, what) -> np.ndarray:
 class HandModel:
     """A hand read from URDF. See module docstring; attributes are documented inline."""
 
-    def __init__(self, urdf_path):
+    def __init__(self, urdf_path, text: str | None = None):
+        """text: the URDF itself (e.g. a robot_description message), read from urdf_path when None."""
         self.urdf_path = pathlib.Path(urdf_path)
-        try:
-            text = self.urdf_path.read_text()
-        except OSError as e:
-            raise HandModelError(f'cannot read hand URDF {self.urdf_path}: {e}') from e
+        if text is None:
+            try:
+                text = self.urdf_path.read_text()
+            except OSError as e:
+                raise HandModelError(f'cannot read hand URDF {self.urdf_path}: {e}') from e
         self.params_hash = hashlib.sha256(text.encode()).hexdigest()
         try:
             root = ET.fromstring(text)
@@ -250,6 +252,11 @@ class HandModel:
         self.T_base_grasp = self.forward_kinematics()[g_link] @ t
 
     # ---- kinematics ----------------------------------------------------------------------------------
+    @property
+    def kinematic_joints(self) -> list:
+        """Every joint (JointInfo, fixed ones too), parents before children."""
+        return list(self._order)
+
     @property
     def movable_joints(self) -> list:
         """Names of the non-fixed joints in kinematic (depth-first) order."""

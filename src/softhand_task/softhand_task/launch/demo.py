@@ -9,10 +9,12 @@ separate processes on sim time), with the task started at once and writing its s
 until the task ends (a watchdog stops nodes that went silent for --stall-timeout: a hang, never a
 slow machine), prints the table (object, grasp used and its rank, attempts, result, time), the score
 and where the time went (planning, rehearsing, attempts), and renders a PNG strip and a GIF of the
-run with its own pybullet camera from the snapshots the task recorded at every state change. No rclpy
-here: the processes talk over ROS, this module only supervises them.
+run with its own pybullet camera from the snapshots the task recorded at every state change. The
+whole graph is recorded into an MCAP bag beside the log (with TF; --no-record leaves it out). No
+rclpy here: the processes talk over ROS, this module only supervises them.
 
     python -m softhand_task.launch.demo [--json] [--seed N] [--out DIR] [--stall-timeout S] [--db PATH]
+                                        [--no-record]
     python -m softhand_task.launch.demo --sweep 1-10 [--json]      one run per seed, placed fraction overall
 
 With --json, stdout carries exactly one JSON object (score, placed, objects, wall_s, ...); every log
@@ -31,12 +33,15 @@ import sys
 import threading
 import time
 
-from softhand_task.launch.launcher import PROFILES, find_executable, launch
+from softhand_task.launch.launcher import PROFILES, find_executable, launch, with_recorder
 
 ROOT = pathlib.Path(os.environ.get('SOFTHAND_ROOT', pathlib.Path.cwd()))
 STRIP_FRAMES = 8
 # the shipped grasp database of the demo's objects (database.cli.DEMO_OBJECTS), in softhand_task/data
 DEMO_DB = pathlib.Path(__file__).resolve().parents[1] / 'data' / 'shelf_demo_grasps.sqlite'
+# what a demo's bag leaves out: the camera (a frame costs the simulator's physics thread 25 ms while
+# anyone subscribes, and 230 kB of bag a frame)
+RECORD_EXCLUDE = '/parameter_events,/camera/image_raw,/camera/camera_info'
 DEMO_DB_CANDIDATES = 150    # candidates simulated per object (the builder's default is 40: in the
                             # shelf's clutter most are blocked, the more the better)
 
@@ -108,11 +113,12 @@ def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
 
 
 def run_shelf(seed: int, out_dir: pathlib.Path, stall_timeout: float, max_attempts: int = 3,
-              echo: bool = True, resolve=find_executable,
-              grasp_db: pathlib.Path | None = None) -> tuple[int, dict | None, float]:
+              echo: bool = True, resolve=find_executable, grasp_db: pathlib.Path | None = None,
+              record: pathlib.Path | None = None) -> tuple[int, dict | None, float]:
     """Run the shelf profile once; (launch status, the task's summary or None, wall seconds). The run
     is stopped only when its nodes print nothing for stall_timeout wall seconds (hung: the task logs
-    every transition and rehearsal), never for taking long."""
+    every transition and rehearsal), never for taking long. record: a bag file the whole graph is
+    recorded into (replaced if it exists)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     summary_path = out_dir / f'summary_seed{seed}.json'
     if summary_path.exists():
@@ -121,6 +127,9 @@ def run_shelf(seed: int, out_dir: pathlib.Path, stall_timeout: float, max_attemp
              'planner': {'grasp_db': str(grasp_db)} if grasp_db else {}}
     profile = [dataclasses.replace(n, params={**n.params, **extra.get(n.name, {})})
                for n in PROFILES['shelf']]
+    if record is not None:
+        record.unlink(missing_ok=True)
+        profile = with_recorder(profile, record, RECORD_EXCLUDE)
     tee = _Tee(out_dir / f'launch_seed{seed}.log', echo)
     # a watchdog, not a budget: SIGINT to ourselves when the nodes went silent makes the launcher stop
     # every node (the task writes what it has so far)
@@ -228,14 +237,17 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
     """One shelf run; the per-run result dict (as --json prints it)."""
     t0 = time.monotonic()
     print(f'softhand demo: shelf task, seed {seed} (log in {out_dir})', file=sys.stderr)
-    rc, summary, _ = run_shelf(seed, out_dir, args.stall_timeout, args.max_attempts, grasp_db=db_path)
+    bag = out_dir / f'demo_seed{seed}.mcap' if args.record else None
+    rc, summary, _ = run_shelf(seed, out_dir, args.stall_timeout, args.max_attempts, grasp_db=db_path,
+                               record=bag)
+    bag = str(bag) if bag is not None and bag.exists() else None
     if summary is None:
         msg = f'the task wrote no summary (launch status {rc}); see {out_dir}/launch_seed{seed}.log'
         print(f'softhand demo: {msg}', file=sys.stderr)
         return {'score': 0, 'max_score': 0, 'placed': 0, 'objects': [],
                 'wall_s': round(time.monotonic() - t0, 1), 'time': {}, 'ranks': {}, 'seed': seed,
                 'state': 'no summary',
-                'reason': msg, 'status': rc, 'summary': None}
+                'reason': msg, 'status': rc, 'bag': bag, 'summary': None}
     png = gif = None
     if pictures:
         try:
@@ -248,7 +260,7 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
             'sim_s': summary['sim_time'], 'time': summary.get('time', {}),
             'ranks': {o['object']: chosen_ranks(summary, o['object']) for o in summary['objects']},
             'seed': seed, 'state': summary['state'],
-            'reason': summary['reason'], 'status': rc, 'png': str(png) if png else None,
+            'reason': summary['reason'], 'status': rc, 'bag': bag, 'png': str(png) if png else None,
             'gif': str(gif) if gif else None, 'summary': summary}
 
 
@@ -264,6 +276,9 @@ def main(argv=None) -> int:
                     help='stop a run whose nodes printed nothing for this many wall seconds (hung)')
     ap.add_argument('--max-attempts', type=int, default=3, help='grasps tried per object')
     ap.add_argument('--no-pictures', action='store_true', help='skip the PNG strip and GIF')
+    ap.add_argument('--record', dest='record', action='store_true', default=True,
+                    help='record the run into OUT/demo_seedN.mcap (the default)')
+    ap.add_argument('--no-record', dest='record', action='store_false', help='do not record the run')
     ap.add_argument('--db', default=str(DEMO_DB), help='grasp database (default: the shipped %(default)s)')
     ap.add_argument('--no-rebuild', action='store_true',
                     help='do not rebuild a stale database (run on it anyway, reporting it)')
@@ -317,7 +332,8 @@ def main(argv=None) -> int:
         print(table(r['summary']))
         print(f'\nscore {r["score"]} of {5 * n} ({r["placed"]} of {n} objects in the box), '
               f'task {r["state"]}: {r["reason"]}')
-        pics = f'; pictures: {r["png"]}, {r["gif"]}' if r['png'] else ''
+        pics = (f'; pictures: {r["png"]}, {r["gif"]}' if r['png'] else '') + \
+            (f'; bag: {r["bag"]}' if r['bag'] else '')
         rebuilt = f' (grasp database rebuilt in {db["build_s"]:.0f} s)' if db['rebuilt'] else ''
         print(f'{wall:.0f} s wall{rebuilt}, {r["sim_s"]:.0f} s sim{pics}')
         tb = r['time']

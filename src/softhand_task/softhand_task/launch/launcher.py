@@ -5,11 +5,13 @@ needs: start every node of a profile as its own process (executables resolved th
 exactly as `ros2 run` does), prefix their output with the node name, stop them all on Ctrl-C or SIGTERM,
 and stop the rest when a node exits. The exit status is non-zero when a node died (exited non-zero
 without being asked to stop); when a node marked ``ends_profile`` exits, its status is the profile's.
-No rclpy import: this is process supervision only.
+``record:=FILE.mcap`` on any profile adds a recorder of the whole graph. No rclpy import: this is
+process supervision only.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pathlib
 import selectors
@@ -78,6 +80,20 @@ PROFILES = {
 }
 
 
+# `record:=FILE.mcap` on any profile: this node, started first, records the whole graph into FILE
+RECORDER = NodeProcess('softhand_sim', 'recorder', 'recorder')
+RECORD_ARG = 'record'
+
+
+def with_recorder(profile, path, exclude: str | None = None) -> list:
+    """The profile with a recorder of every topic started before its nodes (it subscribes to each
+    topic as it appears; latched ones are received whenever it comes). exclude: topics left out."""
+    params = {'out': str(pathlib.Path(path).resolve())}
+    if exclude is not None:
+        params['exclude'] = exclude
+    return [dataclasses.replace(RECORDER, params=params), *profile]
+
+
 def parse_overrides(extra_args) -> dict:
     """`name:=value` pairs from the command line; anything else is an error."""
     overrides = {}
@@ -129,6 +145,8 @@ def launch(profile, extra_args=(), resolve=find_executable, stop_timeout: float 
     except ValueError as e:
         print(f'softhand launch: {e}', file=sys.stderr)
         return 2
+    if RECORD_ARG in overrides:
+        profile = with_recorder(profile, overrides.pop(RECORD_ARG))
     unknown = set(overrides) - set().union(*(n.accepts for n in profile))
     if unknown:
         print(f'softhand launch: no node of this profile takes {", ".join(sorted(unknown))}', file=sys.stderr)
