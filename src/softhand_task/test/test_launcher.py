@@ -95,3 +95,42 @@ def test_record_adds_a_recorder_started_first(tmp_path):
                 resolve=_resolver(tmp_path), out=out, stop_timeout=3.0)
     assert rc == 0
     assert f'[recorder] rec --ros-args -p out:={tmp_path}/x.mcap' in out.getvalue()
+
+
+# the values the profiles had on their command lines before they moved into their parameters files
+PROFILE_VALUES = {
+    'shelf': {'sim_node': {'scene': 'shelf', 'real_time_factor': 0.0, 'lockstep': True},
+              'planner_node': {'use_sim_time': True, 'clearance': -0.003},
+              'task_node': {'use_sim_time': True, 'lockstep': True, 'rehearsal_workers': -1}},
+    'teleop': {'sim_node': {'scene': 'basket', 'real_time_factor': 1.0}},
+    'teleop_joy': {'sim_node': {'scene': 'basket', 'real_time_factor': 1.0}},
+}
+
+
+def test_the_parameters_files_keep_the_profiles_values():
+    import yaml
+
+    from softhand_task.launch.launcher import params_file_path
+
+    for name, profile in PROFILES.items():
+        files = {n.params_file for n in profile if n.params_file}
+        assert files == {f'{name}.yaml'}
+        doc = yaml.safe_load(params_file_path(f'{name}.yaml').read_text())
+        got = {key.rsplit('/', 1)[-1]: value['ros__parameters'] for key, value in doc.items()}
+        assert got == PROFILE_VALUES[name]
+        for key in doc:
+            assert key.startswith('/**/'), f'{key}: the keys match the node in any namespace'
+        for value in got.values():
+            for v in value.values():
+                assert type(v) in (bool, int, float, str)
+
+
+def test_command_has_the_file_then_namespace_remaps_and_parameters():
+    from softhand_task.launch.launcher import params_file_path
+
+    n = NodeProcess('p', 'e', 'n', {'a': '1'}, accepts=frozenset({'seed'}), params_file='shelf.yaml',
+                    remaps={'joint_states': 'hand/joint_states'})
+    assert n.command('/x/e', {'seed': '2'}, namespace='/left') == [
+        '/x/e', '--ros-args', '--params-file', str(params_file_path('shelf.yaml')), '-r', '__ns:=/left',
+        '-r', 'joint_states:=hand/joint_states', '-p', 'a:=1', '-p', 'seed:=2']
+    assert NodeProcess('p', 'e', 'n').command('/x/e', {}) == ['/x/e']

@@ -5,8 +5,10 @@ needs: start every node of a profile as its own process (executables resolved th
 exactly as `ros2 run` does), prefix their output with the node name, stop them all on Ctrl-C or SIGTERM,
 and stop the rest when a node exits. The exit status is non-zero when a node died (exited non-zero
 without being asked to stop); when a node marked ``ends_profile`` exits, its status is the profile's.
-``record:=FILE.mcap`` on any profile adds a recorder of the whole graph. No rclpy import: this is
-process supervision only.
+A profile's node parameters are in its ros__parameters file (config/<profile>.yaml, installed in
+share/softhand_task/config), which ros2 run and ros2 launch read as they are; ``namespace:=/NS`` runs
+a profile in a namespace, ``record:=FILE.mcap`` adds a recorder of the whole graph. No rclpy import:
+this is process supervision only.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from dataclasses import dataclass, field
 
 @dataclass(frozen=True)
 class NodeProcess:
-    """One node of a profile: package, executable, parameters and remappings."""
+    """One node of a profile: package, executable, its parameters file, parameters and remappings."""
 
     package: str
     executable: str
@@ -36,53 +38,65 @@ class NodeProcess:
     ends_profile: bool = False
     # a node that reads the keyboard keeps the terminal's standard input
     needs_stdin: bool = False
+    # a ros__parameters file of softhand_task's config/ (installed in share/softhand_task/config)
+    params_file: str = ''
+    namespace: str = ''
+    remaps: dict = field(default_factory=dict)
 
-    def command(self, exe_path, overrides: dict) -> list:
+    def command(self, exe_path, overrides: dict, namespace: str = '') -> list:
+        """The node's command line: its parameters file, then its namespace (``namespace``, else its
+        own), remappings and parameters (``params``, then the accepted overrides; they win over the
+        file)."""
         params = {**self.params, **{k: v for k, v in overrides.items() if k in self.accepts}}
-        cmd = [str(exe_path)]
-        if params:
-            cmd += ['--ros-args'] + [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
-        return cmd
+        ros = ['--params-file', str(params_file_path(self.params_file))] if self.params_file else []
+        ns = namespace or self.namespace
+        if ns:
+            ros += ['-r', f'__ns:={ns}']
+        ros += [a for k, v in self.remaps.items() for a in ('-r', f'{k}:={v}')]
+        ros += [a for k, v in params.items() for a in ('-p', f'{k}:={v}')]
+        return [str(exe_path), '--ros-args', *ros] if ros else [str(exe_path)]
 
 
-_SIM_TIME = {'use_sim_time': 'true'}
+def params_file_path(name: str) -> pathlib.Path:
+    """A parameters file of softhand_task's share/softhand_task/config (where ros2 launch finds it)."""
+    from ament_index_python.packages import get_package_share_directory
 
+    return pathlib.Path(get_package_share_directory('softhand_task')) / 'config' / name
+
+
+# Each profile's node parameters are in its ros__parameters file, config/<profile>.yaml.
 PROFILES = {
-    # The competition's simulation task 2: simulator, planner and task on sim time.
+    # The competition's simulation task 2: simulator, planner and task on sim time, lock-step.
     'shelf': [
-        # lock-step: the task answers every state of the simulator, so a seed gives one run
-        NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'shelf', 'real_time_factor': '0.0',
-                                                        'lockstep': 'true'},
+        NodeProcess('softhand_sim', 'sim_node', 'sim', params_file='shelf.yaml',
                     accepts=frozenset({'seed', 'real_time_factor', 'gui', 'hand', 'objects', 'lockstep'})),
-        # clearance: the shelf boards are the objects' supports, touched as the trial's plane was
-        NodeProcess('softhand_planner', 'planner_node', 'planner', {**_SIM_TIME, 'clearance': '-0.003'},
+        NodeProcess('softhand_planner', 'planner_node', 'planner', params_file='shelf.yaml',
                     accepts=frozenset({'seed', 'hand', 'grasp_db'})),
-        # every core for the rehearsals: in lock-step the simulator and the planner wait while they run
-        NodeProcess('softhand_task', 'task_node', 'task', {**_SIM_TIME, 'lockstep': 'true',
-                                                          'rehearsal_workers': '-1'},
+        NodeProcess('softhand_task', 'task_node', 'task', params_file='shelf.yaml',
                     accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse', 'rehearse_confirm',
                                        'lockstep', 'rehearsal_workers'}),
                     ends_profile=True),
     ],
     # Hand-in-hand: a person drives the hand in the basket scene with the keyboard.
     'teleop': [
-        NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'basket', 'real_time_factor': '1.0'},
+        NodeProcess('softhand_sim', 'sim_node', 'sim', params_file='teleop.yaml',
                     accepts=frozenset({'seed', 'gui', 'hand', 'real_time_factor'})),
-        NodeProcess('softhand_sim', 'teleop_keyboard', 'teleop', {},
+        NodeProcess('softhand_sim', 'teleop_keyboard', 'teleop',
                     accepts=frozenset({'speed', 'turn'}), needs_stdin=True),
     ],
     # Drive the hand with any sensor_msgs/Joy source (a joystick driver publishing /joy).
     'teleop_joy': [
-        NodeProcess('softhand_sim', 'sim_node', 'sim', {'scene': 'basket', 'real_time_factor': '1.0'},
+        NodeProcess('softhand_sim', 'sim_node', 'sim', params_file='teleop_joy.yaml',
                     accepts=frozenset({'seed', 'gui', 'hand'})),
-        NodeProcess('softhand_sim', 'teleop_joy', 'teleop_joy', {}),
+        NodeProcess('softhand_sim', 'teleop_joy', 'teleop_joy'),
     ],
 }
-
 
 # `record:=FILE.mcap` on any profile: this node, started first, records the whole graph into FILE
 RECORDER = NodeProcess('softhand_sim', 'recorder', 'recorder')
 RECORD_ARG = 'record'
+# `namespace:=/NS` on any profile: every node runs in that namespace (its parameters file still applies)
+NAMESPACE_ARG = 'namespace'
 
 
 def with_recorder(profile, path, exclude: str | None = None) -> list:
@@ -147,6 +161,7 @@ def launch(profile, extra_args=(), resolve=find_executable, stop_timeout: float 
         return 2
     if RECORD_ARG in overrides:
         profile = with_recorder(profile, overrides.pop(RECORD_ARG))
+    namespace = overrides.pop(NAMESPACE_ARG, '')
     unknown = set(overrides) - set().union(*(n.accepts for n in profile))
     if unknown:
         print(f'softhand launch: no node of this profile takes {", ".join(sorted(unknown))}', file=sys.stderr)
@@ -167,7 +182,7 @@ def launch(profile, extra_args=(), resolve=find_executable, stop_timeout: float 
     status = 0
     try:
         for node in profile:
-            cmd = node.command(exes[node.name], overrides)
+            cmd = node.command(exes[node.name], overrides, namespace)
             print(f'[launch] {node.name}: {" ".join(cmd)}', file=out, flush=True)
             p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                  stdin=None if node.needs_stdin else subprocess.DEVNULL,

@@ -25,7 +25,7 @@ from softhand_task.machine.shelf_task import ShelfTask, TaskConfig, TaskGeometry
 from softhand_task.rehearsal.pool import RankedRehearsals, RehearsalPool
 from softhand_task.rehearsal.rehearse import REHEARSALS, drive
 
-SHELF_CLEARANCE = -0.003   # the shelf profile's planner clearance (launcher.PROFILES['shelf'])
+SHELF_CLEARANCE = -0.003   # the shelf profile's planner clearance (softhand_task/config/shelf.yaml)
 ROTATION_WEIGHT = 0.1      # planner_node's default
 MAX_SIM = 400.0            # s of sim time one run may take
 
