@@ -4,7 +4,7 @@ executable: recorder
 description: >
   Records topics of the graph into one MCAP bag (rosbags' MCAP writer, rosbag2 format), as ros2 bag
   record does - each message as the wire carried it (a raw subscription's CDR bytes), log time = the
-  recorder's wall clock at receipt. Topics are found by looking at the graph every discovery_period
+  time DDS received it. Topics are found by looking at the graph every discovery_period
   and subscribed with the QoS all their publishers offer (latched topics latched). The bag also
   carries the run's TF tree, computed from the hand's URDF as robot_state_publisher would (tf2_msgs
   has no wheel here; rosbags carries its definition) - /tf_static (the fixed joints, once the
@@ -59,6 +59,16 @@ parameters:
     read_only: true
     units: s (wall)
     description: Time between looks at the graph for new topics.
+  - name: poll_period
+    type: double
+    default: 0.02
+    range: [0.001, 1.0, 0.0]
+    read_only: true
+    units: s (wall)
+    description: >-
+      Time between takes of the messages waiting on the recorded topics (one thread takes them without
+      an executor; each keeps the time DDS received it as its log time, so the period only bounds how
+      late a message is written).
 notes: >
   The TF frames are the URDF's link names (the root link is the palm, the frame of wrist_pose) and
   the object ids of the scene markers; world is sim_node's world frame. A bag opens with rosbags

@@ -69,6 +69,9 @@ def test_a_recorded_run_holds_every_topic_with_tf_and_replays_byte_for_byte(prob
         recorded = {t: [d for _, _, _, d in b.messages([t])] for t in REPLAYED}
         tf = [b.decode(d, typ).transforms for _, typ, _, d in b.messages(['/tf'])]
         static = [b.decode(d, typ).transforms for _, typ, _, d in b.messages(['/tf_static'])]
+        object_poses = sum(1 for _ in b.messages(['/object_poses']))
+        scene = [b.decode(d, typ) for _, typ, _, d in b.messages(['/scene'])][-1]
+        object_ids = [m.text for m in scene.markers if m.ns == 'objects']
     missing = {e['name'] for e in SIM_SPEC['publishers']} - set(topics)
     assert not missing, f'sim_node topics not in the bag: {missing}'
     assert topics['/robot_description'][1]['durability'] == 'transient_local'
@@ -82,6 +85,9 @@ def test_a_recorded_run_holds_every_topic_with_tf_and_replays_byte_for_byte(prob
     assert len(hand[0]) == len(joints[0].name)        # every movable joint names one link
     wrist = [m for m in tf if m[0].child_frame_id == PALM]
     assert len(wrist) == len(recorded['/wrist_pose'])
+    objects = [m for m in tf if m[0].header.frame_id == 'world' and m[0].child_frame_id != PALM]
+    assert len(objects) == object_poses and objects, 'a /tf message of the objects for every object_poses'
+    assert {t.child_frame_id for t in objects[-1]} == set(object_ids)
 
     got = _replay(probe, bag)
     for topic in REPLAYED:

@@ -23,6 +23,7 @@ BENCHMARKS = {
     'db': 'softhand_planner.benchmarks.db_bench',
     'shelf': 'softhand_task.benchmarks.shelf_bench',
     'fuzz': 'softhand_task.benchmarks.fuzz_bench',
+    'record': 'softhand_task.benchmarks.record_bench',
 }
 
 

@@ -15,6 +15,7 @@ import importlib
 import os
 import pathlib
 import sys
+import threading
 import time
 
 from rclpy.node import Node
@@ -23,10 +24,11 @@ from rclpy.serialization import deserialize_message
 
 from softhand_sim.recording.bag import BagWriter
 from softhand_sim.recording.tf_tree import TF_TYPE, HandTfTree, PoseTf
-from softhand_sim.ros.common import SceneObjects, descriptor, run_node, stamp_ns
+from softhand_sim.ros.common import PolledGroup, SceneObjects, descriptor, run_node, stamp_ns
 
 DEPTH = 1000             # a reader's history: a slow moment never drops a reliable message
 TF_TOPICS = ('/tf', '/tf_static')
+SCENE_EVERY_NS = 1_000_000_000
 DEFAULT_EXCLUDE = '/parameter_events'
 
 
@@ -76,9 +78,13 @@ class Recorder(Node):
     Parameters: out (the .mcap file; '' = $ROS_HOME/recordings/recording_<UTC time>.mcap), topics
     (comma-separated; '' = every topic of the graph), exclude (topics left out; default
     /parameter_events), tf (write /tf_static and /tf computed from the hand's URDF), discovery_period
-    (s between looks at the graph).
+    (s between looks at the graph), poll_period (s between takes of the waiting messages).
     Subscriptions: every recorded topic, raw, with its publishers' QoS (alone in a graph: /rosout).
     Publishers, services: none.
+
+    The subscriptions are polled (common.PolledGroup) by one thread of the recorder, which also looks
+    at the graph: an executor wake-up per message would cost the recorder more than a lock-step
+    simulator's control step. Each message keeps the time DDS received it as its log time.
     """
 
     def __init__(self, **overrides):
@@ -92,16 +98,33 @@ class Recorder(Node):
                                  'wrist_pose, scene and object_poses', read_only=True))
         d('discovery_period', 0.1, descriptor('seconds between looks at the graph for new topics',
                                               0.01, 10.0, read_only=True))
+        d('poll_period', 0.005, descriptor('seconds between takes of the messages waiting on the topics',
+                                           0.001, 1.0, read_only=True))
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         self.path = pathlib.Path(gp('out')) if gp('out') else default_bag_path()
         self.wanted = set(topic_list(gp('topics')))
         self.excluded = set(topic_list(gp('exclude'))) | set(TF_TOPICS if gp('tf') else ())
         self.bag = BagWriter(self.path)
         self.tf = TfRecorder(self.bag) if gp('tf') else None
-        self._subs: dict = {}
+        self._polled = PolledGroup()
+        self._subs: dict = {}          # topic -> (subscription, its TF handler or None)
         self._skipped: set = set()
-        self.create_timer(gp('discovery_period'), self._discover)
+        self._periods = (gp('discovery_period'), gp('poll_period'))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name='recorder', daemon=True)
+        self._thread.start()
         self.get_logger().info(f'recording {", ".join(sorted(self.wanted)) or "every topic"} to {self.path}')
+
+    def _run(self) -> None:
+        discovery, poll = self._periods
+        next_look = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() >= next_look:
+                next_look = time.monotonic() + discovery
+                self._discover()
+            self._take()
+            self._stop.wait(poll)
+        self._take()
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
@@ -124,18 +147,29 @@ class Recorder(Node):
             self.get_logger().warning(f'not recording {topic}: type {", ".join(types)} is not known here')
             return
         self.bag.add_topic(topic, msgtype, qos)
-        profile = qos_profile(qos)
-        on_tf = self.tf.handler(topic, cls) if self.tf else None
+        sub = self.create_subscription(cls, topic, lambda data: None, qos_profile(qos), raw=True,
+                                       callback_group=self._polled)
+        self._subs[topic] = (sub, self.tf.handler(topic, cls) if self.tf else None)
 
-        def on_message(data: bytes, topic=topic, on_tf=on_tf):
-            t = time.time_ns()
+    def _take(self) -> None:
+        """Every waiting message into the bag, in the order DDS received them."""
+        got = []
+        for topic, (sub, on_tf) in self._subs.items():
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    data, info = taken
+                    got.append((info.get('received_timestamp') or time.time_ns(), topic, data, on_tf))
+        got.sort(key=lambda m: m[0])
+        for t, topic, data, on_tf in got:
             self.bag.write(topic, t, data)
             if on_tf is not None:
                 on_tf(t, data)
-        self._subs[topic] = self.create_subscription(cls, topic, on_message, profile, raw=True)
 
     def close(self) -> None:
-        """Finish the bag (after the ROS context ended: the line goes to stderr, not the log topic)."""
+        """Take the last messages and finish the bag (after the ROS context ended: the line goes to
+        stderr, not the log topic)."""
+        self._stop.set()
+        self._thread.join(10.0)
         path = self.bag.close()
         counts = self.bag.counts
         print(f'recorder: {sum(counts.values())} messages on {len(counts)} topics in {path}', file=sys.stderr)
@@ -144,7 +178,8 @@ class Recorder(Node):
 class TfRecorder:
     """The TF tree of the recorded hand and objects, written into the bag beside the messages it comes
     from (same log time; stamps of the source messages). Joint states and wrist poses that arrive
-    before the robot description (latched, it may come after them) wait for it, up to PENDING."""
+    before the robot description (latched, it may come after them) wait for it, and object poses for
+    the first scene markers, up to PENDING of each."""
 
     PENDING = 10_000
 
@@ -153,7 +188,9 @@ class TfRecorder:
         self.tree: HandTfTree | None = None
         self._pending: list = []   # (handler, log time, message) before the description
         self.poses = PoseTf(bag.types)
-        self.objects = SceneObjects()
+        self.object_ids: list = []
+        self._objects_pending: list = []   # (log time, object_poses) before the first scene
+        self._scene_read = None    # log time the scene markers were last read
         for topic, durability in (('/tf', 'volatile'), ('/tf_static', 'transient_local')):
             bag.add_topic(topic, TF_TYPE, {'reliability': 'reliable', 'durability': durability, 'depth': 100})
 
@@ -166,6 +203,8 @@ class TfRecorder:
         if on is None or cls.__name__ not in ('String', 'JointState', 'PoseStamped', 'MarkerArray',
                                               'PoseArray'):
             return None
+        if on == self._on_scene:
+            return lambda t, data: self._scene_due(t) and on(t, deserialize_message(data, cls))
         return lambda t, data: on(t, deserialize_message(data, cls))
 
     def _on_description(self, t: int, msg) -> None:
@@ -196,19 +235,35 @@ class TfRecorder:
         self.bag.write('/tf', t, self.poses.cdr(stamp_ns(msg.header.stamp), parent, [self.tree.base_frame],
                                                 [(p.x, p.y, p.z)], [(q.x, q.y, q.z, q.w)]))
 
+    def _scene_due(self, t: int) -> bool:
+        """The scene markers are read for the object ids alone (a MarkerArray costs twenty joint states
+        to decode): while none are known or object_poses no longer matches them, else once a second."""
+        return self._scene_read is None or t - self._scene_read >= SCENE_EVERY_NS
+
     def _on_scene(self, t: int, msg) -> None:
-        self.objects.on_scene(msg)
+        objects = SceneObjects()
+        objects.on_scene(msg)
+        if objects.ids:
+            first = not self.object_ids
+            self.object_ids = objects.ids
+            self._scene_read = t
+            pending, self._objects_pending = self._objects_pending, []
+            for t_msg, m in pending if first else ():
+                self._on_objects(t_msg, m)
 
     def _on_objects(self, t: int, msg) -> None:
-        """world -> each object (its centre-of-mass frame), named by the scene markers."""
-        got = self.objects.on_poses(msg)
-        if not got or not got[1]:
+        """world -> each object (its centre-of-mass frame as published), named by the scene markers."""
+        ids = self.object_ids
+        if not ids and len(self._objects_pending) < self.PENDING:
+            self._objects_pending.append((t, msg))   # the first scene markers are still to come
             return
-        stamp, poses = got
-        ids = list(poses)
-        self.bag.write('/tf', t, self.poses.cdr(stamp, msg.header.frame_id or self.world_frame, ids,
-                                                [poses[i].position for i in ids],
-                                                [poses[i].quaternion for i in ids]))
+        if len(ids) != len(msg.poses):
+            self._scene_read = None    # a world rebuilt with other objects: read the next scene
+            return
+        self.bag.write('/tf', t, self.poses.cdr(
+            stamp_ns(msg.header.stamp), msg.header.frame_id or self.world_frame, ids,
+            [(p.position.x, p.position.y, p.position.z) for p in msg.poses],
+            [(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w) for p in msg.poses]))
 
 
 def main(args=None):
