@@ -34,17 +34,22 @@ def probe():
     p.close()
 
 
-def _record(probe, bag):
-    """sim_node running in real time, recorded for two seconds after the recorder took its topics."""
+def _record(probe, bag, steps=100):
+    """sim_node running in real time, recorded for `steps` control steps after the recorder took its
+    topics (counted by the probe: a loaded machine runs the simulator slower than real time)."""
     def subscribed():
         subs = probe.node.get_subscriptions_info_by_topic('/wrist_pose')
         return any(i.node_name == 'recorder' for i in subs)
+    seen = []
+    sub = probe.node.create_subscription(JointState, '/joint_states', seen.append, RELIABLE)
     with running('softhand_sim', 'sim_node', params={'camera_rate': 0.0, 'gui': False}):
         with running('softhand_sim', 'recorder', params={'out': str(bag)}) as rec:
             probe.wait_for(subscribed, 60, 'the recorder to subscribe')
-            probe.spin_for(2.0)
+            start = len(seen)
+            probe.wait_for(lambda: len(seen) >= start + steps, 120, f'{steps} joint states')
             assert rec.alive(), rec.output()[-3000:]
         assert rec.proc.returncode == 0, rec.output()[-3000:]
+    probe.node.destroy_subscription(sub)
 
 
 def _replay(probe, bag) -> dict:
@@ -77,7 +82,7 @@ def test_a_recorded_run_holds_every_topic_with_tf_and_replays_byte_for_byte(prob
     assert topics['/robot_description'][1]['durability'] == 'transient_local'
     assert len(recorded['/robot_description']) == 1 and len(static) == 1
     joints = [deserialize_message(d, JointState) for d in recorded['/joint_states']]
-    assert len(joints) > 50
+    assert len(joints) >= 100
     hand = [m for m in tf if m[0].header.frame_id != 'world']
     assert len(hand) == len(joints), 'a /tf message of the hand for every joint state'
     assert [(m[0].header.stamp.sec, m[0].header.stamp.nanosec) for m in hand] == \

@@ -16,7 +16,7 @@ from rosgraph_msgs.msg import Clock
 
 from softhand_sim.recording.bag import Bag
 from softhand_sim.ros.common import descriptor, run_node, stamp_msg
-from softhand_sim.ros.recorder import message_class, qos_profile, topic_list
+from softhand_sim.ros.graph_tap import message_class, qos_profile, topic_list
 
 SUBSCRIBER_WAIT = 10.0   # s at most waiting for wait_for_subscribers
 
