@@ -56,7 +56,7 @@ publishers:
     rate: scene_rate (10 Hz of sim time), at start, after every reset, and with every repeat of a lock-step state
     frame: world
     units: m
-    description: A DELETEALL marker, the fixtures (namespace 'fixtures', CUBE, text = name) and the objects (namespace 'objects', MESH_RESOURCE file:// of the object's visual mesh, text = object id) at their current poses.
+    description: A DELETEALL marker, the fixtures (namespace 'fixtures', CUBE, text = name) and the objects (namespace 'objects', MESH_RESOURCE package://softhand_sim/meshes/<file> of the object's visual mesh - served by the viewer node's asset handler, never a local path - text = object id) at their current poses.
   - name: /robot_description
     type: std_msgs/msg/String
     qos: {reliability: reliable, durability: transient_local, depth: 1}

@@ -80,3 +80,14 @@ def test_a_bag_is_one_mcap_file_that_reads_back(tmp_path):
         BagWriter(path)
     with pytest.raises(ValueError):
         BagWriter(tmp_path / 'run.bag')
+
+
+def test_only_generated_meshes_are_served():
+    from softhand_sim.world.objects import MESH_URI, get_object, mesh_asset, mesh_uri
+
+    path = get_object('soap_bar').visual_file()
+    assert mesh_uri(path) == MESH_URI + path.name
+    assert mesh_asset(mesh_uri(path)) == path.read_bytes()
+    for uri in ('file:///etc/passwd', MESH_URI + '../x.obj', MESH_URI + 'a/b.obj', MESH_URI, MESH_URI + '.x',
+                MESH_URI + 'missing.obj'):
+        assert mesh_asset(uri) is None, uri

@@ -134,3 +134,12 @@ def test_command_has_the_file_then_namespace_remaps_and_parameters():
         '/x/e', '--ros-args', '--params-file', str(params_file_path('shelf.yaml')), '-r', '__ns:=/left',
         '-r', 'joint_states:=hand/joint_states', '-p', 'a:=1', '-p', 'seed:=2']
     assert NodeProcess('p', 'e', 'n').command('/x/e', {}) == ['/x/e']
+
+
+def test_viewer_adds_a_live_view(tmp_path):
+    _script(tmp_path, 'viewer', 'import time\nprint("viewing", flush=True)\ntime.sleep(60)')
+    _script(tmp_path, 'task', 'import time\ntime.sleep(0.5)')
+    out = io.StringIO()
+    rc = launch([NodeProcess('p', 'task', 'task', ends_profile=True)], ['viewer:=true'],
+                resolve=_resolver(tmp_path), out=out, stop_timeout=3.0)
+    assert rc == 0 and '[viewer] viewing' in out.getvalue()

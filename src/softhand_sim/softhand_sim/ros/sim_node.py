@@ -50,6 +50,7 @@ from softhand_sim.ros.common import (
     take_all,
     take_latest,
 )
+from softhand_sim.world.objects import mesh_uri
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = qos_latched()
@@ -78,7 +79,8 @@ def gui_wanted(value) -> bool:
 
 def scene_markers(scene) -> MarkerArray:
     """A scene's markers: DELETEALL, the fixtures (namespace 'fixtures', CUBE), the objects (namespace
-    'objects', their visual meshes; marker id k = object k), all in the world frame."""
+    'objects', their visual meshes as mesh_uri URIs the live view serves; marker id k = object k), all in
+    the world frame."""
     arr = MarkerArray()
     clear = Marker(action=Marker.DELETEALL)
     clear.header.frame_id = WORLD_FRAME
@@ -95,7 +97,7 @@ def scene_markers(scene) -> MarkerArray:
         m.header.frame_id = WORLD_FRAME
         m.scale.x = m.scale.y = m.scale.z = 1.0
         visual = getattr(obj, 'visual_file', None)
-        m.mesh_resource = f'file://{visual()}' if visual else ''
+        m.mesh_resource = mesh_uri(visual()) if visual else ''
         rgba = getattr(obj, 'rgba', (0.8, 0.6, 0.3, 1.0))
         m.color.r, m.color.g, m.color.b, m.color.a = (float(c) for c in rgba)
         arr.markers.append(m)

@@ -57,6 +57,27 @@ def cache_dir() -> pathlib.Path:
     return path
 
 
+# Where a viewer finds an object's visual mesh: a URI the live view serves (softhand_sim.recording.live),
+# never a path of the machine that made it
+MESH_URI = 'package://softhand_sim/meshes/'
+
+
+def mesh_uri(path) -> str:
+    """The URI of a generated mesh file (one of cache_dir())."""
+    return MESH_URI + pathlib.Path(path).name
+
+
+def mesh_asset(uri: str) -> bytes | None:
+    """The bytes of a mesh_uri, or None when it names no generated mesh (nothing else is served)."""
+    if not uri.startswith(MESH_URI):
+        return None
+    name = uri[len(MESH_URI):]
+    if not name or '/' in name or '\\' in name or name.startswith('.'):
+        return None
+    path = cache_dir() / name
+    return path.read_bytes() if path.is_file() else None
+
+
 def _translation(x=0.0, y=0.0, z=0.0) -> np.ndarray:
     t = np.eye(4)
     t[:3, 3] = (x, y, z)

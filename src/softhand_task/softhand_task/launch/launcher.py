@@ -7,7 +7,8 @@ and stop the rest when a node exits. The exit status is non-zero when a node die
 without being asked to stop); when a node marked ``ends_profile`` exits, its status is the profile's.
 A profile's node parameters are in its ros__parameters file (config/<profile>.yaml, installed in
 share/softhand_task/config), which ros2 run and ros2 launch read as they are; ``namespace:=/NS`` runs
-a profile in a namespace, ``record:=FILE.mcap`` adds a recorder of the whole graph. No rclpy import:
+a profile in a namespace, ``record:=FILE.mcap`` adds a recorder of the whole graph, ``viewer:=true``
+a live view of it for Foxglove. No rclpy import:
 this is process supervision only.
 """
 
@@ -95,6 +96,9 @@ PROFILES = {
 # `record:=FILE.mcap` on any profile: this node, started first, records the whole graph into FILE
 RECORDER = NodeProcess('softhand_sim', 'recorder', 'recorder')
 RECORD_ARG = 'record'
+# `viewer:=true` on any profile: this node serves the whole graph to Foxglove (ws://127.0.0.1:8765)
+VIEWER = NodeProcess('softhand_sim', 'viewer', 'viewer')
+VIEWER_ARG = 'viewer'
 # `namespace:=/NS` on any profile: every node runs in that namespace (its parameters file still applies)
 NAMESPACE_ARG = 'namespace'
 
@@ -161,6 +165,8 @@ def launch(profile, extra_args=(), resolve=find_executable, stop_timeout: float 
         return 2
     if RECORD_ARG in overrides:
         profile = with_recorder(profile, overrides.pop(RECORD_ARG))
+    if overrides.pop(VIEWER_ARG, 'false').strip().lower() in ('true', '1', 'on', 'yes'):
+        profile = [*profile, VIEWER]
     namespace = overrides.pop(NAMESPACE_ARG, '')
     unknown = set(overrides) - set().union(*(n.accepts for n in profile))
     if unknown:

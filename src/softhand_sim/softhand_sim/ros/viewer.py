@@ -1,0 +1,58 @@
+"""viewer: the running graph served live to Foxglove (foxglove-sdk's WebSocket server).
+
+The graph is taken by softhand_sim.ros.graph_tap (every topic, raw CDR, the publishers' QoS, and the
+TF tree of the hand and objects) and served by softhand_sim.recording.live. Connect Foxglove to
+ws://HOST:PORT (Open connection -> Foxglove WebSocket): the 3D panel shows the hand's links from /tf
+and the robot description, the objects' meshes (fetched from this server), the contacts, the camera,
+the joint states and the task's state and score.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from softhand_sim.recording.live import FoxgloveSink
+from softhand_sim.ros.common import descriptor, run_node
+from softhand_sim.ros.graph_tap import GraphTap
+from softhand_sim.world.objects import mesh_asset
+
+
+class Viewer(GraphTap):
+    """Serves the graph to Foxglove over WebSocket until it is stopped.
+
+    Parameters: host (the address to listen on; 127.0.0.1 = this machine only), port (8765, Foxglove's
+    default; when it is taken, any free port, named in the log), and the graph tap's: topics, exclude,
+    tf, discovery_period, poll_period (graph_tap.GraphTap).
+    Subscriptions: every served topic, raw, with its publishers' QoS (alone in a graph: /rosout).
+    Publishers, services: none. Assets: the objects' meshes (softhand_sim.world.objects.mesh_uri).
+    """
+
+    def __init__(self, **overrides):
+        super().__init__('viewer', **overrides)
+        self.declare_parameter('host', '127.0.0.1', descriptor(
+            'address to listen on (127.0.0.1: this machine only; 0.0.0.0: every interface)', read_only=True))
+        self.declare_parameter('port', 8765, descriptor('WebSocket port (0: any free one)', 0, 65535,
+                                                        integer=True, read_only=True))
+        host, port = self.get_parameter('host').value, self.get_parameter('port').value
+        try:
+            self.sink = FoxgloveSink(host, port, assets=mesh_asset)
+        except RuntimeError as e:   # the port is taken: a free one, so the graph is still served
+            self.get_logger().warning(f'cannot listen on {host}:{port} ({e}); taking a free port')
+            self.sink = FoxgloveSink(host, 0, assets=mesh_asset)
+        self.start()
+        self.get_logger().info(f'serving {", ".join(sorted(self.wanted)) or "every topic"} to Foxglove at '
+                               f'ws://{host}:{self.sink.port}')
+
+    def close(self) -> None:
+        self.stop()
+        self.sink.close()
+        print(f'viewer: served {sum(self.sink.counts.values())} messages on {len(self.sink.counts)} topics',
+              file=sys.stderr)
+
+
+def main(args=None):
+    return run_node(Viewer, args, close=Viewer.close)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,126 @@
+"""The viewer node serves a running sim_node to a Foxglove WebSocket client: every kind of message a
+viewer shows (the hand's TF and description, joint states, contacts, the scene, the camera, the task's
+state) arrives on its channel, and an object's mesh is served by the asset handler."""
+
+import json
+import socket
+import struct
+import time
+
+import pytest
+import websocket
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from harness import Probe, running
+from softhand_sim.recording.bag import typestore
+from softhand_sim.world.objects import MESH_URI, mesh_asset
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# what a viewer shows, one topic of each kind; /state stands for the task's (published by the probe)
+KINDS = ('/tf', '/tf_static', '/robot_description', '/joint_states', '/contacts', '/scene',
+         '/object_poses', '/camera/image_raw', '/camera/camera_info', '/state')
+MESSAGE_DATA, FETCH_ASSET_RESPONSE = 0x01, 0x04
+
+
+@pytest.fixture
+def probe():
+    p = Probe('viewer_probe')
+    yield p
+    p.close()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+def _connect(port: int, timeout: float):
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            return websocket.create_connection(f'ws://127.0.0.1:{port}', subprotocols=['foxglove.sdk.v1'],
+                                               timeout=2.0)
+        except OSError:
+            if time.monotonic() > end:
+                raise
+            time.sleep(0.2)
+
+
+class Client:
+    """A Foxglove WebSocket client: channels as advertised, the messages of the subscribed ones."""
+
+    def __init__(self, ws):
+        self.ws, self.channels, self.messages, self.assets = ws, {}, {}, {}
+        self._subscribed = {}
+
+    def poll(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                frame = self.ws.recv()
+            except websocket.WebSocketTimeoutException:
+                continue
+            if isinstance(frame, str):
+                msg = json.loads(frame)
+                if msg.get('op') == 'advertise':
+                    for ch in msg['channels']:
+                        self.channels[ch['topic']] = ch
+            elif frame[0] == MESSAGE_DATA:
+                sub_id, = struct.unpack_from('<I', frame, 1)
+                self.messages.setdefault(self._subscribed[sub_id], []).append(frame[13:])
+            elif frame[0] == FETCH_ASSET_RESPONSE:
+                req, status, n = struct.unpack_from('<IBI', frame, 1)
+                self.assets[req] = (status, frame[10 + n:])
+
+    def subscribe(self, topics) -> None:
+        subs = []
+        for topic in topics:
+            if topic in self.channels and topic not in self._subscribed.values():
+                sub_id = len(self._subscribed) + 1
+                self._subscribed[sub_id] = topic
+                subs.append({'id': sub_id, 'channelId': self.channels[topic]['id']})
+        if subs:
+            self.ws.send(json.dumps({'op': 'subscribe', 'subscriptions': subs}))
+
+    def fetch(self, uri: str, request_id: int) -> None:
+        self.ws.send(json.dumps({'op': 'fetchAsset', 'uri': uri, 'requestId': request_id}))
+
+
+@pytest.mark.timeout(240)
+def test_a_foxglove_client_receives_every_kind_of_message_and_the_meshes(probe):
+    port = _free_port()
+    state = probe.node.create_publisher(String, '/state', LATCHED)
+    state.publish(String(data='select: started'))
+    with running('softhand_sim', 'sim_node', params={'gui': False}), \
+            running('softhand_sim', 'viewer', params={'port': port}) as viewer:
+        client = Client(_connect(port, 60.0))
+        end = time.monotonic() + 120
+        while not all(client.messages.get(t) for t in KINDS) and time.monotonic() < end:
+            client.poll(0.5)
+            client.subscribe(KINDS)
+            probe.spin_for(0.05)
+        missing = [t for t in KINDS if not client.messages.get(t)]
+        assert not missing, f'no message on {missing}; channels {sorted(client.channels)}\n' + \
+            viewer.output()[-3000:]
+        types = typestore()
+        assert client.channels['/joint_states']['encoding'] == 'cdr'
+        assert client.channels['/tf']['schemaName'] == 'tf2_msgs/msg/TFMessage'
+        tf = types.deserialize_cdr(client.messages['/tf'][-1], 'tf2_msgs/msg/TFMessage')
+        assert tf.transforms
+        scene = types.deserialize_cdr(client.messages['/scene'][-1], 'visualization_msgs/msg/MarkerArray')
+        meshes = [m.mesh_resource for m in scene.markers if m.ns == 'objects']
+        assert meshes and all(u.startswith(MESH_URI) for u in meshes), meshes
+        client.fetch(meshes[0], 1)
+        client.fetch('file:///etc/passwd', 2)
+        client.poll(2.0)
+        status, data = client.assets[1]
+        assert status == 0 and data == mesh_asset(meshes[0]) and b'\nv ' in data
+        assert client.assets[2][0] != 0, 'only the meshes are served'
+        assert types.deserialize_cdr(client.messages['/state'][-1], 'std_msgs/msg/String').data == \
+            'select: started'
+        client.ws.close()
