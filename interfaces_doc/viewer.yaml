@@ -11,8 +11,10 @@ description: >
   joint states, contacts, camera and the task's state and score. A client that subscribes to a latched
   topic (robot_description, /tf_static, the task's state) gets its last message again. The objects'
   meshes are served by the server's asset handler (fetchAsset of the scene markers'
-  package://softhand_sim/meshes/<file> URIs); nothing else is. `viewer:=true` adds it to a launch
-  profile; `./softhand play FILE.mcap` beside it shows a recording.
+  package://softhand_sim/meshes/<file> URIs); nothing else is. Clients may publish (capability
+  clientPublish, encoding cdr): each message goes onto the graph as it came, on the client's topic and
+  type - Foxglove's teleop panel (geometry_msgs/Twist on cmd_vel) drives sim_node. `viewer:=true` adds
+  it to a launch profile; `./softhand play FILE.mcap` beside it shows a recording.
 publishers: []
 subscriptions:
   - name: /rosout
@@ -73,7 +75,8 @@ parameters:
     units: s (wall)
     description: Time between takes of the messages waiting on the served topics (each keeps the time DDS received it as its log time).
 notes: >
-  Subscribing to camera/image_raw makes sim_node render frames (it renders only while someone
+  Publishers appear only for what clients publish (a history of 10, reliable, volatile), so a viewer
+  no client publishes to has none. Subscribing to camera/image_raw makes sim_node render frames (it renders only while someone
   subscribes); exclude it (exclude:=/parameter_events,/camera/image_raw,/camera/camera_info) to spare
   the simulator. Foxglove's 3D panel needs the robot description as its URDF source (a custom layer:
   URDF from topic /robot_description) to draw the hand's links on their TF frames.

@@ -123,4 +123,24 @@ def test_a_foxglove_client_receives_every_kind_of_message_and_the_meshes(probe):
         assert client.assets[2][0] != 0, 'only the meshes are served'
         assert types.deserialize_cdr(client.messages['/state'][-1], 'std_msgs/msg/String').data == \
             'select: started'
+        _teleop_panel_drives_cmd_vel(probe, client, types)
         client.ws.close()
+
+
+def _teleop_panel_drives_cmd_vel(probe, client, types):
+    """A client publishing a Twist on cmd_vel (as Foxglove's teleop panel does) reaches the graph."""
+    from geometry_msgs.msg import Twist
+
+    got = []
+    probe.node.create_subscription(Twist, '/cmd_vel', got.append, 10)
+    client.ws.send(json.dumps({'op': 'advertise', 'channels': [
+        {'id': 9, 'topic': '/cmd_vel', 'encoding': 'cdr', 'schemaName': 'geometry_msgs/msg/Twist'}]}))
+    T = types.types
+    twist = T['geometry_msgs/msg/Twist'](linear=T['geometry_msgs/msg/Vector3'](x=0.05, y=0.0, z=0.0),
+                                         angular=T['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0))
+    frame = struct.pack('<BI', MESSAGE_DATA, 9) + bytes(types.serialize_cdr(twist, 'geometry_msgs/msg/Twist'))
+    end = time.monotonic() + 30
+    while not got and time.monotonic() < end:
+        client.ws.send_binary(frame)
+        probe.spin_for(0.2)
+    assert got and got[-1].linear.x == 0.05

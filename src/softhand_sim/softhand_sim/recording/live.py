@@ -19,27 +19,46 @@ from softhand_sim.recording.bag import typestore
 
 
 class _Listener(foxglove.websocket.ServerListener):
-    """The server's callbacks: a subscription to a latched topic sends its last message again."""
+    """The server's callbacks: a subscription to a latched topic sends its last message again; the
+    messages clients publish (Foxglove's teleop panel: a Twist on cmd_vel) go to the sink's
+    on_client_message."""
 
     def __init__(self, sink):
         self.sink = sink
+        self._client_channels: dict = {}    # (client id, channel id) -> ClientChannel
 
     def on_subscribe(self, client, channel) -> None:
         self.sink.resend_latched(channel.topic)
 
+    def on_client_advertise(self, client, channel) -> None:
+        self._client_channels[(client.id, channel.id)] = channel
+
+    def on_client_unadvertise(self, client, client_channel_id: int) -> None:
+        self._client_channels.pop((client.id, client_channel_id), None)
+
+    def on_message_data(self, client, client_channel_id: int, data: bytes) -> None:
+        channel = self._client_channels.get((client.id, client_channel_id))
+        if channel is not None and self.sink.on_client_message is not None:
+            self.sink.on_client_message(channel.topic, channel.schema_name, channel.encoding, bytes(data))
+
 
 class FoxgloveSink:
     """A Foxglove WebSocket server on host:port (port 0: any free one; ``port`` tells which) with a
-    channel per topic. assets: URI -> bytes or None."""
+    channel per topic. assets: URI -> bytes or None. on_client_message(topic, schema name, encoding,
+    bytes): a message a client published (CDR, the only encoding offered); None refuses them."""
 
-    def __init__(self, host: str = '127.0.0.1', port: int = 8765, name: str = 'softhand', assets=None):
+    def __init__(self, host: str = '127.0.0.1', port: int = 8765, name: str = 'softhand', assets=None,
+                 on_client_message=None):
         self.types = typestore()
         self._channels: dict = {}
         self._latched: dict = {}      # topic -> (log time, bytes) of its last message, for new subscribers
         self._lock = threading.Lock()
         self.counts: dict = {}
+        self.on_client_message = on_client_message
+        publish = [foxglove.Capability.ClientPublish] if on_client_message is not None else []
         self.server = foxglove.start_server(name=name, host=host, port=port, asset_handler=assets,
-                                            server_listener=_Listener(self))
+                                            server_listener=_Listener(self), capabilities=publish,
+                                            supported_encodings=['cdr'] if publish else None)
         self.port = self.server.port
 
     def knows(self, msgtype: str) -> bool:
