@@ -37,6 +37,8 @@ class HandTfTree:
         self._origin_quat = np.array([matrix_to_quat(r) for r in self._origin_rot]).reshape(-1, 4)
         self._axis = np.array([j.axis for j in moving]).reshape(-1, 3)
         self._prismatic = np.array([j.type == 'prismatic' for j in moving], dtype=bool)
+        self._any_prismatic = bool(self._prismatic.any())
+        self._named = (None, None, None)    # (the joint names last given, their indices, their places)
         self._joint_layout = None
 
     @classmethod
@@ -62,18 +64,29 @@ class HandTfTree:
     def joint_transforms(self, names, positions) -> tuple:
         """(translations (n, 3), quaternions (n, 4) xyzw) of the movable joints' child frames in their
         parents' frames."""
-        q = np.zeros(len(self.joints))
-        for n, v in zip(names, positions):
-            k = self._index.get(n)
-            if k is not None:
-                q[k] = v
-        half = 0.5 * np.where(self._prismatic, 0.0, q)
-        s, c = np.sin(half), np.cos(half)
-        turn = np.column_stack([self._axis * s[:, None], c])          # x, y, z, w
+        q = self._configuration(names, positions)
+        half = 0.5 * (np.where(self._prismatic, 0.0, q) if self._any_prismatic else q)
+        turn = np.empty((len(q), 4))
+        turn[:, :3] = self._axis * np.sin(half)[:, None]
+        turn[:, 3] = np.cos(half)                                      # x, y, z, w
         quat = _quat_mul(self._origin_quat, turn)
+        if not self._any_prismatic:
+            return self._origin_xyz, quat
         xyz = self._origin_xyz + np.einsum('kij,kj->ki', self._origin_rot,
                                            self._axis * np.where(self._prismatic, q, 0.0)[:, None])
         return xyz, quat
+
+    def _configuration(self, names, positions) -> np.ndarray:
+        """The movable joints' values in kinematic order (0 for joints not named); a joint state's
+        order is kept from one message to the next, so its index map is computed once."""
+        if names != self._named[0]:
+            index = [self._index.get(n, -1) for n in names]
+            self._named = (list(names), np.array([i for i in index if i >= 0], dtype=int),
+                           np.array([k for k, i in enumerate(index) if i >= 0], dtype=int))
+        _, to, frm = self._named
+        q = np.zeros(len(self.joints))
+        q[to] = np.asarray(positions, dtype=float)[frm]
+        return q
 
     def _message(self, stamp_ns: int, transforms):
         return tf_message(self.types, stamp_ns, transforms)
@@ -144,10 +157,11 @@ class TfLayout:
     def encode(self, stamp_ns: int, translations, quaternions) -> bytes:
         buf = np.frombuffer(self.template, dtype=np.uint8).copy()
         sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-        buf[self._stamp_bytes] = np.tile(np.frombuffer(struct.pack('<iI', sec, nsec), np.uint8), self.n)
+        buf[self._stamp_bytes] = np.frombuffer(struct.pack('<iI', sec, nsec) * self.n, np.uint8)
         vals = np.empty((self.n, 7), dtype='<f8')
-        vals[:, :3], vals[:, 3:] = translations, quaternions
-        buf[self._value_bytes] = vals.view(np.uint8).ravel()
+        vals[:, :3] = translations
+        vals[:, 3:] = quaternions
+        buf[self._value_bytes] = vals.view(np.uint8).reshape(-1)
         return buf.tobytes()
 
 
