@@ -70,7 +70,8 @@ def _run_small_scene(probe, tmp_path, cpus=None):
 
 
 @pytest.mark.timeout(1200)
-def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays_under_load(probe, tmp_path):
+def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays_under_load(probe, tmp_path,
+                                                                                      graph_bag):
     """The second run of the seed has every node pinned to one core (the CPU made scarce: four
     processes and the rehearsal worker on one core): lock-step and rehearsals bounded in sim time make
     it the same run, only slower."""
@@ -97,7 +98,7 @@ def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays_under
 
 
 @pytest.mark.timeout(400)
-def test_killing_the_planner_mid_task_ends_cleanly_never_hangs(probe, tmp_path):
+def test_killing_the_planner_mid_task_ends_cleanly_never_hangs(probe, tmp_path, graph_bag):
     summary = tmp_path / 'summary.json'
     seen = _watch(probe)
     with running('softhand_sim', 'sim_node', params=SIM), \
