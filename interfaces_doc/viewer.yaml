@@ -26,7 +26,9 @@ subscriptions:
     description: >-
       Every topic of the graph (or of the topics parameter) is subscribed as it appears, with its
       publishers' reliability and durability and a history of 1000; alone in a graph that is /rosout
-      (its own log). Topics whose type is not installed are named in a warning and left out.
+      (its own log). A publisher that comes later with a weaker QoS (volatile on a latched topic, best
+      effort on a reliable one) is matched too: the subscription is made again with it, within 0.5 s.
+      Topics whose type is not installed are named in a warning and left out.
 services: []
 parameters:
   - name: host

@@ -29,6 +29,7 @@ DEPTH = 1000             # a reader's history: a slow moment never drops a relia
 TF_TOPICS = ('/tf', '/tf_static')
 SCENE_EVERY_NS = 1_000_000_000
 DEFAULT_EXCLUDE = '/parameter_events'
+REQUALIFY_EVERY = 5      # looks at the graph between checks of the known topics' publishers' QoS
 
 
 def message_class(msgtype: str):
@@ -73,7 +74,8 @@ class GraphTap(Node):
     default /parameter_events), tf (write /tf_static and /tf computed from the hand's URDF),
     discovery_period (s between looks at the graph), poll_period (s between takes of the waiting
     messages).
-    Subscriptions: every topic taken, raw, with its publishers' QoS (alone in a graph: /rosout).
+    Subscriptions: every topic taken, raw, with its publishers' QoS (alone in a graph: /rosout); one
+    that comes later with a weaker QoS gets the subscription made again with it.
 
     The subscriptions are polled (common.PolledGroup) by one thread, which also looks at the graph:
     an executor wake-up per message would cost more than a lock-step simulator's control step. Each
@@ -100,6 +102,8 @@ class GraphTap(Node):
         self.tf = None
         self._polled = PolledGroup()
         self._subs: dict = {}          # topic -> (subscription, its TF handler or None)
+        self._qos: dict = {}           # topic -> the QoS dict it is subscribed with
+        self._looks = 0
         self._skipped: set = set()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -127,8 +131,14 @@ class GraphTap(Node):
         self._take()
 
     def _discover(self) -> None:
+        self._looks += 1
+        requalify = self._looks % REQUALIFY_EVERY == 0
         for topic, types in self.get_topic_names_and_types():
-            if topic in self._subs or topic in self._skipped or topic in self.excluded:
+            if topic in self._subs:
+                if requalify:
+                    self._match_new_publishers(topic)
+                continue
+            if topic in self._skipped or topic in self.excluded:
                 continue
             if self.wanted and topic not in self.wanted:
                 continue
@@ -150,6 +160,24 @@ class GraphTap(Node):
         sub = self.create_subscription(cls, topic, lambda data: None, qos_profile(qos), raw=True,
                                        callback_group=self._polled)
         self._subs[topic] = (sub, self.tf.handler(topic, cls) if self.tf else None)
+        self._qos[topic] = qos
+
+    def _match_new_publishers(self, topic: str) -> None:
+        """A publisher that came later with a weaker QoS (volatile on a latched topic, best effort on
+        a reliable one) would not match the subscription: it is made again with the QoS all offer."""
+        if self._qos[topic]['reliability'] == 'best_effort' and self._qos[topic]['durability'] == 'volatile':
+            return
+        qos = offered_qos(self.get_publishers_info_by_topic(topic))
+        if qos is None or all(qos[k] == self._qos[topic][k] for k in ('reliability', 'durability')):
+            return
+        qos = {k: qos[k] if qos[k] in ('best_effort', 'volatile') else self._qos[topic][k] for k in
+               ('reliability', 'durability')} | {'depth': qos['depth']}
+        self._take()
+        sub, on_tf = self._subs[topic]
+        self.destroy_subscription(sub)
+        sub = self.create_subscription(sub.msg_type, topic, lambda data: None, qos_profile(qos), raw=True,
+                                       callback_group=self._polled)
+        self._subs[topic], self._qos[topic] = (sub, on_tf), qos
 
     def _take(self) -> None:
         """Every waiting message into the sink, in the order DDS received them."""
