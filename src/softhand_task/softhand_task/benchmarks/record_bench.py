@@ -11,7 +11,13 @@ overhead = with / without - 1 (target at most 5 %). Beside it: the recorder's CP
 control step, the messages it wrote, and the load averages, since the machine is shared. With
 --camera a third variant records the camera too.
 
+With --demo, the demo itself side by side: the shelf profile (softhand_task.launch.demo.run_shelf, seed
+--seed, the objects of --objects or the demo's five) once without and once with its recorder. Its wall
+time is mostly rehearsals, during which the simulator waits; the run must be the same (score,
+transitions, choices: lock-step), so the difference is what recording cost it.
+
     python -m softhand_task.benchmarks.record_bench [--json] [--steps N] [--rounds R] [--camera]
+                                                    [--demo [--seed S] [--objects a,b]]
 """
 
 from __future__ import annotations
@@ -179,23 +185,76 @@ def run(steps: int = 1000, rounds: int = 3, camera: bool = False) -> dict:
             'load_start': [round(x, 2) for x in load0], 'load_end': [round(x, 2) for x in os.getloadavg()]}
 
 
+def run_demo(seed: int = 0, objects: str = '') -> dict:
+    """The shelf profile without and with the demo's recorder: walls, overhead, and whether the two
+    runs are the same run."""
+    from softhand_sim.recording.bag import Bag
+    from softhand_sim.ros.domain import reserve_ros_domain
+    from softhand_task.launch.demo import DEMO_DB, run_shelf
+
+    reserve_ros_domain()
+    load0 = os.getloadavg()
+    extra = [f'objects:={objects}'] if objects else []
+    runs = {}
+    with tempfile.TemporaryDirectory(prefix='record_bench_demo-') as tmp:
+        for variant in ('none', 'recorder'):
+            out = pathlib.Path(tmp) / variant
+            bag = out / 'run.mcap' if variant == 'recorder' else None
+            rc, summary, wall = run_shelf(seed, out, 600.0, echo=False, grasp_db=DEMO_DB, record=bag,
+                                          extra_args=extra)
+            runs[variant] = {'status': rc, 'wall_s': round(wall, 1), 'summary': summary}
+            if bag is not None and bag.exists():
+                with Bag(bag) as b:
+                    runs[variant]['bag_messages'] = sum(c for _, _, c in b.topics.values())
+                    runs[variant]['bag_topics'] = sorted(b.topics)
+                runs[variant]['bag_mb'] = round(bag.stat().st_size / 1e6, 1)
+            _log(f'record bench demo: {variant:>9}: {wall:.0f} s, score '
+                 f'{summary["score"] if summary else None}')
+    a, b = runs['none']['summary'] or {}, runs['recorder']['summary'] or {}
+    same = bool(a) and all(a.get(k) == b.get(k) for k in ('score', 'placed', 'transitions', 'choices',
+                                                          'sim_time'))
+    overhead = round(runs['recorder']['wall_s'] / runs['none']['wall_s'] - 1.0, 4)
+    for r in runs.values():
+        s = r.pop('summary') or {}
+        r.update(score=s.get('score'), placed=s.get('placed'), transitions=len(s.get('transitions', [])),
+                 sim_s=s.get('sim_time'))
+    return {'seed': seed, 'objects': objects or 'the demo\'s', 'runs': runs, 'overhead': overhead,
+            'same_run': same, 'target_overhead': TARGET_OVERHEAD,
+            'ok': same and overhead <= TARGET_OVERHEAD, 'cpus': os.cpu_count(),
+            'load_start': [round(x, 2) for x in load0], 'load_end': [round(x, 2) for x in os.getloadavg()]}
+
+
+def _print_windows(result: dict) -> None:
+    for v, w in result['median_wall_s'].items():
+        extra = '' if v == 'none' else (f'  overhead {100 * result["overhead"][v]:+.1f} %, recorder '
+                                        f'{result["recorder_cpu_ms_per_step"][v]:.2f} ms CPU per step')
+        print(f'{v:>12}: {result["steps"]} steps in {w:.2f} s (median of {result["rounds"]}){extra}')
+    print(f'target: at most {100 * TARGET_OVERHEAD:.0f} %: {"ok" if result["ok"] else "MISSED"}; '
+          f'load {result["load_start"]} -> {result["load_end"]} on {result["cpus"]} cores')
+
+
+def _print_demo(result: dict) -> None:
+    for v, r in result['runs'].items():
+        print(f'{v:>9}: {r["wall_s"]:.0f} s wall, score {r["score"]}, {r["transitions"]} transitions')
+    print(f'overhead {100 * result["overhead"]:+.1f} % (target at most {100 * TARGET_OVERHEAD:.0f} %), '
+          f'same run: {result["same_run"]}; load {result["load_start"]} -> {result["load_end"]}')
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='softhand bench record', description=__doc__.splitlines()[0])
     ap.add_argument('--json', action='store_true', help='print one JSON object on stdout')
     ap.add_argument('--steps', type=int, default=1000, help='control steps per window (default 1000)')
     ap.add_argument('--rounds', type=int, default=3, help='windows per variant (default 3)')
     ap.add_argument('--camera', action='store_true', help='also a recorder of every topic, the camera too')
+    ap.add_argument('--demo', action='store_true', help='the shelf profile once without, once with recording')
+    ap.add_argument('--seed', type=int, default=0, help='--demo: the shelf seed (default 0)')
+    ap.add_argument('--objects', default='', help="--demo: comma-separated objects (default: the demo's)")
     args = ap.parse_args(argv)
-    result = run(args.steps, args.rounds, args.camera)
+    result = run_demo(args.seed, args.objects) if args.demo else run(args.steps, args.rounds, args.camera)
     if args.json:
         print(json.dumps(result))
     else:
-        for v, w in result['median_wall_s'].items():
-            extra = '' if v == 'none' else (f'  overhead {100 * result["overhead"][v]:+.1f} %, recorder '
-                                            f'{result["recorder_cpu_ms_per_step"][v]:.2f} ms CPU per step')
-            print(f'{v:>12}: {result["steps"]} steps in {w:.2f} s (median of {result["rounds"]}){extra}')
-        print(f'target: at most {100 * TARGET_OVERHEAD:.0f} %: {"ok" if result["ok"] else "MISSED"}; '
-              f'load {result["load_start"]} -> {result["load_end"]} on {result["cpus"]} cores')
+        (_print_demo if args.demo else _print_windows)(result)
     return 0 if result['ok'] else 1
 
 

@@ -114,11 +114,11 @@ def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
 
 def run_shelf(seed: int, out_dir: pathlib.Path, stall_timeout: float, max_attempts: int = 3,
               echo: bool = True, resolve=find_executable, grasp_db: pathlib.Path | None = None,
-              record: pathlib.Path | None = None) -> tuple[int, dict | None, float]:
+              record: pathlib.Path | None = None, extra_args=()) -> tuple[int, dict | None, float]:
     """Run the shelf profile once; (launch status, the task's summary or None, wall seconds). The run
     is stopped only when its nodes print nothing for stall_timeout wall seconds (hung: the task logs
     every transition and rehearsal), never for taking long. record: a bag file the whole graph is
-    recorded into (replaced if it exists)."""
+    recorded into (replaced if it exists). extra_args: more launch arguments (e.g. objects:=a,b)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     summary_path = out_dir / f'summary_seed{seed}.json'
     if summary_path.exists():
@@ -145,7 +145,8 @@ def run_shelf(seed: int, out_dir: pathlib.Path, stall_timeout: float, max_attemp
     threading.Thread(target=watchdog, daemon=True).start()
     t0 = time.monotonic()
     try:
-        rc = launch(profile, [f'seed:={seed}', f'max_attempts:={max_attempts}'], resolve=resolve, out=tee)
+        rc = launch(profile, [f'seed:={seed}', f'max_attempts:={max_attempts}', *extra_args], resolve=resolve,
+                    out=tee)
     finally:
         done.set()
         tee.close()
