@@ -1,1 +1,1 @@
-"""Recording and replaying runs as MCAP bags (rosbags), and the TF tree a bag carries (no rclpy)."""
+"""Runs as MCAP bags (rosbags), the TF tree they carry, and the graph served live to Foxglove (no rclpy)."""
