@@ -123,34 +123,41 @@ def _exe(executable: str) -> str:
 
 def _window(ctl: Controller, steps: int, variant: str, out_dir: pathlib.Path, k: int) -> dict:
     """One window of `steps` control steps, with the variant's recorder running (if any)."""
-    from softhand_sim.recording.bag import Bag
     from softhand_sim.ros.domain import stop_process
     from softhand_task.launch.demo import RECORD_EXCLUDE
 
-    rec, bag = None, out_dir / f'{variant}_{k}.mcap'
-    if variant != 'none':
-        exclude = RECORD_EXCLUDE if variant == 'recorder' else '/parameter_events'
-        cmd = [_exe('recorder'), '--ros-args', '-p', f'out:={bag}', '-p', f'exclude:={exclude}']
-        rec = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                               stdin=subprocess.DEVNULL)
+    if variant == 'none':
+        wall = ctl.run_steps(steps)
+        _log(f'record bench: {variant:>9}: {steps} steps in {wall:.2f} s')
+        return {'variant': variant, 'wall_s': round(wall, 3)}
+    bag = out_dir / f'{variant}_{k}.mcap'
+    exclude = RECORD_EXCLUDE if variant == 'recorder' else '/parameter_events'
+    rec = subprocess.Popen([_exe('recorder'), '--ros-args', '-p', f'out:={bag}', '-p', f'exclude:={exclude}'],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    try:
         end = time.monotonic() + 60
         while not ctl.subscribed('recorder', ('/wrist_pose', '/joint_states', '/object_poses', '/scene')):
             ctl.run_steps(1)
             if time.monotonic() > end:
                 raise TimeoutError('the recorder did not subscribe in 60 s')
         ctl.run_steps(100)   # its remaining topics (diagnostics, clock) and the latched ones
-    cpu0 = _cpu_seconds(rec.pid) if rec else 0.0
-    wall = ctl.run_steps(steps)
-    out = {'variant': variant, 'wall_s': round(wall, 3)}
-    if rec:
-        out['recorder_cpu_s'] = round(_cpu_seconds(rec.pid) - cpu0, 3)
+        cpu0 = _cpu_seconds(rec.pid)
+        wall = ctl.run_steps(steps)
+        cpu = _cpu_seconds(rec.pid) - cpu0
+    finally:
         stop_process(rec)
-        with Bag(bag) as b:
-            out['bag_messages'] = sum(c for _, _, c in b.topics.values())
-            out['bag_topics'] = len(b.topics)
-        out['bag_mb'] = round(bag.stat().st_size / 1e6, 2)
-        bag.unlink()
     _log(f'record bench: {variant:>9}: {steps} steps in {wall:.2f} s')
+    return {'variant': variant, 'wall_s': round(wall, 3), 'recorder_cpu_s': round(cpu, 3),
+            **_bag_figures(bag)}
+
+
+def _bag_figures(bag: pathlib.Path) -> dict:
+    from softhand_sim.recording.bag import Bag
+
+    with Bag(bag) as b:
+        out = {'bag_messages': sum(c for _, _, c in b.topics.values()), 'bag_topics': len(b.topics)}
+    out['bag_mb'] = round(bag.stat().st_size / 1e6, 2)
+    bag.unlink()
     return out
 
 
@@ -188,7 +195,6 @@ def run(steps: int = 1000, rounds: int = 3, camera: bool = False) -> dict:
 def run_demo(seed: int = 0, objects: str = '') -> dict:
     """The shelf profile without and with the demo's recorder: walls, overhead, and whether the two
     runs are the same run."""
-    from softhand_sim.recording.bag import Bag
     from softhand_sim.ros.domain import reserve_ros_domain
     from softhand_task.launch.demo import DEMO_DB, run_shelf
 
@@ -204,10 +210,7 @@ def run_demo(seed: int = 0, objects: str = '') -> dict:
                                           extra_args=extra)
             runs[variant] = {'status': rc, 'wall_s': round(wall, 1), 'summary': summary}
             if bag is not None and bag.exists():
-                with Bag(bag) as b:
-                    runs[variant]['bag_messages'] = sum(c for _, _, c in b.topics.values())
-                    runs[variant]['bag_topics'] = sorted(b.topics)
-                runs[variant]['bag_mb'] = round(bag.stat().st_size / 1e6, 1)
+                runs[variant].update(_bag_figures(bag))
             _log(f'record bench demo: {variant:>9}: {wall:.0f} s, score '
                  f'{summary["score"] if summary else None}')
     a, b = runs['none']['summary'] or {}, runs['recorder']['summary'] or {}
