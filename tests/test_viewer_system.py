@@ -14,7 +14,7 @@ from std_msgs.msg import String
 
 from harness import Probe, running
 from softhand_sim.recording.bag import typestore
-from softhand_sim.world.objects import MESH_URI, mesh_asset
+from softhand_sim.world.mesh_assets import MESH_URI, mesh_asset
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
