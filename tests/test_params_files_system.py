@@ -19,12 +19,13 @@ def probe():
 
 
 @pytest.mark.timeout(120)
-def test_sim_node_takes_the_shelf_file_in_a_namespace(probe):
+def test_sim_node_takes_the_shelf_file_in_a_namespace(probe, tmp_path):
     import subprocess
 
     node = next(n for n in PROFILES['shelf'] if n.executable == 'sim_node')
     cmd = node.command(find_executable(node.package, node.executable), {'seed': '3'}, namespace='/left')
-    proc = subprocess.Popen(cmd + ['-p', 'camera_rate:=0.0'], stdout=subprocess.DEVNULL,
+    log = tmp_path / 'sim_node.log'
+    proc = subprocess.Popen(cmd + ['-p', 'camera_rate:=0.0'], stdout=log.open('wb'),
                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
     try:
         client = probe.node.create_client(GetParameters, '/left/sim_node/get_parameters')
@@ -36,4 +37,5 @@ def test_sim_node_takes_the_shelf_file_in_a_namespace(probe):
         probe.wait_for(lambda: '/left/joint_states' in dict(probe.node.get_topic_names_and_types()), 30,
                        'sim_node\'s topics in the namespace')
     finally:
-        assert stop_process(proc) == 0
+        rc = stop_process(proc)
+        assert rc == 0, log.read_text(errors='replace')[-2000:]
