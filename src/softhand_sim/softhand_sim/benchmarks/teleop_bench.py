@@ -25,7 +25,7 @@ import subprocess
 import sys
 import time
 
-from softhand_sim.ros.domain import stop_process
+from softhand_sim.ros.domain import cpu_seconds, stop_process
 
 TARGET_P95_MS = 20.0
 SYNERGY_MOVED = 1e-3   # rad of the synergy joint
@@ -71,15 +71,6 @@ def _start_sim(rtf: float):
            '-p', 'camera_rate:=0.0', '-p', 'scene:=basket']
     return subprocess.Popen(cmd, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             stdin=subprocess.DEVNULL)
-
-
-def _cpu_seconds(proc) -> float:
-    """user + system CPU seconds of a child process so far (Linux /proc; nan elsewhere)."""
-    try:
-        fields = pathlib.Path(f'/proc/{proc.pid}/stat').read_text().rsplit(')', 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-    except (OSError, ValueError, IndexError):
-        return float('nan')
 
 
 def _percentile(values, q):
@@ -220,10 +211,10 @@ def _rate(probe, seconds, sim=None):
     """(sim seconds per wall second, sim_node CPU seconds per sim second) over a window."""
     probe.spin_for(0.2)
     s0, w0 = probe.clock_ns, time.monotonic()
-    c0 = _cpu_seconds(sim) if sim is not None else float('nan')
+    c0 = cpu_seconds(sim.pid) if sim is not None else float('nan')
     probe.spin_for(seconds)
     sim_s = (probe.clock_ns - s0) * 1e-9
-    cpu = (_cpu_seconds(sim) - c0) / sim_s if sim is not None and sim_s > 0 else float('nan')
+    cpu = (cpu_seconds(sim.pid) - c0) / sim_s if sim is not None and sim_s > 0 else float('nan')
     return sim_s / (time.monotonic() - w0), cpu
 
 
@@ -257,10 +248,10 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
             orientation = _wrist_orientation(probe)
             _log(f'latency: {trials} trials of synergy, twist and pose commands at real_time_factor 1.0')
             result['load_average_latency'] = round(os.getloadavg()[0], 2)
-            c0, s0 = _cpu_seconds(sim), probe.clock_ns
+            c0, s0 = cpu_seconds(sim.pid), probe.clock_ns
             lat, missed = _latency(probe, trials, orientation)
             sim_s = (probe.clock_ns - s0) * 1e-9
-            result['paced_cpu_per_sim_s'] = round((_cpu_seconds(sim) - c0) / sim_s, 4)
+            result['paced_cpu_per_sim_s'] = round((cpu_seconds(sim.pid) - c0) / sim_s, 4)
             rtf, _ = _rate(probe, window, sim)
             result['paced_rtf'] = round(rtf, 4)
         finally:

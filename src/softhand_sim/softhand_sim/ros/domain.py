@@ -62,7 +62,7 @@ def stop_process(proc: subprocess.Popen, timeout: float = 10.0) -> int:
 
 
 def cpu_seconds(pid: int) -> float:
-    """CPU time (user + system) the process has used, in s; -1.0 once it is gone.
+    """CPU time (user + system) the process has used, in s (Linux /proc); nan once it is gone.
 
     A peer starting or working on a starved machine gains CPU time slowly but surely; one that is dead
     or blocked gains none. Waits count their timeout from the last time this grew.
@@ -70,6 +70,6 @@ def cpu_seconds(pid: int) -> float:
     try:
         with open(f'/proc/{pid}/stat') as f:
             fields = f.read().rsplit(')', 1)[1].split()
-    except (OSError, IndexError):
-        return -1.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+    except (OSError, ValueError, IndexError):
+        return float('nan')

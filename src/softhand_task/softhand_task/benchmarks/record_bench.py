@@ -33,20 +33,13 @@ import sys
 import tempfile
 import time
 
+from softhand_sim.ros.domain import cpu_seconds
+
 TARGET_OVERHEAD = 0.05
 
 
 def _log(*a):
     print(*a, file=sys.stderr, flush=True)
-
-
-def _cpu_seconds(pid: int) -> float:
-    """user + system CPU seconds of a process so far (Linux /proc; nan elsewhere)."""
-    try:
-        fields = pathlib.Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
-    except (OSError, ValueError, IndexError):
-        return float('nan')
 
 
 class Controller:
@@ -141,9 +134,9 @@ def _window(ctl: Controller, steps: int, variant: str, out_dir: pathlib.Path, k:
             if time.monotonic() > end:
                 raise TimeoutError('the recorder did not subscribe in 60 s')
         ctl.run_steps(100)   # its remaining topics (diagnostics, clock) and the latched ones
-        cpu0 = _cpu_seconds(rec.pid)
+        cpu0 = cpu_seconds(rec.pid)
         wall = ctl.run_steps(steps)
-        cpu = _cpu_seconds(rec.pid) - cpu0
+        cpu = cpu_seconds(rec.pid) - cpu0
     finally:
         stop_process(rec)
     _log(f'record bench: {variant:>9}: {steps} steps in {wall:.2f} s')
