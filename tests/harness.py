@@ -142,7 +142,7 @@ def _param_value(v):
             T.PARAMETER_STRING_ARRAY: lambda: list(v.string_array_value)}.get(v.type, lambda: None)()
 
 
-_RCLPY_ENDPOINTS = ('/rosout', '/parameter_events')
+RCLPY_ENDPOINTS = ('/rosout', '/parameter_events')
 _PARAMETER_SERVICES = ('/describe_parameters', '/get_parameter_types', '/get_parameters',
                        '/get_type_description', '/list_parameters', '/set_parameters',
                        '/set_parameters_atomically')
@@ -154,15 +154,18 @@ def _own_endpoints(snap) -> bool:
     if snap is None:
         return False
     pubs, subs, srvs = snap
-    return (any(name not in _RCLPY_ENDPOINTS for name, _ in pubs + subs)
+    return (any(name not in RCLPY_ENDPOINTS for name, _ in pubs + subs)
             or any('/' + name.rsplit('/', 1)[-1] not in _PARAMETER_SERVICES for name, _ in srvs))
 
 
 def live_interface(probe: Probe, node_name: str, namespace: str = '/', settle: float = 2.0,
-                   timeout: float = 30.0) -> LiveNode:
+                   timeout: float = 30.0, own_endpoints: bool = True) -> LiveNode:
     """Read a node's endpoints, their QoS and its parameters from the graph.
 
-    Waits until the node is discovered and its endpoint set has not changed for `settle` seconds.
+    Waits until the node is discovered and its endpoint set has not changed for `settle` seconds, with
+    an endpoint of its own among them unless `own_endpoints` is False (a node that makes its endpoints
+    later, as a recorder does for the topics it finds: its parameters are read through its parameter
+    services, which answer once the node spins, its constructor done).
     """
     n = probe.node
 
@@ -183,7 +186,7 @@ def live_interface(probe: Probe, node_name: str, namespace: str = '/', settle: f
         snap = snapshot()
         if snap != last:
             last, since = snap, time.monotonic()
-        elif _own_endpoints(snap) and time.monotonic() - since >= settle:
+        elif (_own_endpoints(snap) or (snap and not own_endpoints)) and time.monotonic() - since >= settle:
             break   # a node that is still being built (a busy machine) shows rclpy's endpoints only
         probe.spin_for(0.1)
     if last is None:

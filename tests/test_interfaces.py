@@ -4,7 +4,7 @@ import pathlib
 
 import pytest
 
-from harness import Probe, live_interface, running
+from harness import RCLPY_ENDPOINTS, Probe, live_interface, running
 from softhand_sim.ros.interface_spec import LiveNode, compare, load_spec, render_markdown
 from softhand_task.launch.launcher import find_executable
 
@@ -66,8 +66,10 @@ def test_compare_reports_both_directions():
 @pytest.mark.parametrize('node_name', sorted(SPECS))
 def test_live_node_matches_its_spec(node_name, probe):
     spec = SPECS[node_name]
+    own = [e['name'] for kind in ('publishers', 'subscriptions', 'services') for e in spec[kind]
+           if e['name'] not in RCLPY_ENDPOINTS]
     with running(spec['package'], spec['executable']) as node:
-        live = live_interface(probe, node_name)
+        live = live_interface(probe, node_name, own_endpoints=bool(own))
         assert node.alive(), node.output()[-3000:]
     assert compare(spec, live) == []
 
