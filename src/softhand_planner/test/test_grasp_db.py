@@ -185,3 +185,59 @@ def test_closed_configuration_is_stored_with_the_row(tmp_path):
         db.add_trial(PROV, 1, Pose((0, 0, 0.2)), _result(margin=0.05), seed=2)
         got = {g.candidate_index: g.closed_q for g in db.grasps('soap', 'softhand')}
     assert got == {0: q, 1: None}
+
+
+def _read_without_write_rights(folder, code: str):
+    """Run `code` (which prints its outcome) with the folder's write bits off; as root, without the
+    capability that lets root write anywhere (setpriv drops it)."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, '-c', code]
+    if os.geteuid() == 0:
+        if shutil.which('setpriv') is None:
+            pytest.skip('running as root without setpriv: a read-only folder cannot be made')
+        drop = '-dac_override,-dac_read_search'
+        cmd = ['setpriv', '--bounding-set', drop, '--inh-caps', drop, *cmd]
+    folder.chmod(0o555)
+    try:
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    finally:
+        folder.chmod(0o755)
+
+
+@pytest.mark.parametrize('pending_log', [False, True])
+def test_a_wal_database_in_a_read_only_folder_opens_read_only(pending_log):
+    """A reader of a WAL database makes its -shm index beside the file; in a read-only folder the
+    closed database is read all the same, and one whose log still holds changes gets one clear line."""
+    import pathlib
+    import shutil
+    import tempfile
+
+    folder = pathlib.Path(tempfile.mkdtemp(prefix='ro-db-'))
+    folder.chmod(0o755)
+    try:
+        path = folder / 'g.sqlite'
+        with GraspDB(path) as db:
+            _fill(db)
+            if pending_log:     # a copy taken while a writer holds un-checkpointed changes
+                db._con.execute('PRAGMA wal_autocheckpoint = 0')
+                db.add_trial(PROV, 7, Pose((0.3, 0, 0.05)), _result(), seed=7)
+                shutil.copy(path, folder / 'copy.sqlite')
+                shutil.copy(folder / 'g.sqlite-wal', folder / 'copy.sqlite-wal')
+        target = folder / ('copy.sqlite' if pending_log else 'g.sqlite')
+        code = ('from softhand_planner.database.grasp_db import GraspDB, GraspDBError\n'
+                'try:\n'
+                f'    with GraspDB({str(target)!r}, readonly=True) as db: print("rows", len(db.rows()))\n'
+                'except GraspDBError as e: print("refused:", e)\n')
+        out = _read_without_write_rights(folder, code)
+        assert out.returncode == 0 and 'Traceback' not in out.stderr, out.stderr
+        if pending_log:
+            assert out.stdout.startswith('refused:') and 'write-ahead log' in out.stdout, out.stdout
+            assert 'damaged' not in out.stdout
+        else:
+            assert out.stdout.strip() == 'rows 4', out.stdout + out.stderr
+    finally:
+        shutil.rmtree(folder)

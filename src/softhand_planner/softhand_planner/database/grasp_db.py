@@ -253,8 +253,7 @@ class GraspDB:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             if readonly:
-                self._con = sqlite3.connect(f'file:{self.path}?mode=ro', uri=True,
-                                            timeout=BUSY_TIMEOUT_MS / 1e3, isolation_level=None)
+                self._con = self._connect_readonly()
             else:
                 self._con = sqlite3.connect(str(self.path), timeout=BUSY_TIMEOUT_MS / 1e3,
                                             isolation_level=None)
@@ -268,6 +267,31 @@ class GraspDB:
             raise
 
     # -- opening -------------------------------------------------------------------------------------
+    def _connect_readonly(self) -> sqlite3.Connection:
+        """A read-only connection. A WAL database's reader makes a -shm index beside the file; in a
+        folder it cannot write, the file is opened immutable instead, which is exact when no
+        write-ahead log with changes lies beside it (a closed database has folded its log in)."""
+        def connect(extra=''):
+            return sqlite3.connect(f'file:{self.path}?mode=ro{extra}', uri=True,
+                                   timeout=BUSY_TIMEOUT_MS / 1e3, isolation_level=None)
+        con = connect()
+        try:
+            con.execute('PRAGMA schema_version').fetchone()     # the first read opens the WAL index
+            return con
+        except sqlite3.OperationalError as exc:
+            con.close()
+            if os.access(self.path.parent, os.W_OK) or \
+                    not (getattr(exc, 'sqlite_errorname', '') or '').startswith(('SQLITE_CANTOPEN',
+                                                                                 'SQLITE_READONLY')):
+                raise
+        wal = self.path.with_name(self.path.name + '-wal')
+        if wal.exists() and wal.stat().st_size > 0:
+            raise GraspDBError(f'{self.path}: its write-ahead log {wal.name} holds changes not yet in the '
+                               'file, and a reader cannot apply them in this read-only folder; open it '
+                               'once where its folder can be written (that folds the log in), or copy '
+                               'both files elsewhere')
+        return connect('&immutable=1')
+
     def _open(self, check: bool) -> None:
         con = self._con
         con.execute('BEGIN')   # one snapshot: a second builder may be initialising the file
