@@ -221,6 +221,15 @@ parameters:
     description: >-
       Scene (softhand_sim.world.scenes table, shelf or basket) whose fixture boxes filter_grasps checks
       against; any other name is refused when set and at start-up.
+  - name: engine
+    type: string
+    default: pybullet
+    read_only: true
+    units: ""
+    description: >-
+      Whose trial labels filter_grasps serves, pybullet or mujoco (a database holds both engines' side
+      by side, grasp_db build --engine); a grasp whose trial on another engine of the same database did
+      not hold is disputed and comes after the others. Any other name is refused at start-up.
   - name: approach_distance
     type: double
     default: 0.1

@@ -1,5 +1,6 @@
 """The SQLite grasp store: keys, resume sets, stale separation, refusal of bad files, quality score."""
 
+import dataclasses
 import sqlite3
 import threading
 
@@ -241,3 +242,55 @@ def test_a_wal_database_in_a_read_only_folder_opens_read_only(pending_log):
             assert out.stdout.strip() == 'rows 4', out.stdout + out.stderr
     finally:
         shutil.rmtree(folder)
+
+
+MUJOCO = Provenance('soap', 'm1', 'softhand', 'h1', 'c1', 'cfg-mujoco', 'mujoco')
+
+
+def test_two_engines_in_one_file_and_a_disputed_grasp_ranks_last(tmp_path):
+    from softhand_planner.database.engine_labels import compare_engines
+
+    path = tmp_path / 'g.sqlite'
+    with GraspDB(path) as db:
+        _fill(db)                                   # pybullet: candidates 0 and 2 held, 2 the better
+        db.set_current(MUJOCO, {'engine': 'mujoco'}, 4)
+        for k in range(4):                          # MuJoCo: 0 and 3 held: disagrees on 2 and 3
+            db.add_trial(MUJOCO, k, Pose((0.01 * k, 0, 0.05)), _result(success=k in (0, 3)), seed=k)
+        assert db.engines('soap', 'softhand') == ['mujoco', 'pybullet']
+        assert [s['engine'] for s in db.stats()] == ['mujoco', 'pybullet']
+    with GraspDB(path, readonly=True) as db:
+        got = db.grasps('soap', 'softhand')
+        assert [(g.candidate_index, g.disputed) for g in got] == [(0, False), (2, True)]
+        assert db.current('soap', 'softhand', 'mujoco') == MUJOCO
+        on_mujoco = GraspDB(path, readonly=True, engine='mujoco')
+        assert [(g.candidate_index, g.disputed) for g in on_mujoco.grasps('soap', 'softhand')] == \
+            [(0, False), (3, True)]
+        on_mujoco.close()
+        result = compare_engines(db)
+    assert (result['compared'], result['agree'], result['agreement']) == (4, 2, 0.5)
+    assert [d['candidate'] for d in result['objects'][0]['disagreements']] == [2, 3]
+    with GraspDB(path) as db:   # rebuilding one engine's labels leaves the other's current
+        db.set_current(dataclasses.replace(PROV, config_hash='cfg2'), {}, 4)
+        assert db.current('soap', 'softhand', 'mujoco') == MUJOCO
+        assert db.stale_count() == 4
+
+
+def test_a_version_1_file_is_read_as_it_is_and_upgraded_by_a_writer(tmp_path):
+    path = tmp_path / 'v1.sqlite'
+    with GraspDB(path) as db:
+        _fill(db)
+    con = sqlite3.connect(path)    # the file as schema 1 wrote it: no engine in current
+    con.executescript("""
+        CREATE TABLE c1 AS SELECT object_id, hand_id, mesh_hash, hand_hash, code_version, config_hash,
+                                  config, candidates FROM current;
+        DROP TABLE current; ALTER TABLE c1 RENAME TO current; PRAGMA user_version = 1;""")
+    con.close()
+    with GraspDB(path, readonly=True) as db:
+        assert [g.candidate_index for g in db.grasps('soap', 'softhand')] == [2, 0]
+        assert db.engines() == ['pybullet']
+    assert sqlite3.connect(path).execute('PRAGMA user_version').fetchone()[0] == 1   # untouched
+    with GraspDB(path) as db:
+        assert db.current('soap', 'softhand') == PROV
+    con = sqlite3.connect(path)
+    assert con.execute('PRAGMA user_version').fetchone()[0] == 2
+    assert [r[1] for r in con.execute('PRAGMA table_info(current)')][-1] == 'engine'

@@ -160,3 +160,29 @@ def test_a_full_disk_stops_a_real_build_in_one_line_and_loses_nothing(tmp_path, 
     with GraspDB(db) as g:
         after = g.rows(deterministic=True)
     assert len(after) == 8 and all(r in after for r in before)
+
+
+def test_two_engines_in_one_file_compared(tmp_path, capsys):
+    db = tmp_path / 'g.sqlite'
+    _fake_build(db)
+    build(db, ['soap_bar', 'book'], config=TrialConfig('softhand', shake=True, engine='mujoco'), workers=0,
+          max_candidates=4, factory=DigestTrialFactory(), candidates_fn=grid_candidates, progress=False)
+    rc, out, _ = run(capsys, 'stats', '--db', str(db), '--json')
+    assert sorted((s['object_id'], s['engine']) for s in json.loads(out)['objects']) == \
+        [('book', 'mujoco'), ('book', 'pybullet'), ('soap_bar', 'mujoco'), ('soap_bar', 'pybullet')]
+    for engine in ('pybullet', 'mujoco'):   # building one engine's labels kept the other's current
+        rc, out, _ = run(capsys, 'check', '--db', str(db), '--objects', 'soap_bar', 'book',
+                         '--engine', engine)
+        assert rc == 0, out
+    rc, out, _ = run(capsys, 'compare', '--db', str(db), '--json')
+    result = json.loads(out)
+    assert rc == 0 and result['compared'] == 8
+    with GraspDB(db, readonly=True) as g:   # the same candidates' labels, read row by row
+        labels = {e: {(r['object_id'], r['candidate_index']): r['success'] for r in g.rows(engine=e)}
+                  for e in ('pybullet', 'mujoco')}
+    assert result['agree'] == sum(labels['pybullet'][k] == labels['mujoco'][k] for k in labels['pybullet'])
+    rc, out, _ = run(capsys, 'compare', '--db', str(db))
+    assert rc == 0 and out.splitlines()[0].split() == ['object', 'compared', 'agree', 'agreement']
+    assert any(line.startswith('all') for line in out.splitlines())
+    rc, _, err = run(capsys, 'compare', '--db', str(db), '--engines', 'pybullet,pybullet')
+    assert rc == 2 and 'two of' in err

@@ -58,25 +58,22 @@ def bench_speed(tmp: str, object_id: str, n: int, progress: bool) -> dict:
 
 
 def bench_engines(tmp: str, object_id: str, n: int, progress: bool, pybullet_rate: float) -> dict:
-    """The speed build of bench_speed on MuJoCo, with two workers; its labels against pybullet's."""
+    """The speed build of bench_speed on MuJoCo, with two workers, into the file of pybullet's
+    two-worker build; the two engines' labels compared (database.engine_labels)."""
     from softhand_planner.database.builder import TrialConfig, build
+    from softhand_planner.database.engine_labels import compare_engines
     from softhand_planner.database.grasp_db import GraspDB
 
-    path = f'{tmp}/speed_mujoco.sqlite'
+    path = f'{tmp}/speed_2.sqlite'
     rep = build(path, [object_id], config=TrialConfig(engine='mujoco'), workers=2, max_candidates=n,
                 progress=progress)
     _log(f'engines: MuJoCo, 2 workers: {rep.trials_run} trials in {rep.elapsed:.1f} s '
          f'({rep.trials_per_s:.2f}/s)')
-    labels = []
-    for db_path in (f'{tmp}/speed_2.sqlite', path):
-        with GraspDB(db_path) as db:
-            labels.append({(r['candidate_index'], r['pose_key']): r['success'] for r in db.rows()})
-    common = set(labels[0]) & set(labels[1])
-    agree = sum(labels[0][k] == labels[1][k] for k in common)
+    with GraspDB(path, readonly=True) as db:
+        labels = compare_engines(db)
     return {'trials_per_s_2_mujoco': round(rep.trials_per_s, 3),
             'engine_speedup': round(rep.trials_per_s / pybullet_rate, 3) if pybullet_rate > 0 else 0.0,
-            'engine_agreement': round(agree / len(common), 3) if common else 0.0,
-            'engine_compared': len(common)}
+            'engine_agreement': labels['agreement'] or 0.0, 'engine_compared': labels['compared']}
 
 
 def bench_success(db_path: str, objects, per_object: int, workers: int, progress: bool) -> dict:

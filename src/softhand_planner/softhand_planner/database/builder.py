@@ -260,7 +260,7 @@ def expected_provenance(objects, hand: str = 'softhand', *, seed: int = 0, confi
     model = load_hand_model(config.hand)
     code = code or code_version()
     chash = config_hash(config.as_dict(seed))
-    return [Provenance(o.id, o.mesh_hash, config.hand, model.params_hash, code, chash)
+    return [Provenance(o.id, o.mesh_hash, config.hand, model.params_hash, code, chash, config.engine)
             for o in _resolve_objects(objects, resolve)]
 
 
@@ -297,7 +297,7 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
             raise BuildError(f'unknown hand {config.hand!r}: {exc}') from exc
     objs = _resolve_objects(objects, resolve)
     own_db = not isinstance(db, GraspDB)
-    store = GraspDB(db) if own_db else db
+    store = GraspDB(db, engine=config.engine) if own_db else db
     runner = 'dask' if scheduler is not None else ('pool' if workers > 0 else 'serial')
     report = BuildReport(str(store.path), runner, workers, [o.id for o in objs])
     cfg = config.as_dict(seed)
@@ -308,7 +308,8 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
             cands = candidates_fn(obj, hand_model, max_candidates, seed)
             if not cands:
                 report.no_candidates.append(obj.id)
-            prov = Provenance(obj.id, obj.mesh_hash, config.hand, hand_model.params_hash, code, chash)
+            prov = Provenance(obj.id, obj.mesh_hash, config.hand, hand_model.params_hash, code, chash,
+                              config.engine)
             provs[obj.id] = prov
             store.set_current(prov, cfg, len(cands))
             done = store.finished(prov)

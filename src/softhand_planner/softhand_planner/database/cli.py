@@ -6,6 +6,11 @@
   grasp_db sheet --object ID --out FILE.png [--n 6] [--db PATH]
   grasp_db check [--objects ID ... | --set ...] [--db PATH]     exit 0 fresh, 3 stale/missing
   grasp_db prune [--db PATH]                                     delete stale rows
+  grasp_db compare [--engines pybullet,mujoco] [--db PATH]       two engines' labels side by side
+
+One file holds several engines' labels (`build --engine mujoco` into the same --db); `stats`, `export`
+and `sheet` take --engine, and `compare` prints per object how often the engines agree on the same
+candidates, and each disagreement.
 
 The database defaults to $SOFTHAND_GRASP_DB, else $XDG_DATA_HOME/softhand/grasps.sqlite, else
 ~/.local/share/softhand/grasps.sqlite. `build --out PATH` is the same as `--db PATH`. A build with the
@@ -67,7 +72,7 @@ def cmd_build(args) -> int:
     with GraspDB(path) as db:
         if args.prune_stale:
             db.prune_stale()
-        stats = {s['object_id']: s for s in db.stats(args.hand)}
+        stats = {s['object_id']: s for s in db.stats(args.hand, args.engine)}
     print(f'{rep.db_path}: {rep.trials_run} trials run, {rep.trials_skipped} already stored, '
           f'{rep.successes} successes, {rep.trials_per_s:.2f} trials/s ({rep.runner}, {rep.workers} workers, '
           f'{args.engine})')
@@ -84,7 +89,7 @@ def cmd_build(args) -> int:
 
 def cmd_stats(args) -> int:
     with GraspDB(args.db, readonly=True) as db:
-        rows = db.stats(args.hand)
+        rows = db.stats(args.hand, args.engine)
         stale = db.stale_count()
     if args.json:
         print(json.dumps({'db': str(args.db), 'objects': rows, 'stale_rows': stale}, indent=1))
@@ -92,24 +97,24 @@ def cmd_stats(args) -> int:
     if not rows:
         print(f'{args.db}: no trials stored' + (f' for hand {args.hand!r}' if args.hand else ''))
         return 0
-    print(f'{"object":24s} {"hand":12s} {"trials":>6s} {"ok":>5s} {"rate":>7s} {"best q":>7s}')
+    print(f'{"object":24s} {"hand":12s} {"engine":9s} {"trials":>6s} {"ok":>5s} {"rate":>7s} {"best q":>7s}')
     n = s = 0
     for r in rows:
-        print(f'{r["object_id"]:24s} {r["hand_id"]:12s} {r["trials"]:6d} {r["successes"]:5d} '
-              f'{100 * r["success_rate"]:6.1f}% {r["best_quality"]:7.3f}')
+        print(f'{r["object_id"]:24s} {r["hand_id"]:12s} {r["engine"]:9s} {r["trials"]:6d} '
+              f'{r["successes"]:5d} {100 * r["success_rate"]:6.1f}% {r["best_quality"]:7.3f}')
         n += r['trials']
         s += r['successes']
     with_success = sum(1 for r in rows if r['successes'])
-    print(f'{len(rows)} objects ({with_success} with a success), {n} trials, {s} successes '
+    print(f'{len(rows)} objects and engines ({with_success} with a success), {n} trials, {s} successes '
           f'({100 * s / max(1, n):.1f} %), {stale} stale rows')
     return 0
 
 
 def cmd_export(args) -> int:
-    with GraspDB(args.db, readonly=True) as db:
+    with GraspDB(args.db, readonly=True, engine=args.engine or 'pybullet') as db:
         if args.object:
             db.current(args.object, args.hand)   # a clear error for an unknown object
-        rows = db.rows(args.object, args.hand if args.object else None)
+        rows = db.rows(args.object, args.hand if args.object else None, engine=args.engine)
     if args.format == 'json':
         text = json.dumps(rows, indent=1)
         if args.out == '-':
@@ -134,7 +139,7 @@ def cmd_export(args) -> int:
 def cmd_sheet(args) -> int:
     from softhand_planner.database.contact_sheet import contact_sheet
 
-    with GraspDB(args.db, readonly=True) as db:
+    with GraspDB(args.db, readonly=True, engine=args.engine) as db:
         out = contact_sheet(db, args.object, args.hand, args.out, n=args.n, size=args.size,
                             successful_only=not args.all)
     print(f'contact sheet written to {out}')
@@ -147,6 +152,21 @@ def cmd_check(args) -> int:
         rep = check_provenance(db, expected)
     print(f'{args.db}: {rep.summary()}')
     return 0 if rep.fresh else EXIT_STALE
+
+
+def cmd_compare(args) -> int:
+    from softhand_planner.database.engine_labels import compare_engines, format_comparison
+
+    engines = args.engines.split(',')
+    if len(engines) != 2 or not set(engines) <= set(ENGINES) or engines[0] == engines[1]:
+        raise ValueError(f'--engines takes two of {", ".join(ENGINES)}, got {args.engines!r}')
+    with GraspDB(args.db, readonly=True) as db:
+        result = compare_engines(db, args.hand, engines, args.objects)
+    if not result['objects']:
+        raise LookupError(f'{args.db} holds no object labelled on both {engines[0]} and {engines[1]} '
+                          f'for hand {args.hand!r}: build it with `grasp_db build --engine ...`')
+    print(json.dumps(result, indent=1) if args.json else format_comparison(result))
+    return 0
 
 
 def cmd_prune(args) -> int:
@@ -183,8 +203,13 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument('--no-progress', action='store_true')
     s.add_argument('--prune-stale', action='store_true', help='delete stale rows afterwards')
     s.set_defaults(func=cmd_build)
+    def engine(s, default=None):
+        s.add_argument('--engine', choices=ENGINES, default=default,
+                       help='whose labels (default: ' + (default or 'every engine') + ')')
+
     s = sub.add_parser('stats', help='per-object success rates')
     common(s)
+    engine(s)
     s.set_defaults(hand=None)
     s.add_argument('--json', action='store_true')
     s.set_defaults(func=cmd_stats)
@@ -193,6 +218,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument('--format', choices=('csv', 'json'), default='csv')
     s.add_argument('--out', default='-', help="file, or '-' for stdout")
     s.add_argument('--object', help='one object only')
+    engine(s)
     s.set_defaults(func=cmd_export)
     s = sub.add_parser('sheet', help="contact-sheet PNG of an object's best grasps")
     common(s)
@@ -201,10 +227,17 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument('--n', type=int, default=6)
     s.add_argument('--size', type=int, default=320, help='tile size in pixels')
     s.add_argument('--all', action='store_true', help='the best trials, failures included')
+    engine(s, DEFAULT_ENGINE)
     s.set_defaults(func=cmd_sheet)
     s = sub.add_parser('check', help='is the database fresh for these objects and this code?')
     common(s, objects=True)
     s.set_defaults(func=cmd_check)
+    s = sub.add_parser('compare', help="two engines' labels of the same candidates side by side")
+    common(s)
+    s.add_argument('--engines', default=','.join(ENGINES[:2]), help='two engines (default: %(default)s)')
+    s.add_argument('--objects', nargs='+', metavar='ID', help='object ids (default: every one on both)')
+    s.add_argument('--json', action='store_true')
+    s.set_defaults(func=cmd_compare)
     s = sub.add_parser('prune', help='delete stale rows')
     common(s)
     s.set_defaults(func=cmd_prune)

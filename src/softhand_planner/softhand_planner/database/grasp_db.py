@@ -12,8 +12,14 @@ transaction in WAL mode, so a process killed at any moment leaves whole rows or 
 
 Stale rows: a changed mesh, hand, trial code or trial configuration gives a new provenance; its rows are
 never mixed with the old ones because every query names one provenance. ``current`` remembers, per
-(object, hand), the provenance of the latest build; rows of any other provenance are *stale*
-(``stale_count``, ``prune_stale``).
+(object, hand, physics engine), the provenance of the latest build; rows of any other provenance are
+*stale* (``stale_count``, ``prune_stale``). One file holds the labels of several engines side by side
+(the engine is part of the trial configuration); a handle reads one engine's (``engine``), and a grasp
+another engine's trial of the same candidate dropped is *disputed* and ranked below the others.
+
+Schema version 2 added the engine to ``current``; a version 1 file is upgraded when opened for writing
+and read as it is (every row of pybullet, or of the engine its configuration names) when opened
+read-only.
 
 Refusal: a file that is not SQLite, is damaged, or is a SQLite database of another application (its
 ``application_id`` differs, or it holds tables but no softhand marker) raises :class:`GraspDBError` with
@@ -39,7 +45,7 @@ import numpy as np
 from softhand_sim.poses import Pose
 
 APPLICATION_ID = 0x53484744   # 'SHGD': marks a softhand grasp database (PRAGMA application_id)
-SCHEMA_VERSION = 1            # PRAGMA user_version
+SCHEMA_VERSION = 2            # PRAGMA user_version
 SQLITE_HEADER = b'SQLite format 3\x00'
 BUSY_TIMEOUT_MS = 30000       # a second builder waits this long for the write lock
 
@@ -92,7 +98,8 @@ CREATE TABLE current (
     config_hash TEXT NOT NULL,
     config TEXT NOT NULL,
     candidates INTEGER NOT NULL,
-    PRIMARY KEY (object_id, hand_id)
+    engine TEXT NOT NULL DEFAULT 'pybullet',
+    PRIMARY KEY (object_id, hand_id, engine)
 );
 CREATE TABLE builds (
     id INTEGER PRIMARY KEY,
@@ -192,6 +199,7 @@ class Provenance:
     hand_hash: str
     code_version: str
     config_hash: str
+    engine: str = 'pybullet'    # also inside config_hash: not part of the key
 
     def key(self) -> tuple:
         return (self.object_id, self.mesh_hash, self.hand_id, self.hand_hash, self.code_version,
@@ -201,10 +209,22 @@ class Provenance:
 _PROV_WHERE = ('object_id = ? AND mesh_hash = ? AND hand_id = ? AND hand_hash = ? AND code_version = ? '
                'AND config_hash = ?')
 
-# rows of trials t whose provenance is the current one of their (object, hand)
-_JOIN_CURRENT = (' JOIN current c ON c.object_id = t.object_id AND c.hand_id = t.hand_id AND '
+# The current provenances with their engine, whatever the file's schema version (a temporary view).
+_CURRENT = 'current_engines'
+_CURRENT_VIEWS = {
+    1: "SELECT *, coalesce(json_extract(config, '$.engine'), 'pybullet') AS engine FROM main.current",
+    2: 'SELECT * FROM main.current'}
+# rows of trials t whose provenance is the current one of their (object, hand, engine)
+_JOIN_CURRENT = (f' JOIN {_CURRENT} c ON c.object_id = t.object_id AND c.hand_id = t.hand_id AND '
                  'c.mesh_hash = t.mesh_hash AND c.hand_hash = t.hand_hash AND '
                  'c.code_version = t.code_version AND c.config_hash = t.config_hash')
+# whether another engine's current trial of the same candidate (of the same mesh and hand) dropped it
+_DISPUTED = (f'EXISTS (SELECT 1 FROM {_CURRENT} oc JOIN trials o ON o.object_id = oc.object_id AND '
+             'o.hand_id = oc.hand_id AND o.mesh_hash = oc.mesh_hash AND o.hand_hash = oc.hand_hash AND '
+             'o.code_version = oc.code_version AND o.config_hash = oc.config_hash '
+             'WHERE oc.engine != ? AND oc.object_id = t.object_id AND oc.hand_id = t.hand_id AND '
+             'oc.mesh_hash = t.mesh_hash AND oc.hand_hash = t.hand_hash AND '
+             'o.candidate_index = t.candidate_index AND o.pose_key = t.pose_key AND o.success = 0)')
 
 
 @dataclass(frozen=True)
@@ -221,6 +241,7 @@ class StoredGrasp:
     slip: float | None = None
     shake_survived: bool | None = None
     closed_q: dict | None = None   # {joint: rad} of the hand closed on the object in its trial, or None
+    disputed: bool = False         # another engine's trial of the same candidate did not hold
 
 
 def _check_header(path: pathlib.Path) -> None:
@@ -237,11 +258,12 @@ def _check_header(path: pathlib.Path) -> None:
 class GraspDB:
     """A softhand grasp database file (see the module docstring). Use as a context manager or call
     close(). ``readonly=True`` never creates or changes the file. ``check=True`` runs SQLite's
-    quick_check on open (detects damage at the cost of one read of the file)."""
+    quick_check on open (detects damage at the cost of one read of the file). ``engine``: whose labels
+    ``current``, ``grasps`` and ``objects`` read (a file may hold several engines')."""
 
-    def __init__(self, path=None, *, readonly: bool = False, check: bool = True):
+    def __init__(self, path=None, *, readonly: bool = False, check: bool = True, engine: str = 'pybullet'):
         self.path = pathlib.Path(path).expanduser() if path is not None else default_db_path()
-        self.readonly = readonly
+        self.readonly, self.engine = readonly, engine
         exists = self.path.exists() and self.path.stat().st_size > 0
         if self.path.exists() and self.path.is_dir():
             raise GraspDBError(f'{self.path} is a directory, not a grasp database file')
@@ -304,6 +326,7 @@ class GraspDB:
             if self.readonly:
                 raise GraspDBError(f'{self.path} is an empty database; build one with `grasp_db build`')
             self._initialise()
+            self._view_current(SCHEMA_VERSION)
             return
         if app_id != APPLICATION_ID:
             raise GraspDBError(
@@ -323,6 +346,30 @@ class GraspDB:
                 raise GraspDBError(f'{self.path} is damaged (SQLite quick_check: {"; ".join(res[:3])})')
         if not self.readonly:
             self._use_wal()
+            if version < SCHEMA_VERSION:
+                self._upgrade(version)
+                version = SCHEMA_VERSION
+        self._view_current(version)
+
+    def _view_current(self, version: int) -> None:
+        self._con.execute(f'CREATE TEMP VIEW IF NOT EXISTS {_CURRENT} AS {_CURRENT_VIEWS[version]}')
+
+    def _upgrade(self, version: int) -> None:
+        """Schema 1 -> 2: the engine joins current's key (each row's from its configuration)."""
+        def upgrade(con):
+            if con.execute('PRAGMA user_version').fetchone()[0] >= SCHEMA_VERSION:
+                return    # a second writer upgraded it while we waited for the lock
+            table = _SCHEMA[_SCHEMA.index('CREATE TABLE current'):]
+            table = table[:table.index(';')].replace('CREATE TABLE current', 'CREATE TABLE current_v2')
+            con.execute(table)
+            con.execute(f'INSERT INTO current_v2 {_CURRENT_VIEWS[1]}')
+            con.execute('DROP TABLE current')
+            con.execute('ALTER TABLE current_v2 RENAME TO current')
+            con.execute(f'PRAGMA user_version = {SCHEMA_VERSION}')
+            con.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),))
+        if version != 1:
+            raise GraspDBError(f'{self.path}: no upgrade from schema version {version}')
+        self._write(upgrade)
 
     def _use_wal(self) -> None:
         # Switching a new file to WAL needs its exclusive lock, and SQLite returns "locked" at once,
@@ -399,11 +446,14 @@ class GraspDB:
 
     # -- writing -------------------------------------------------------------------------------------
     def set_current(self, prov: Provenance, config: dict, candidates: int) -> None:
-        """Record prov as the current provenance of (object, hand): older rows become stale."""
+        """Record prov as the current provenance of (object, hand, its engine): older rows become
+        stale."""
         self._write(lambda con: con.execute(
-            'INSERT OR REPLACE INTO current VALUES (?, ?, ?, ?, ?, ?, ?, ?)',
+            'INSERT OR REPLACE INTO current (object_id, hand_id, mesh_hash, hand_hash, code_version, '
+            'config_hash, config, candidates, engine) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)',
             (prov.object_id, prov.hand_id, prov.mesh_hash, prov.hand_hash, prov.code_version,
-             prov.config_hash, json.dumps(config, sort_keys=True, default=str), int(candidates))))
+             prov.config_hash, json.dumps(config, sort_keys=True, default=str), int(candidates),
+             prov.engine)))
 
     def add_trial(self, prov: Provenance, candidate_index: int, pose, result: dict, *, seed: int,
                   box_index=None, candidate_score=None) -> bool:
@@ -463,7 +513,7 @@ class GraspDB:
             (time.time(), int(trials_run), status, int(build_id))))
 
     def prune_stale(self) -> int:
-        """Delete every row whose provenance is not the current one of its (object, hand)."""
+        """Delete every row whose provenance is not the current one of its (object, hand, engine)."""
         return self._write(lambda con: con.execute(
             'DELETE FROM trials WHERE id NOT IN (SELECT t.id FROM trials t' + _JOIN_CURRENT + ')').rowcount)
 
@@ -473,40 +523,51 @@ class GraspDB:
         return set(self._con.execute(f'SELECT candidate_index, pose_key FROM trials WHERE {_PROV_WHERE}',
                                      prov.key()).fetchall())
 
-    def current(self, object_id: str, hand_id: str) -> Provenance:
-        row = self._con.execute('SELECT mesh_hash, hand_hash, code_version, config_hash FROM current '
-                                'WHERE object_id = ? AND hand_id = ?', (object_id, hand_id)).fetchone()
+    def current(self, object_id: str, hand_id: str, engine: str | None = None) -> Provenance:
+        """The current provenance of (object, hand) on ``engine`` (default: this handle's)."""
+        engine = engine or self.engine
+        row = self._con.execute(f'SELECT mesh_hash, hand_hash, code_version, config_hash FROM {_CURRENT} '
+                                'WHERE object_id = ? AND hand_id = ? AND engine = ?',
+                                (object_id, hand_id, engine)).fetchone()
         if row is None:
-            known = self.objects(hand_id)
+            known = self.objects(hand_id, engine)
+            others = self.engines(object_id, hand_id)
             raise UnknownObjectError(
                 f'the grasp database {self.path} has no grasps of object {object_id!r} for hand {hand_id!r}'
+                + (f' on {engine}' if engine != 'pybullet' or others else '')
+                + (f' (it has them on {", ".join(others)})' if others else '')
                 + (f'; it holds: {", ".join(known)}' if known else '; it holds no objects for this hand'))
-        return Provenance(object_id, row[0], hand_id, row[1], row[2], row[3])
+        return Provenance(object_id, row[0], hand_id, row[1], row[2], row[3], engine)
 
-    def current_config(self, object_id: str, hand_id: str) -> dict:
-        row = self._con.execute('SELECT config, candidates FROM current WHERE object_id = ? AND hand_id = ?',
-                                (object_id, hand_id)).fetchone()
+    def current_config(self, object_id: str, hand_id: str, engine: str | None = None) -> dict:
+        row = self._con.execute(f'SELECT config, candidates FROM {_CURRENT} WHERE object_id = ? AND '
+                                'hand_id = ? AND engine = ?', (object_id, hand_id, engine or self.engine)
+                                ).fetchone()
         if row is None:
-            self.current(object_id, hand_id)  # raises the clear error
+            self.current(object_id, hand_id, engine)  # raises the clear error
         return {**json.loads(row[0]), 'candidates': row[1]}
 
-    def objects(self, hand_id: str | None = None) -> list:
-        """Object ids with a current provenance (for one hand, or any)."""
-        if hand_id is None:
-            rows = self._con.execute('SELECT DISTINCT object_id FROM current ORDER BY object_id')
-        else:
-            rows = self._con.execute('SELECT object_id FROM current WHERE hand_id = ? ORDER BY object_id',
-                                     (hand_id,))
-        return [r[0] for r in rows]
+    def objects(self, hand_id: str | None = None, engine: str | None = None) -> list:
+        """Object ids with a current provenance (for one hand, or any; on one engine, or any)."""
+        where, args = _where(hand_id=hand_id, engine=engine)
+        return [r[0] for r in self._con.execute(f'SELECT DISTINCT object_id FROM {_CURRENT}{where} '
+                                                'ORDER BY object_id', args)]
 
     def hands(self) -> list:
-        return [r[0] for r in self._con.execute('SELECT DISTINCT hand_id FROM current ORDER BY hand_id')]
+        return [r[0] for r in self._con.execute(f'SELECT DISTINCT hand_id FROM {_CURRENT} ORDER BY hand_id')]
+
+    def engines(self, object_id: str | None = None, hand_id: str | None = None) -> list:
+        """The engines with current labels (of an object and hand, or any)."""
+        where, args = _where(object_id=object_id, hand_id=hand_id)
+        return [r[0] for r in self._con.execute(f'SELECT DISTINCT engine FROM {_CURRENT}{where} '
+                                                'ORDER BY engine', args)]
 
     def grasps(self, object_id: str, hand_id: str, *, mesh_hash: str | None = None,
                hand_hash: str | None = None, successful_only: bool = True, limit: int | None = None) -> list:
-        """Stored grasps of the current provenance of (object, hand), best quality first (ties by
-        candidate index). With mesh_hash / hand_hash given, a database built for another mesh or hand
-        raises GraspDBError (stale) instead of answering."""
+        """Stored grasps of the current provenance of (object, hand) on this handle's engine, best
+        quality first (ties by candidate index), disputed ones (another engine's current trial of the
+        same candidate did not hold) after the others. With mesh_hash / hand_hash given, a database
+        built for another mesh or hand raises GraspDBError (stale) instead of answering."""
         prov = self.current(object_id, hand_id)
         for name, want, have in (('mesh', mesh_hash, prov.mesh_hash), ('hand', hand_hash, prov.hand_hash)):
             if want is not None and want != have:
@@ -514,21 +575,26 @@ class GraspDB:
                     f'the grasps of {object_id!r} in {self.path} were built for another {name} '
                     f'(hash {have[:12]}, current {want[:12]}): stale; rebuild with `grasp_db build`')
         sql = (f'SELECT candidate_index, {", ".join(POSE_COLUMNS)}, success, quality, box_index, '
-               f'lift_margin, slip, shake_survived, extra FROM trials WHERE {_PROV_WHERE}'
-               + (' AND success = 1' if successful_only else '')
-               + ' ORDER BY quality DESC, candidate_index ASC, pose_key ASC'
+               f'lift_margin, slip, shake_survived, extra, {_DISPUTED} AS disputed FROM trials t '
+               f'WHERE {_PROV_WHERE}' + (' AND success = 1' if successful_only else '')
+               + ' ORDER BY disputed ASC, quality DESC, candidate_index ASC, pose_key ASC'
                + (f' LIMIT {int(limit)}' if limit is not None else ''))
         out = []
-        for r in self._con.execute(sql, prov.key()):
+        for r in self._con.execute(sql, (prov.engine, *prov.key())):
             out.append(StoredGrasp(object_id, r[0], Pose(r[1:4], r[4:8]), bool(r[8]), r[9], r[10], r[11],
-                                   r[12], None if r[13] is None else bool(r[13]), _closed_q(r[14])))
+                                   r[12], None if r[13] is None else bool(r[13]), _closed_q(r[14]),
+                                   bool(r[15])))
         return out
 
     def rows(self, object_id: str | None = None, hand_id: str | None = None, *,
-             include_stale: bool = False, deterministic: bool = False) -> list:
-        """Rows as dicts ordered by their key. deterministic=True drops machine-dependent columns
-        (id, wall_time), so two builds of the same inputs compare equal."""
+             include_stale: bool = False, deterministic: bool = False, engine: str | None = None) -> list:
+        """Rows as dicts ordered by their key: the current ones with their engine (of every engine, or
+        of ``engine``), or with include_stale every row, without it. deterministic=True drops the
+        machine-dependent columns (id, wall_time), so two builds of the same inputs compare equal."""
         where, args = [], []
+        if engine is not None and not include_stale:
+            where.append('c.engine = ?')
+            args.append(engine)
         if object_id is not None:
             where.append('t.object_id = ?')
             args.append(object_id)
@@ -538,7 +604,8 @@ class GraspDB:
         join = ''
         if not include_stale:
             join = _JOIN_CURRENT
-        sql = (f'SELECT t.* FROM trials t{join}' + (' WHERE ' + ' AND '.join(where) if where else '')
+        cols = 't.*' if include_stale else 't.*, c.engine AS engine'
+        sql = (f'SELECT {cols} FROM trials t{join}' + (' WHERE ' + ' AND '.join(where) if where else '')
                + ' ORDER BY t.object_id, t.hand_id, t.mesh_hash, t.hand_hash, t.code_version, t.config_hash, '
                't.candidate_index, t.pose_key')
         cur = self._con.execute(sql, args)
@@ -559,18 +626,18 @@ class GraspDB:
             h.update(json.dumps(row, sort_keys=True, default=float).encode())
         return h.hexdigest()
 
-    def stats(self, hand_id: str | None = None) -> list:
-        """Per (object, hand) of the current provenance: trials, successes, success rate, best quality,
-        mean wall time per trial."""
-        sql = ('SELECT t.object_id, t.hand_id, count(*), sum(t.success), max(t.quality), avg(t.wall_time) '
-               'FROM trials t' + _JOIN_CURRENT
-               + (' WHERE t.hand_id = ?' if hand_id else '')
-               + ' GROUP BY t.object_id, t.hand_id ORDER BY t.object_id, t.hand_id')
+    def stats(self, hand_id: str | None = None, engine: str | None = None) -> list:
+        """Per (object, hand, engine) of the current provenance: trials, successes, success rate, best
+        quality, mean wall time per trial (of one hand, or all; of one engine, or all)."""
+        where, args = _where(**{'t.hand_id': hand_id, 'c.engine': engine})
+        sql = ('SELECT t.object_id, t.hand_id, c.engine, count(*), sum(t.success), max(t.quality), '
+               'avg(t.wall_time) FROM trials t' + _JOIN_CURRENT + where
+               + ' GROUP BY t.object_id, t.hand_id, c.engine ORDER BY t.object_id, t.hand_id, c.engine')
         out = []
-        for obj, hand, n, s, best, wall in self._con.execute(sql, (hand_id,) if hand_id else ()):
-            out.append({'object_id': obj, 'hand_id': hand, 'trials': n, 'successes': int(s or 0),
-                        'success_rate': (s or 0) / n if n else 0.0, 'best_quality': best or 0.0,
-                        'mean_wall_time': wall})
+        for obj, hand, eng, n, s, best, wall in self._con.execute(sql, args):
+            out.append({'object_id': obj, 'hand_id': hand, 'engine': eng, 'trials': n,
+                        'successes': int(s or 0), 'success_rate': (s or 0) / n if n else 0.0,
+                        'best_quality': best or 0.0, 'mean_wall_time': wall})
         return out
 
     def stale_count(self) -> int:
@@ -617,7 +684,7 @@ def check_provenance(db: GraspDB, expected) -> ProvenanceReport:
     missing, stale, incomplete = [], [], []
     for prov in expected:
         try:
-            have = db.current(prov.object_id, prov.hand_id)
+            have = db.current(prov.object_id, prov.hand_id, prov.engine)
         except UnknownObjectError:
             missing.append(prov.object_id)
             continue
@@ -626,12 +693,18 @@ def check_provenance(db: GraspDB, expected) -> ProvenanceReport:
         if diffs:
             stale.append((prov.object_id, ', '.join(d.replace('_', ' ') for d in diffs)))
             continue
-        want = db.current_config(prov.object_id, prov.hand_id)['candidates']
+        want = db.current_config(prov.object_id, prov.hand_id, prov.engine)['candidates']
         n = len(db.finished(prov))
         if n < want:
             incomplete.append((prov.object_id, n, want))
     return ProvenanceReport(not (missing or stale or incomplete), tuple(missing), tuple(stale),
                             tuple(incomplete))
+
+
+def _where(**columns) -> tuple:
+    """(' WHERE a = ? AND b = ?', [values]) for the columns given a value (none: ('', []))."""
+    given = [(c, v) for c, v in columns.items() if v is not None]
+    return (' WHERE ' + ' AND '.join(f'{c} = ?' for c, _ in given) if given else '', [v for _, v in given])
 
 
 def _closed_q(extra: str | None) -> dict | None:

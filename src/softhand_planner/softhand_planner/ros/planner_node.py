@@ -87,7 +87,12 @@ def object_spec(object_id: str, object_dirs: str):
 def parameter_problem(name: str, value) -> str | None:
     """Why a planner parameter value cannot be used (None: it can). The rules the descriptors cannot
     state: box_order and scene are names from a list, grasp_db an existing grasp database ('' = the
-    default location)."""
+    default location), engine one of the physics engines."""
+    if name == 'engine':
+        from softhand_sim.engine import ENGINES
+
+        if value not in ENGINES:
+            return f'engine must be one of {", ".join(ENGINES)}, got {value!r}'
     if name == 'box_order' and value not in mvbb.BOX_ORDERS:
         return f'box_order must be one of {", ".join(mvbb.BOX_ORDERS)}, got {value!r}'
     if name == 'scene':
@@ -132,7 +137,8 @@ class PlannerNode(Node):
     the sign of life a client's timeout counts from.
     Parameters: hand (read-only), object_dirs (read-only), t, area_gain (0 = off), min_volume (0 = off),
     min_points, lookahead, box_order, n_boxes, samples_per_box, seed, cloud_points, offset,
-    rotation_weight, max_markers, world_frame (read-only), grasp_db, scene, approach_distance,
+    rotation_weight, max_markers, world_frame (read-only), grasp_db, scene, engine (read-only),
+    approach_distance,
     closed_sigma, clearance, avoid_objects, object_clearance.
     Subscriptions: ``scene`` (visualization_msgs/MarkerArray, sim_node's: the objects' ids) and
     ``object_poses`` (geometry_msgs/PoseArray: their poses), whose other objects filter_grasps treats as
@@ -142,7 +148,7 @@ class PlannerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('planner_node', **kwargs)
         self._declare_parameters()
-        for name in ('box_order', 'scene', 'grasp_db'):
+        for name in ('box_order', 'scene', 'grasp_db', 'engine'):
             problem = parameter_problem(name, self.get_parameter(name).value)
             if problem is not None:
                 raise ValueError(f'planner_node: {problem}')
@@ -199,6 +205,9 @@ class PlannerNode(Node):
             descriptor('grasp database file ("" = the default location, grasp_db.default_db_path)'))
         self.declare_parameter('scene', 'shelf',
             descriptor('scene whose fixture boxes filter_grasps checks against: table, shelf or basket'))
+        self.declare_parameter('engine', 'pybullet', descriptor(
+            'filter_grasps: whose trial labels it serves (pybullet | mujoco); a grasp another engine '
+            'dropped comes after the others', read_only=True))
         self.declare_parameter('approach_distance', 0.10,
             descriptor('straight approach checked (m)', 0.0, 0.5))
         self.declare_parameter('closed_sigma', 1.0,
@@ -311,7 +320,8 @@ class PlannerNode(Node):
         progress()
         try:
             T_wo, start = _goal(request, object_id, 'a library id')
-            with GraspDB(self.get_parameter('grasp_db').value or None, readonly=True) as db:
+            with GraspDB(self.get_parameter('grasp_db').value or None, readonly=True,
+                         engine=self.get_parameter('engine').value) as db:
                 stored = db.grasps(object_id, self._hand.name, mesh_hash=object_spec(
                     object_id, self.get_parameter('object_dirs').value).mesh_hash,
                                    hand_hash=self._hand.params_hash)
