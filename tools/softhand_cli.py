@@ -24,6 +24,7 @@ BENCHMARKS = {
     'shelf': 'softhand_task.benchmarks.shelf_bench',
     'fuzz': 'softhand_task.benchmarks.fuzz_bench',
     'record': 'softhand_task.benchmarks.record_bench',
+    'faults': 'softhand_task.benchmarks.fault_bench',
 }
 
 

@@ -256,3 +256,13 @@ def test_the_physics_engine_is_part_of_a_rows_provenance(tmp_path):
     assert pb.config_hash != mj.config_hash and pb.code_version == mj.code_version
     with pytest.raises(BuildError, match='unknown engine'):
         build(tmp_path / 'x.sqlite', ['soap_bar'], config=TrialConfig('softhand', engine='ode'), workers=0)
+
+
+def test_mujoco_rows_cover_mujocos_boundary(monkeypatch):
+    """MuJoCo's rows are stale when its engine modules change; pybullet's digest does not see them."""
+    from softhand_planner.database import builder
+
+    pybullet, mujoco = builder.code_version('pybullet'), builder.code_version('mujoco')
+    assert pybullet != mujoco
+    monkeypatch.setitem(builder._ENGINE_MODULES, 'mujoco', ('softhand_sim.engine.mujoco_hand',))
+    assert builder.code_version('mujoco') != mujoco and builder.code_version('pybullet') == pybullet

@@ -41,6 +41,12 @@ _TRIAL_MODULES = ('softhand_sim.emulator.grasp_trial', 'softhand_sim.emulator.ha
 _CANDIDATE_MODULES = ('softhand_planner.candidates.mvbb', 'softhand_planner.candidates.grasp_poses',
                       'softhand_planner.candidates.collision', 'softhand_planner.database.candidate_set',
                       'softhand_planner.scene.scene_filter')
+# An engine's own modules, beyond those above: its rows' code version covers them too. pybullet's
+# boundary (engine.pybullet_engine, engine.world) joins the shared list at its database's next rebuild;
+# until then its rows keep the digest they were built with.
+_ENGINE_MODULES = {'pybullet': (),
+                   'mujoco': ('softhand_sim.engine.world', 'softhand_sim.engine.mujoco_engine',
+                              'softhand_sim.engine.mujoco_hand', 'softhand_sim.engine.mujoco_spawn')}
 DEFAULT_MAX_CANDIDATES = 40   # per object; the paper's 5 boxes x 40 variations = 200 is the full set
 WORKER_START_TIMEOUT = 120.0  # s for every pool worker to build its world
 
@@ -108,11 +114,11 @@ class BuildReport:
         return self.trials_run / self.elapsed if self.elapsed > 0 else 0.0
 
 
-def code_version() -> str:
-    """sha256[:16] of the sources of the trial and candidate modules (a changed trial or candidate
-    rule makes old rows stale)."""
+def code_version(engine: str = 'pybullet') -> str:
+    """sha256[:16] of the sources of the trial and candidate modules and the engine's own (a changed
+    trial or candidate rule, or engine boundary, makes old rows stale)."""
     h = hashlib.sha256()
-    for name in _TRIAL_MODULES + _CANDIDATE_MODULES:
+    for name in _TRIAL_MODULES + _CANDIDATE_MODULES + _ENGINE_MODULES.get(engine, ()):
         spec = importlib.util.find_spec(name)
         if spec is None or spec.origin is None:
             h.update(f'{name}:missing'.encode())
@@ -258,7 +264,7 @@ def expected_provenance(objects, hand: str = 'softhand', *, seed: int = 0, confi
 
     config = config or TrialConfig(hand=hand)
     model = load_hand_model(config.hand)
-    code = code or code_version()
+    code = code or code_version(config.engine)
     chash = config_hash(config.as_dict(seed))
     return [Provenance(o.id, o.mesh_hash, config.hand, model.params_hash, code, chash, config.engine)
             for o in _resolve_objects(objects, resolve)]
@@ -275,7 +281,7 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
     scheduler: a Dask scheduler address ('tcp://host:8786') or a distributed.Client: use Dask instead of
     the pool. factory: the runner factory (default SimTrialFactory()). candidates_fn(obj, hand_model,
     max_candidates, seed) -> [(pose, box index, score)] (default: the planner's). code: the code version
-    stored with each row (default code_version())."""
+    stored with each row (default code_version(config.engine))."""
     config = config or TrialConfig()
     if workers < 0:
         raise BuildError(f'workers must be >= 0, got {workers}')
@@ -288,7 +294,7 @@ def build(db, objects, *, config: TrialConfig | None = None, seed: int = 0, work
         raise BuildError(f'unknown engine {config.engine!r}; engines: {", ".join(ENGINES)}')
     factory = factory or SimTrialFactory()
     candidates_fn = candidates_fn or planner_candidates
-    code = code or code_version()
+    code = code or code_version(config.engine)
     if hand_model is None:
         from softhand_sim.hand.model import load_hand_model
         try:

@@ -33,6 +33,7 @@ import sys
 import threading
 import time
 
+from softhand_sim.engine import DEFAULT_ENGINE, ENGINES, check_engine
 from softhand_task.launch.launcher import PROFILES, find_executable, launch, with_recorder
 
 ROOT = pathlib.Path(os.environ.get('SOFTHAND_ROOT', pathlib.Path.cwd()))
@@ -42,9 +43,10 @@ DEMO_DB = pathlib.Path(__file__).resolve().parents[1] / 'data' / 'shelf_demo_gra
 
 
 def demo_db(engine: str = 'pybullet') -> pathlib.Path:
-    """The demo's grasp database for a physics engine: DEMO_DB for pybullet, a file beside it for another
-    (its labels are that engine's: part of every row's provenance)."""
-    return DEMO_DB if engine == 'pybullet' else DEMO_DB.with_name(f'{DEMO_DB.stem}_{engine}.sqlite')
+    """The demo's grasp database for a physics engine: DEMO_DB holds every engine's labels side by side
+    (the engine is part of each row's provenance; `grasp_db compare` sets them against each other)."""
+    check_engine(engine)
+    return DEMO_DB
 
 
 # what a demo's bag leaves out: the camera (a frame costs the simulator's physics thread 25 ms while
@@ -251,7 +253,7 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
     print(f'softhand demo: shelf task, seed {seed} (log in {out_dir})', file=sys.stderr)
     bag = out_dir / f'demo_seed{seed}.mcap' if args.record else None
     rc, summary, _ = run_shelf(seed, out_dir, args.stall_timeout, args.max_attempts, grasp_db=db_path,
-                               record=bag)
+                               record=bag, extra_args=[f'engine:={args.engine}'])
     bag = str(bag) if bag is not None and bag.exists() else None
     if summary is None:
         msg = f'the task wrote no summary (launch status {rc}); see {out_dir}/launch_seed{seed}.log'
@@ -291,7 +293,11 @@ def main(argv=None) -> int:
     ap.add_argument('--record', dest='record', action='store_true', default=True,
                     help='record the run into OUT/demo_seedN.mcap (the default)')
     ap.add_argument('--no-record', dest='record', action='store_false', help='do not record the run')
-    ap.add_argument('--db', default=str(DEMO_DB), help='grasp database (default: the shipped %(default)s)')
+    ap.add_argument('--engine', choices=ENGINES, default=DEFAULT_ENGINE,
+                    help='physics engine of the simulator, the rehearsals and the grasp labels (default '
+                         '%(default)s)')
+    ap.add_argument('--db', help=f'grasp database (default: the shipped one of the engine, {DEMO_DB} for '
+                                 'pybullet)')
     ap.add_argument('--no-rebuild', action='store_true',
                     help='do not rebuild a stale database (run on it anyway, reporting it)')
     args = ap.parse_args(argv)
@@ -308,9 +314,9 @@ def main(argv=None) -> int:
     domain = reserve_ros_domain()   # every node process inherits it: no other run hears this one
     print(f'softhand demo: ROS_DOMAIN_ID {domain}', file=sys.stderr)
     out_dir = pathlib.Path(args.out)
-    db_path = pathlib.Path(args.db)
+    db_path = pathlib.Path(args.db) if args.db else demo_db(args.engine)
     try:
-        db = ensure_database(db_path, rebuild=not args.no_rebuild)
+        db = ensure_database(db_path, rebuild=not args.no_rebuild, engine=args.engine)
     except Exception as e:  # noqa: BLE001 -- a failed build is reported, the demo runs without it
         print(f'softhand demo: could not rebuild the grasp database: {e}', file=sys.stderr)
         db = {'path': str(db_path), 'fresh': False, 'problems': str(e), 'rebuilt': False, 'build_s': 0.0}
@@ -336,7 +342,8 @@ def main(argv=None) -> int:
                   f'{wall:.0f} s wall')
         return 0 if all(r['state'] == 'done' for r in runs) else 1
     r = runs[0]
-    result = {**{k: v for k, v in r.items() if k != 'summary'}, 'wall_s': wall, 'db': db, 'domain': domain}
+    result = {**{k: v for k, v in r.items() if k != 'summary'}, 'wall_s': wall, 'db': db, 'domain': domain,
+              'engine': args.engine}
     if args.json:
         print(json.dumps(result))
     elif r['summary'] is not None:

@@ -70,12 +70,13 @@ PROFILES = {
     # The competition's simulation task 2: simulator, planner and task on sim time, lock-step.
     'shelf': [
         NodeProcess('softhand_sim', 'sim_node', 'sim', params_file='shelf.yaml',
-                    accepts=frozenset({'seed', 'real_time_factor', 'gui', 'hand', 'objects', 'lockstep'})),
+                    accepts=frozenset({'seed', 'real_time_factor', 'gui', 'hand', 'objects', 'lockstep',
+                                       'engine'})),
         NodeProcess('softhand_planner', 'planner_node', 'planner', params_file='shelf.yaml',
-                    accepts=frozenset({'seed', 'hand', 'grasp_db'})),
+                    accepts=frozenset({'seed', 'hand', 'grasp_db', 'engine'})),
         NodeProcess('softhand_task', 'task_node', 'task', params_file='shelf.yaml',
                     accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse', 'rehearse_confirm',
-                                       'lockstep', 'rehearsal_workers'}),
+                                       'lockstep', 'rehearsal_workers', 'engine'}),
                     ends_profile=True),
     ],
     # Hand-in-hand: a person drives the hand in the basket scene with the keyboard.

@@ -42,7 +42,7 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
     wall0 = time.perf_counter()
     world = SimWorld('softhand', 'shelf', seed=seed, engine=engine)
     ids = [o.id for o in world.scene.objects]
-    with GraspDB(db_path, readonly=True) as db:
+    with GraspDB(db_path, readonly=True, engine=engine) as db:
         stored = {k: db.grasps(k, 'softhand', mesh_hash=get_object(k).mesh_hash,
                                hand_hash=world.model.params_hash) for k in ids}
     empty = build_scene('shelf', objects=[])
