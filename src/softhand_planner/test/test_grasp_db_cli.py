@@ -186,3 +186,13 @@ def test_two_engines_in_one_file_compared(tmp_path, capsys):
     assert any(line.startswith('all') for line in out.splitlines())
     rc, _, err = run(capsys, 'compare', '--db', str(db), '--engines', 'pybullet,pybullet')
     assert rc == 2 and 'two of' in err
+
+
+@pytest.mark.parametrize('kind', ['missing', 'empty'])
+def test_prune_refuses_a_file_that_is_no_database_and_makes_none(tmp_path, capsys, kind):
+    db = tmp_path / 'g.sqlite'
+    if kind == 'empty':
+        db.write_bytes(b'')
+    rc, _, err = run(capsys, 'prune', '--db', str(db))
+    assert rc == 2 and 'no grasp database' in err and 'Traceback' not in err
+    assert (db.exists() and db.stat().st_size == 0) if kind == 'empty' else not db.exists()

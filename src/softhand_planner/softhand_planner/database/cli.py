@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import pathlib
 import sys
 
 from softhand_planner.database.builder import (
@@ -170,6 +171,9 @@ def cmd_compare(args) -> int:
 
 
 def cmd_prune(args) -> int:
+    path = pathlib.Path(args.db)
+    if not path.is_file() or path.stat().st_size == 0:   # a writer would make a new, empty database
+        raise GraspDBError(f'no grasp database at {path}: nothing to prune')
     with GraspDB(args.db) as db:
         n = db.prune_stale()
     print(f'{n} stale rows deleted from {args.db}')

@@ -13,8 +13,10 @@ the camera off), the cases come from the spec, not from a list written by hand:
   (softhand_task.benchmarks.fuzz_startup), each of which must stop the node with one line.
 
 After each node: its process is alive, its output holds no Python traceback, and it still answers a
-parameter read. A refused or clamped value is the expected outcome; a parameter write that succeeds is
-listed as accepted (a finding, not a crash).
+parameter read. Then the grasp database CLI meets every kind of bad database file
+(softhand_task.benchmarks.fuzz_files): one line and no traceback each, and ``data_lost`` counts the
+files a command changed. A refused or clamped value is the expected outcome; a parameter write that
+succeeds is listed as accepted (a finding, not a crash).
 
     python -m softhand_task.benchmarks.fuzz_bench [--json] [--nodes sim_node,planner_node] [--quick]
 """
@@ -340,6 +342,7 @@ def main(argv=None) -> int:
     ap.add_argument('--quick', action='store_true', help='a quarter of the messages, a tenth of the flood, '
                     'two start-up cases a node')
     ap.add_argument('--no-startup', action='store_true', help='skip the start-up cases (a start per case)')
+    ap.add_argument('--no-files', action='store_true', help='skip the grasp database file cases')
     args = ap.parse_args(argv)
     from softhand_sim.ros.domain import reserve_ros_domain
     from softhand_sim.ros.interface_spec import load_spec
@@ -370,13 +373,31 @@ def main(argv=None) -> int:
              f'accepted, {r["seconds"] + r.get("startup_seconds", 0.0):.1f} s')
     summary = {'cases': sum(r['cases'] for r in results),
                **{k: sum(r[k] for r in results) for k in ('crashes', 'hangs', 'silent_accepts')},
-               'all_ok': all(r['ok'] for r in results), 'nodes': results}
+               'data_lost': 0, 'all_ok': all(r['ok'] for r in results), 'nodes': results}
+    if not args.no_files:
+        from softhand_task.benchmarks.fuzz_files import fuzz_files
+        from softhand_task.launch.demo import DEMO_DB
+
+        _log('fuzz: grasp database files ...')
+        files = fuzz_files(DEMO_DB, args.quick)
+        summary['cases'] += files['file_cases']
+        summary['crashes'] += files['file_crashes']
+        summary['hangs'] += files['file_hangs']
+        summary['silent_accepts'] += files['file_accepts']
+        summary['data_lost'] = files['data_lost']
+        summary['all_ok'] = summary['all_ok'] and not files['file_failures']
+        summary['files'] = files
     if args.json:
         print(json.dumps(summary))
     else:
         for r in results:
             print(f'{r["node"]:16s} {"ok" if r["ok"] else "FAILED":7s} {r["cases"]:6d} cases  '
                   f'accepted: {", ".join(r["accepted"]) or "none"}  {"; ".join(r["failures"])}')
+        if 'files' in summary:
+            f = summary['files']
+            print(f'{"grasp_db files":16s} {"ok" if not f["file_failures"] else "FAILED":7s} '
+                  f'{f["file_cases"]:6d} cases  data lost: {f["data_lost"]}  '
+                  + '; '.join(f'{c["command"]} {c["file"]}: {c["verdict"]}' for c in f['file_failures']))
     return 0 if summary['all_ok'] else 1
 
 
