@@ -33,16 +33,18 @@ PALM_MOVED = 2e-5      # m along the commanded direction (an earlier version sca
                        # so a pose command counted only after 0.67 mm of motion, ~2 steps late)
 _PKG_ROOT = pathlib.Path(__file__).resolve().parents[2]   # src/softhand_sim
 
-# A 1 kHz (argv[1] Hz for argv[2] s) synergy-command flood from its own process; prints 'sent seconds'.
+# A flood of argv[1] Hz for argv[2] s of synergy commands (or on the topic argv[3], which nobody need
+# take: the control, no subscriber waited for), from its own process; prints 'sent seconds'.
 FLOOD_SCRIPT = r'''
 import sys, time
 import rclpy
 from std_msgs.msg import Float64
 rate, duration = float(sys.argv[1]), float(sys.argv[2])
+topic = sys.argv[3] if len(sys.argv) > 3 else '/synergy_command'
 rclpy.init()
 node = rclpy.create_node('flood')
-pub = node.create_publisher(Float64, '/synergy_command', 10)
-end = time.monotonic() + 10
+pub = node.create_publisher(Float64, topic, 10)
+end = time.monotonic() + (10 if topic == '/synergy_command' else 0)
 while pub.get_subscription_count() == 0 and time.monotonic() < end:
     time.sleep(0.05)
 t0, k = time.monotonic(), 0
@@ -218,16 +220,52 @@ def _rate(probe, seconds, sim=None):
     return sim_s / (time.monotonic() - w0), cpu
 
 
-def _rates_side_by_side(probe, rounds, window, sim):
-    quiet, flooded = [], []
+CONTROL_TOPIC = '/flood_control'   # a topic nobody subscribes: what the flood costs the machine alone
+
+
+def _rates_side_by_side(probe, rounds, window, sim, hz=1000):
+    """Windows quiet, under a flood of synergy commands, and under the same flood on CONTROL_TOPIC,
+    `rounds` times in turn: ([quiet], [flooded], [control]) of _rate's pairs."""
+    quiet, flooded, control = [], [], []
     for _ in range(rounds):
         quiet.append(_rate(probe, window, sim))
-        flood = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, '1000', str(window + 1.5)], env=_env(),
-                                 stdout=subprocess.PIPE, text=True)
-        probe.spin_for(1.0)
-        flooded.append(_rate(probe, window, sim))
-        flood.communicate(timeout=30)
-    return quiet, flooded
+        for topic, out in (('/synergy_command', flooded), (CONTROL_TOPIC, control)):
+            flood = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, str(hz), str(window + 1.5), topic],
+                                     env=_env(), stdout=subprocess.PIPE, text=True)
+            probe.spin_for(1.0)
+            out.append(_rate(probe, window, sim))
+            flood.communicate(timeout=30)
+    return quiet, flooded, control
+
+
+def flood_cost(rounds: int = 3, window: float = 3.0, hz: int = 2000) -> dict:
+    """sim_node free-running (real_time_factor 0) quiet, under a `hz` synergy-command flood, and under
+    the same flood on a topic nobody takes (the control: the sender's and DDS's own cost): the medians,
+    and flood_vs_control = flooded rate / control rate (target at least 0.9)."""
+    import statistics
+
+    from softhand_sim.ros.domain import reserve_ros_domain
+
+    if 'ROS_DOMAIN_ID' not in os.environ:
+        reserve_ros_domain()
+    probe = _Probe()
+    try:
+        sim = _start_sim(0.0)
+        try:
+            probe.wait(lambda: probe.clock_ns, 60, 'sim_node (rtf 0)')
+            probe.spin_for(2.0)
+            load0 = os.getloadavg()[0]
+            quiet, flooded, control = _rates_side_by_side(probe, rounds, window, sim, hz)
+        finally:
+            stop_process(sim)
+    finally:
+        probe.close()
+    med = {k: statistics.median(r for r, _ in v) for k, v in
+           (('quiet', quiet), ('flooded', flooded), ('control', control))}
+    return {'flood_hz': hz, 'rtf_quiet': round(med['quiet'], 4), 'rtf_flooded': round(med['flooded'], 4),
+            'rtf_control': round(med['control'], 4),
+            'flood_vs_control': round(med['flooded'] / med['control'], 4) if med['control'] else None,
+            'flood_load_average': [round(load0, 2), round(os.getloadavg()[0], 2)]}
 
 
 def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
@@ -271,7 +309,7 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
             probe.spin_for(2.0)
             _log(f'free-running rate, quiet and under a 1 kHz flood, {rounds} x {window} s each')
             result['load_average_before'] = round(os.getloadavg()[0], 2)
-            quiet, flooded = _rates_side_by_side(probe, rounds, window, sim)
+            quiet, flooded, control = _rates_side_by_side(probe, rounds, window, sim)
             result['load_average_after'] = round(os.getloadavg()[0], 2)
         finally:
             stop_process(sim)
@@ -279,6 +317,8 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
         result['rtf_achieved_windows'] = [round(r, 4) for r, _ in quiet]
         result['rtf_flood_windows'] = [round(r, 4) for r, _ in flooded]
         result['flood_rate_ratio'] = round(max(r for r, _ in flooded) / result['rtf_achieved'], 4)
+        result['rtf_control_windows'] = [round(r, 4) for r, _ in control]
+        result['flood_vs_control'] = round(max(r for r, _ in flooded) / max(r for r, _ in control), 4)
         # CPU seconds per simulated second: 1 / this is the rate one free core would give
         result['cpu_per_sim_s_windows'] = [round(c, 4) for _, c in quiet]
         result['cpu_per_sim_s_flood_windows'] = [round(c, 4) for _, c in flooded]

@@ -15,7 +15,9 @@ the camera off), the cases come from the spec, not from a list written by hand:
 After each node: its process is alive, its output holds no Python traceback, and it still answers a
 parameter read. Then the grasp database CLI meets every kind of bad database file
 (softhand_task.benchmarks.fuzz_files): one line and no traceback each, and ``data_lost`` counts the
-files a command changed. A refused or clamped value is the expected outcome; a parameter write that
+files a command changed. Last, sim_node's free-running rate under a 2 kHz synergy-command flood is set
+against its rate under the same flood on a topic nobody takes (``flood_vs_control``, at least
+FLOOD_TARGET). A refused or clamped value is the expected outcome; a parameter write that
 succeeds is listed as accepted (a finding, not a crash).
 
     python -m softhand_task.benchmarks.fuzz_bench [--json] [--nodes sim_node,planner_node] [--quick]
@@ -44,6 +46,7 @@ CONCURRENT = 8
 ANSWER_TIMEOUT = 30.0
 HUNG_LIMIT = 600.0
 NODE_ARGS = {'sim_node': {'gui': 'false', 'camera_rate': 0.0}}
+FLOOD_TARGET = 0.9   # the simulation's rate under a command flood over its rate under the control's
 HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e300, -1e300)
 HOSTILE_INTS = {'int8': (-128, 127), 'uint8': (0, 255), 'int16': (-2**15, 2**15 - 1),
                 'uint16': (0, 2**16 - 1), 'int32': (-2**31, 2**31 - 1), 'uint32': (0, 2**32 - 1),
@@ -343,6 +346,7 @@ def main(argv=None) -> int:
                     'two start-up cases a node')
     ap.add_argument('--no-startup', action='store_true', help='skip the start-up cases (a start per case)')
     ap.add_argument('--no-files', action='store_true', help='skip the grasp database file cases')
+    ap.add_argument('--no-flood', action='store_true', help='skip the flood-against-control rate windows')
     args = ap.parse_args(argv)
     from softhand_sim.ros.domain import reserve_ros_domain
     from softhand_sim.ros.interface_spec import load_spec
@@ -387,6 +391,13 @@ def main(argv=None) -> int:
         summary['data_lost'] = files['data_lost']
         summary['all_ok'] = summary['all_ok'] and not files['file_failures']
         summary['files'] = files
+    if not args.no_flood:
+        from softhand_sim.benchmarks.teleop_bench import flood_cost
+
+        _log('fuzz: sim_node under a 2 kHz flood against the same flood on a topic nobody takes ...')
+        summary['flood'] = flood_cost()
+        ratio = summary['flood']['flood_vs_control']
+        summary['all_ok'] = summary['all_ok'] and ratio is not None and ratio >= FLOOD_TARGET
     if args.json:
         print(json.dumps(summary))
     else:
@@ -398,6 +409,11 @@ def main(argv=None) -> int:
             print(f'{"grasp_db files":16s} {"ok" if not f["file_failures"] else "FAILED":7s} '
                   f'{f["file_cases"]:6d} cases  data lost: {f["data_lost"]}  '
                   + '; '.join(f'{c["command"]} {c["file"]}: {c["verdict"]}' for c in f['file_failures']))
+        if 'flood' in summary:
+            f = summary['flood']
+            print(f'{"2 kHz flood":16s} rate {f["rtf_flooded"]:.3f} against {f["rtf_control"]:.3f} on the '
+                  f'control topic ({f["flood_vs_control"]:.3f}, target at least {FLOOD_TARGET}); quiet '
+                  f'{f["rtf_quiet"]:.3f}')
     return 0 if summary['all_ok'] else 1
 
 
