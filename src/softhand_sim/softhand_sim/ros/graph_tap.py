@@ -22,8 +22,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
+from softhand_sim.recording import cdr
 from softhand_sim.recording.tf_tree import TF_TYPE, HandTfTree, PoseTf
-from softhand_sim.ros.common import PolledGroup, SceneObjects, descriptor, stamp_ns
+from softhand_sim.ros.common import PolledGroup, SceneObjects, descriptor
 
 DEPTH = 1000             # a reader's history: a slow moment never drops a reliable message
 TF_TOPICS = ('/tf', '/tf_static')
@@ -215,17 +216,19 @@ class TfWriter:
                                             'depth': 100})
 
     def handler(self, topic: str, cls):
-        """The TF source a topic is (a callable of (log time, bytes)), or None."""
-        name = topic.rsplit('/', 1)[-1]
-        on = {'robot_description': self._on_description, 'joint_states': self._on_joints,
-              'wrist_pose': self._on_wrist, 'scene': self._on_scene,
-              'object_poses': self._on_objects}.get(name)
-        if on is None or cls.__name__ not in ('String', 'JointState', 'PoseStamped', 'MarkerArray',
-                                              'PoseArray'):
-            return None
-        if on == self._on_scene:
-            return lambda t, data: self._scene_due(t) and on(t, deserialize_message(data, cls))
-        return lambda t, data: on(t, deserialize_message(data, cls))
+        """The TF source a topic is (a callable of (log time, bytes)), or None. Joint states, wrist
+        and object poses are read straight from their CDR bytes (recording.cdr: a tenth of rclpy's
+        deserialization, which was most of a recorder's CPU time)."""
+        name, kind = topic.rsplit('/', 1)[-1], cls.__name__
+        if (name, kind) == ('robot_description', 'String'):
+            return lambda t, data: self._on_description(t, deserialize_message(data, cls))
+        if (name, kind) == ('scene', 'MarkerArray'):
+            return lambda t, data: self._scene_due(t) and self._on_scene(t, deserialize_message(data, cls))
+        on, read = {('joint_states', 'JointState'): (self._on_joints, cdr.JointStates()),
+                    ('wrist_pose', 'PoseStamped'): (self._on_wrist, cdr.pose_stamped),
+                    ('object_poses', 'PoseArray'): (self._on_objects, cdr.pose_array)}.get((name, kind),
+                                                                                          (None, None))
+        return None if on is None else (lambda t, data: on(t, read(data)))
 
     def _on_description(self, t: int, msg) -> None:
         self.tree = HandTfTree.from_description(msg.data, self.sink.types, self.world_frame)
@@ -243,17 +246,19 @@ class TfWriter:
         return True
 
     def _on_joints(self, t: int, msg) -> None:
+        """msg: cdr.joint_state's (stamp, names, positions)."""
         if not self._wait_for_tree(self._on_joints, t, msg):
-            self.sink.write('/tf', t, self.tree.joint_cdr(stamp_ns(msg.header.stamp), msg.name, msg.position))
+            stamp, names, positions = msg
+            self.sink.write('/tf', t, self.tree.joint_cdr(stamp, names, positions))
 
     def _on_wrist(self, t: int, msg) -> None:
-        """world -> the hand's base link (the palm): the wrist pose is that link's frame."""
+        """world -> the hand's base link (the palm): the wrist pose is that link's frame. msg:
+        cdr.pose_stamped's (stamp, frame, position, orientation)."""
         if self._wait_for_tree(self._on_wrist, t, msg):
             return
-        p, q = msg.pose.position, msg.pose.orientation
-        parent = msg.header.frame_id or self.world_frame
-        self.sink.write('/tf', t, self.poses.cdr(stamp_ns(msg.header.stamp), parent, [self.tree.base_frame],
-                                                [(p.x, p.y, p.z)], [(q.x, q.y, q.z, q.w)]))
+        stamp, frame, p, q = msg
+        self.sink.write('/tf', t, self.poses.cdr(stamp, frame or self.world_frame, [self.tree.base_frame],
+                                                [p], [q]))
 
     def _scene_due(self, t: int) -> bool:
         """The scene markers are read for the object ids alone (a MarkerArray costs twenty joint states
@@ -272,15 +277,15 @@ class TfWriter:
                 self._on_objects(t_msg, m)
 
     def _on_objects(self, t: int, msg) -> None:
-        """world -> each object (its centre-of-mass frame as published), named by the scene markers."""
+        """world -> each object (its centre-of-mass frame as published), named by the scene markers.
+        msg: cdr.pose_array's (stamp, frame, (n, 7) poses)."""
         ids = self.object_ids
         if not ids and len(self._objects_pending) < self.PENDING:
             self._objects_pending.append((t, msg))   # the first scene markers are still to come
             return
-        if len(ids) != len(msg.poses):
+        stamp, frame, poses = msg
+        if len(ids) != len(poses):
             self._scene_read = None    # a world rebuilt with other objects: read the next scene
             return
-        self.sink.write('/tf', t, self.poses.cdr(
-            stamp_ns(msg.header.stamp), msg.header.frame_id or self.world_frame, ids,
-            [(p.position.x, p.position.y, p.position.z) for p in msg.poses],
-            [(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w) for p in msg.poses]))
+        self.sink.write('/tf', t, self.poses.cdr(stamp, frame or self.world_frame, ids, poses[:, :3],
+                                                poses[:, 3:]))
