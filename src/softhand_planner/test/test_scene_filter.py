@@ -188,3 +188,15 @@ def test_a_top_grasp_under_the_shelf_top_is_slid_in_and_must_be_able_to_rise(han
     assert not SceneFilter(hand, shelf.fixture_boxes(), approach=slid).filter(low, OBJECT)
     with pytest.raises(SceneFilterError, match='lift'):
         SceneFilter(hand, shelf.fixture_boxes(), lift=-0.1)
+
+
+def test_disputed_grasps_come_after_the_others_within_each_group():
+    from types import SimpleNamespace as G
+
+    from softhand_planner.scene.disputed import disputed_last
+
+    kept = [G(candidate_index=k) for k in (5, 3, 8, 1, 7)]          # the first three clear of the neighbours
+    stored = [G(candidate_index=k, disputed=k in (5, 7)) for k in (1, 3, 5, 7, 8)]
+    ranked, clear = disputed_last(kept, 3, stored)
+    assert [g.candidate_index for g in ranked] == [3, 8, 5, 1, 7] and clear == 3
+    assert disputed_last(kept, 3, [G(candidate_index=1)])[0] is kept   # one engine's labels: unchanged

@@ -16,6 +16,7 @@ import numpy as np
 
 from softhand_planner.database.grasp_db import GraspDB
 from softhand_planner.scene.approach import ApproachRule
+from softhand_planner.scene.disputed import disputed_last
 from softhand_planner.scene.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
 from softhand_sim.emulator.sim_world import SimWorld
 from softhand_sim.poses import rotation_angle
@@ -59,11 +60,10 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
 
     def plan(request, poses):
         others = {k: p for k, p in poses.items() if k != request.object_id}
-        kept, _ = filter_neighbours_first(world.model, fixtures, stored[request.object_id],
-                                          request.object_pose, request.palm, neighbours=others,
-                                          object_clearance=object_clearance, clearance=SHELF_CLEARANCE,
-                                          rotation_weight=ROTATION_WEIGHT, approach=approach,
-                                          lift=empty.lift)
+        kept, _ = disputed_last(*filter_neighbours_first(
+            world.model, fixtures, stored[request.object_id], request.object_pose, request.palm,
+            neighbours=others, object_clearance=object_clearance, clearance=SHELF_CLEARANCE,
+            rotation_weight=ROTATION_WEIGHT, approach=approach, lift=empty.lift), stored[request.object_id])
         grasps = [g.pose for g in kept]
         if not rehearse or not grasps:
             choices.append({'object': request.object_id, 'rank': 1 if grasps else None})
