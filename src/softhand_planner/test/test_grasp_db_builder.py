@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from softhand_planner.database.builder import BuildError, TrialConfig, build, trial_seed
+from softhand_planner.database.builder import BuildError, TrialConfig, build, code_version, trial_seed
 from softhand_planner.database.grasp_db import GraspDB
 from softhand_sim.poses import Pose
 
@@ -253,7 +253,8 @@ def test_the_physics_engine_is_part_of_a_rows_provenance(tmp_path):
 
     pb, mj = (expected_provenance(['soap_bar'], config=TrialConfig('softhand', engine=e))[0]
               for e in ('pybullet', 'mujoco'))
-    assert pb.config_hash != mj.config_hash and pb.code_version == mj.code_version
+    assert pb.config_hash != mj.config_hash and (pb.engine, mj.engine) == ('pybullet', 'mujoco')
+    assert (pb.code_version, mj.code_version) == (code_version('pybullet'), code_version('mujoco'))
     with pytest.raises(BuildError, match='unknown engine'):
         build(tmp_path / 'x.sqlite', ['soap_bar'], config=TrialConfig('softhand', engine='ode'), workers=0)
 
