@@ -251,8 +251,9 @@ def test_stock_ros_tools_drive_and_see_the_hand(probe):
         _wait_connected(probe, pub)
         cmd = Twist()
         cmd.linear.z = 0.05                       # along the palm's z (the hand's base frame)
-        for _ in range(20):
-            pub.publish(cmd)
+        t0, end = _ns(wrist.last.header.stamp), time.monotonic() + 120.0
+        while _ns(wrist.last.header.stamp) - t0 < 1e9 and time.monotonic() < end:   # 1 s of sim time,
+            pub.publish(cmd)                      # however slowly a loaded machine runs it
             probe.spin_for(0.05)
         probe.spin_for(0.3)
         moved = _pose(wrist.last).position - start.position
