@@ -591,22 +591,11 @@ class GraspDB:
         """Rows as dicts ordered by their key: the current ones with their engine (of every engine, or
         of ``engine``), or with include_stale every row, without it. deterministic=True drops the
         machine-dependent columns (id, wall_time), so two builds of the same inputs compare equal."""
-        where, args = [], []
-        if engine is not None and not include_stale:
-            where.append('c.engine = ?')
-            args.append(engine)
-        if object_id is not None:
-            where.append('t.object_id = ?')
-            args.append(object_id)
-        if hand_id is not None:
-            where.append('t.hand_id = ?')
-            args.append(hand_id)
-        join = ''
-        if not include_stale:
-            join = _JOIN_CURRENT
-        cols = 't.*' if include_stale else 't.*, c.engine AS engine'
-        sql = (f'SELECT {cols} FROM trials t{join}' + (' WHERE ' + ' AND '.join(where) if where else '')
-               + ' ORDER BY t.object_id, t.hand_id, t.mesh_hash, t.hand_hash, t.code_version, t.config_hash, '
+        where, args = _where(**{'t.object_id': object_id, 't.hand_id': hand_id,
+                                'c.engine': None if include_stale else engine})
+        join, cols = ('', 't.*') if include_stale else (_JOIN_CURRENT, 't.*, c.engine AS engine')
+        sql = (f'SELECT {cols} FROM trials t{join}{where}'
+               ' ORDER BY t.object_id, t.hand_id, t.mesh_hash, t.hand_hash, t.code_version, t.config_hash, '
                't.candidate_index, t.pose_key')
         cur = self._con.execute(sql, args)
         names = [d[0] for d in cur.description]

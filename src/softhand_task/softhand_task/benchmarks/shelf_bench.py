@@ -58,14 +58,14 @@ def summarise(runs: list, workers: int) -> dict:
 
 def main(argv=None) -> int:
     from softhand_sim.engine import ENGINES
-    from softhand_task.launch.demo import demo_db, parse_seeds
+    from softhand_task.launch.demo import DEMO_DB, parse_seeds
     ap = argparse.ArgumentParser(prog='softhand bench shelf', description=__doc__.splitlines()[0])
     ap.add_argument('--seeds', default='1-30', help='N, N-M or a comma list (default 1-30)')
     ap.add_argument('--workers', type=int, default=0, help='rehearsal worker processes (0: cores less one)')
     ap.add_argument('--rehearse', type=int, default=None, help='grasps rehearsed per reply at most')
     ap.add_argument('--engine', choices=ENGINES, default='pybullet',
                     help='physics engine of the world and the rehearsals (default: pybullet)')
-    ap.add_argument('--db', help='grasp database (default: the demo\'s for the engine)')
+    ap.add_argument('--db', help='grasp database (default: the demo\'s, every engine\'s labels)')
     ap.add_argument('--verbose', action='store_true', help='every rehearsal and every object left behind')
     ap.add_argument('--json', action='store_true', help='one JSON object on stdout')
     ap.add_argument('--details', metavar='FILE', help='write every run (rehearsals with the trial '
@@ -86,7 +86,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     with stdout_to_stderr(), RehearsalPool(args.workers or None) as pool:
         for seed in seeds:
-            r = dry_run.run_seed(seed, args.db or demo_db(args.engine), pool, engine=args.engine,
+            r = dry_run.run_seed(seed, args.db or DEMO_DB, pool, engine=args.engine,
                                  rehearse=REHEARSALS if args.rehearse is None else args.rehearse,
                                  log=(lambda text, s=seed: _log(f'  seed {s}: {text}'))
                                  if args.verbose else None)

@@ -33,20 +33,13 @@ import sys
 import threading
 import time
 
-from softhand_sim.engine import DEFAULT_ENGINE, ENGINES, check_engine
+from softhand_sim.engine import DEFAULT_ENGINE, ENGINES
 from softhand_task.launch.launcher import PROFILES, find_executable, launch, with_recorder
 
 ROOT = pathlib.Path(os.environ.get('SOFTHAND_ROOT', pathlib.Path.cwd()))
 STRIP_FRAMES = 8
 # the shipped grasp database of the demo's objects (database.cli.DEMO_OBJECTS), in softhand_task/data
 DEMO_DB = pathlib.Path(__file__).resolve().parents[1] / 'data' / 'shelf_demo_grasps.sqlite'
-
-
-def demo_db(engine: str = 'pybullet') -> pathlib.Path:
-    """The demo's grasp database for a physics engine: DEMO_DB holds every engine's labels side by side
-    (the engine is part of each row's provenance; `grasp_db compare` sets them against each other)."""
-    check_engine(engine)
-    return DEMO_DB
 
 
 # what a demo's bag leaves out: the camera (a frame costs the simulator's physics thread 25 ms while
@@ -296,8 +289,7 @@ def main(argv=None) -> int:
     ap.add_argument('--engine', choices=ENGINES, default=DEFAULT_ENGINE,
                     help='physics engine of the simulator, the rehearsals and the grasp labels (default '
                          '%(default)s)')
-    ap.add_argument('--db', help=f'grasp database (default: the shipped one of the engine, {DEMO_DB} for '
-                                 'pybullet)')
+    ap.add_argument('--db', help=f'grasp database (default: the shipped {DEMO_DB}, every engine\'s labels)')
     ap.add_argument('--no-rebuild', action='store_true',
                     help='do not rebuild a stale database (run on it anyway, reporting it)')
     args = ap.parse_args(argv)
@@ -314,7 +306,7 @@ def main(argv=None) -> int:
     domain = reserve_ros_domain()   # every node process inherits it: no other run hears this one
     print(f'softhand demo: ROS_DOMAIN_ID {domain}', file=sys.stderr)
     out_dir = pathlib.Path(args.out)
-    db_path = pathlib.Path(args.db) if args.db else demo_db(args.engine)
+    db_path = pathlib.Path(args.db) if args.db else DEMO_DB   # it holds every engine's labels
     try:
         db = ensure_database(db_path, rebuild=not args.no_rebuild, engine=args.engine)
     except Exception as e:  # noqa: BLE001 -- a failed build is reported, the demo runs without it
