@@ -91,6 +91,7 @@ subscriptions:
   - name: /synergy_command
     type: std_msgs/msg/Float64
     qos: {reliability: reliable, durability: volatile, depth: 100}
+    rejections: rejected_commands
     rate: any; every command that arrived is checked and counted at the next control step, the newest stands
     frame: ""
     units: 0 open .. 1 closed
@@ -98,6 +99,7 @@ subscriptions:
   - name: /wrist_pose_command
     type: geometry_msgs/msg/PoseStamped
     qos: {reliability: reliable, durability: volatile, depth: 100}
+    rejections: rejected_commands
     rate: any; every command that arrived is checked and counted at the next control step, the newest stands
     frame: world ('' is taken as world)
     units: m
@@ -119,6 +121,7 @@ subscriptions:
   - name: /wrist_twist_command
     type: geometry_msgs/msg/TwistStamped
     qos: {reliability: reliable, durability: volatile, depth: 100}
+    rejections: rejected_commands
     rate: teleop rate (e.g. 20 Hz); stops twist_timeout (wall) after the last one
     frame: world ('' = world) or the hand base link (palm_link)
     units: m/s, rad/s
@@ -126,6 +129,7 @@ subscriptions:
   - name: /cmd_vel
     type: geometry_msgs/msg/Twist
     qos: {reliability: reliable, durability: volatile, depth: 100}
+    rejections: rejected_commands
     rate: teleop rate; stops twist_timeout (wall) after the last one
     frame: the hand base link (palm_link), as a robot's base frame
     units: m/s, rad/s

@@ -1,6 +1,7 @@
 """The hostile-input suite generated from interfaces_doc/ (softhand_task.benchmarks.fuzz_bench), its
 quick subset: every node survives its subscriptions' hostile fields and floods, concurrent service
-calls and every refused parameter write, answers afterwards, and prints no traceback."""
+calls and every refused parameter write, answers afterwards with finite outputs at its rates, counts
+the messages it refused, and prints no traceback."""
 
 import math
 
@@ -27,11 +28,27 @@ def test_the_cases_come_from_the_message_types():
     assert 'pose.orientation=unnormalised' in poses
 
 
+def test_a_non_finite_output_is_found_wherever_it_sits():
+    from geometry_msgs.msg import Pose, PoseArray
+    from sensor_msgs.msg import JointState
+
+    from softhand_task.benchmarks.fuzz_outputs import nonfinite_fields
+
+    arr = PoseArray(poses=[Pose(), Pose()])
+    assert nonfinite_fields(arr) == []
+    arr.poses[1].orientation.z = math.inf
+    assert nonfinite_fields(arr) == ['poses[1].orientation.z']
+    assert nonfinite_fields(JointState(name=['a', 'b'], position=[0.0, math.nan])) == ['position[1]']
+
+
 @pytest.mark.parametrize('node', sorted(SPECS))
 def test_every_node_survives_its_hostile_inputs(node):
     r = fuzz_node(SPECS[node], quick=True)
     assert r['ok'], {k: r[k] for k in ('alive', 'answers', 'failures', 'output_tail')}
     assert r['cases'] >= 20 and not r['accepted'], r
+    for sub in SPECS[node]['subscriptions']:      # every refusal the spec promises was counted
+        if sub.get('rejections'):
+            assert r['rejections_counted'][sub['name']] > 0, r['rejections_counted']
 
 
 def test_start_up_values_are_the_refused_ones():

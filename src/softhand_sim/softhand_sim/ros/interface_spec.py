@@ -87,6 +87,17 @@ def validate(spec, where='spec') -> None:
                 for k, allowed in _QOS_VALUES.items():
                     if qos.get(k) not in allowed:
                         raise SpecError(f'{where}: {e["name"]!r} qos {k} must be one of {sorted(allowed)}')
+            if kind == 'subscriptions' and 'rejections' in e:
+                # counted in the node's own /diagnostics status, under this key
+                if not isinstance(e['rejections'], str) or not any(
+                        p['name'] == '/diagnostics' for p in spec.get('publishers') or ()):
+                    raise SpecError(f'{where}: {e["name"]!r} rejections must name a key of the node\'s '
+                                    '/diagnostics, and the node must publish /diagnostics')
+
+
+def _rejections(entry: dict) -> str:
+    key = entry.get('rejections')
+    return f' Refused messages are counted in /diagnostics `{key}`.' if key else ''
 
 
 def _is_implicit_service(name: str) -> bool:
@@ -186,7 +197,7 @@ def render_markdown(specs: dict) -> str:
                     qos = f'{q["reliability"]}, {q["durability"]}, depth {q.get("depth", "")}'
                     out.append(f'| `{e["name"]}` | `{e["type"]}` | {qos} | {_cell(e.get("rate"))} | '
                                f'{_cell(e.get("frame"))} | {_cell(e.get("units"))} | '
-                               f'{_cell(e["description"])} |')
+                               f'{_cell(e["description"])}{_rejections(e)} |')
             out.append('')
         if s['parameters']:
             out += ['### Parameters', '',

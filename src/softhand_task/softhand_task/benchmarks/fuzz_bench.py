@@ -12,13 +12,17 @@ the camera off), the cases come from the spec, not from a list written by hand:
   and any write to a read-only one: each must be refused; and the same values given at start-up
   (softhand_task.benchmarks.fuzz_startup), each of which must stop the node with one line.
 
-After each node: its process is alive, its output holds no Python traceback, and it still answers a
-parameter read. Then the grasp database CLI meets every kind of bad database file
-(softhand_task.benchmarks.fuzz_files): one line and no traceback each, and ``data_lost`` counts the
-files a command changed. Last, sim_node's free-running rate under a 2 kHz synergy-command flood is set
-against its rate under the same flood on a topic nobody takes (``flood_vs_control``, at least
-FLOOD_TARGET). A refused or clamped value is the expected outcome; a parameter write that
-succeeds is listed as accepted (a finding, not a crash).
+After each subscription's batch (softhand_task.benchmarks.fuzz_outputs): the node's outputs that
+published on their own before publish again, none holds a NaN or infinity, and a subscription whose spec
+names ``rejections`` had its refused messages counted in /diagnostics. After each node: its process is
+alive, its output holds no Python traceback, and it still answers a parameter read.
+
+Then the grasp database CLI meets every kind of bad database file (softhand_task.benchmarks.fuzz_files):
+one line and no traceback each, and ``data_lost`` counts the files a command changed.
+Last, sim_node's free-running rate under a 2 kHz synergy-command flood is set against its rate under
+the same flood on a topic nobody takes (``flood_vs_control``, at least FLOOD_TARGET). A refused or
+clamped value is the expected outcome; a parameter write that succeeds is listed as accepted (a
+finding, not a crash).
 
     python -m softhand_task.benchmarks.fuzz_bench [--json] [--nodes sim_node,planner_node] [--quick]
 """
@@ -36,10 +40,12 @@ import tempfile
 import time
 from concurrent.futures import TimeoutError as FutureTimeout
 
+from softhand_task.benchmarks.fuzz_outputs import OutputWatch
 from softhand_task.benchmarks.fuzz_startup import fuzz_startup
 
 ROOT = pathlib.Path(__file__).resolve().parents[4]
 FLOOD_COUNT = 2000
+SETTLE = 2.0         # s of wall time the outputs are watched before the first batch
 CONCURRENT = 8
 # A node is hung when it neither answers nor gains CPU time for ANSWER_TIMEOUT s: on a starved machine
 # it starts and answers slowly, but keeps gaining CPU. HUNG_LIMIT bounds a node that spins without answering.
@@ -165,7 +171,8 @@ class FuzzRun:
         self.probe = rclpy.create_node(f'fuzz_probe_{self.name}', context=self.ctx)
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.probe)
-        self.cases, self.failures, self.accepted = 0, [], []
+        self.outputs = OutputWatch(self.probe, spec, _msg_class)
+        self.cases, self.failures, self.accepted, self.rejections = 0, [], [], {}
 
     def close(self) -> None:
         import rclpy
@@ -225,18 +232,56 @@ class FuzzRun:
                 self.failures.append(f'{sub["name"]}: no subscriber matched')
                 continue
             msgs = list(hostile_messages(cls))
-            for _path, msg in (msgs[::4] if self.quick else msgs):
+            sent = msgs[::4] if self.quick else msgs
+            flood = msgs[0][1] if msgs else cls()
+            rejected = self._rejected(sub)
+            for _path, msg in sent:
                 pub.publish(msg)
                 self.cases += 1
                 self.ex.spin_once(timeout_sec=0.002)
-            flood = msgs[0][1] if msgs else cls()
-            for _ in range(FLOOD_COUNT // (10 if self.quick else 1)):
+            flood_count = FLOOD_COUNT // (10 if self.quick else 1)
+            for _ in range(flood_count):
                 pub.publish(flood)
             self.cases += 1
-            end = time.monotonic() + 0.5          # let the node take them (its answers come later)
-            while time.monotonic() < end:
-                self.ex.spin_once(timeout_sec=0.02)
+            self.after_batch(sub, rejected, len(sent) + flood_count)
             self.probe.destroy_publisher(pub)
+
+    def settle(self) -> None:
+        """Spin SETTLE s of wall time so the outputs that publish on their own show themselves."""
+        end = time.monotonic() + SETTLE
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.02)
+        self.outputs.settled()
+
+    def _rejected(self, sub: dict) -> int | None:
+        """The node's count of rejected messages for this subscription (the spec's ``rejections`` key of
+        its /diagnostics), read from a status newer than now."""
+        key = sub.get('rejections')
+        if not key:
+            return None
+        marks = self.outputs.marks()
+        self._wait(lambda: self.outputs.counts['/diagnostics'] > marks['/diagnostics'])
+        return self.outputs.diagnostic(key)
+
+    def after_batch(self, sub: dict, rejected_before: int | None, sent: int) -> None:
+        """The checks after one subscription's batch: outputs publish again and are finite, and the
+        rejections were counted (at least one, at most what was sent)."""
+        marks = self.outputs.marks()
+        if not self._wait(lambda: self.outputs.published_since(marks)):
+            self.failures.append(f'{sub["name"]}: {", ".join(self.outputs.silent_since(marks))} stopped '
+                                 'publishing after the batch')
+        for bad in self.outputs.nonfinite():
+            self.failures.append(f'{sub["name"]}: a non-finite output after the batch, {bad}')
+        if rejected_before is not None:
+            key = sub['rejections']
+            marks = self.outputs.marks()
+            self._wait(lambda: self.outputs.counts['/diagnostics'] > marks['/diagnostics']
+                       and (self.outputs.diagnostic(key) or 0) > rejected_before)
+            counted = (self.outputs.diagnostic(key) or 0) - rejected_before
+            self.rejections[sub['name']] = counted
+            if not 0 < counted <= sent:
+                self.failures.append(f'{sub["name"]}: {counted} rejections counted in /diagnostics {key} '
+                                     f'for {sent} messages, some of them not finite')
 
     def services(self) -> None:
         for srv in self.spec['services']:
@@ -318,6 +363,7 @@ def fuzz_node(spec: dict, quick: bool = False) -> dict:
         if not ready:
             run.failures.append('no answer to a parameter read after start-up')
         else:
+            run.settle()
             run.subscriptions()
             run.services()
             run.parameters()
@@ -331,7 +377,8 @@ def fuzz_node(spec: dict, quick: bool = False) -> dict:
     ok = ready and alive and answers and not tracebacks and not run.failures
     return {'node': spec['node'], 'ok': ok, 'cases': run.cases, 'alive': alive, 'answers': answers,
             'crashes': int(not alive) + tracebacks, 'hangs': int(alive and not answers) + len(run.failures),
-            'silent_accepts': len(run.accepted),
+            'silent_accepts': len(run.accepted), 'periodic_outputs': sorted(run.outputs.periodic),
+            'rejections_counted': run.rejections,
             'tracebacks': tracebacks, 'failures': run.failures, 'accepted': run.accepted,
             'seconds': round(time.monotonic() - t0, 1),
             'traceback_tail': out[out.rfind('Traceback'):][:1500] if tracebacks else '',
