@@ -49,7 +49,7 @@ while pub.get_subscription_count() == 0 and time.monotonic() < end:
     time.sleep(0.05)
 t0, k = time.monotonic(), 0
 while time.monotonic() - t0 < duration:
-    pub.publish(Float64(data=0.3))   # the same command: the physics does the same work
+    pub.publish(Float64(data=0.3))   # FLOOD_SYNERGY, held before: the physics does the same work
     k += 1
     delay = t0 + k / rate - time.monotonic()
     if delay > 0:
@@ -220,12 +220,21 @@ def _rate(probe, seconds, sim=None):
     return sim_s / (time.monotonic() - w0), cpu
 
 
+FLOOD_SYNERGY = 0.3               # the flood's command (FLOOD_SCRIPT)
+SETTLE_S = 3.0                     # wall s for the hand to reach it before the windows
 CONTROL_TOPIC = '/flood_control'   # a topic nobody subscribes: what the flood costs the machine alone
 
 
 def _rates_side_by_side(probe, rounds, window, sim, hz=1000):
     """Windows quiet, under a flood of synergy commands, and under the same flood on CONTROL_TOPIC,
-    `rounds` times in turn: ([quiet], [flooded], [control]) of _rate's pairs."""
+    `rounds` times in turn: ([quiet], [flooded], [control]) of _rate's pairs. The hand is first given
+    the flood's own command and let settle, so every window steps the same hand pose (closing the
+    fingers in the first flooded window once cost it a third of its rate)."""
+    from std_msgs.msg import Float64
+
+    probe.wait(lambda: probe.synergy_pub.get_subscription_count(), 20, 'synergy_command subscription')
+    probe.synergy_pub.publish(Float64(data=FLOOD_SYNERGY))
+    probe.spin_for(SETTLE_S)
     quiet, flooded, control = [], [], []
     for _ in range(rounds):
         quiet.append(_rate(probe, window, sim))
@@ -238,10 +247,13 @@ def _rates_side_by_side(probe, rounds, window, sim, hz=1000):
     return quiet, flooded, control
 
 
-def flood_cost(rounds: int = 3, window: float = 3.0, hz: int = 2000) -> dict:
+def flood_cost(rounds: int = 5, window: float = 3.0, hz: int = 2000) -> dict:
     """sim_node free-running (real_time_factor 0) quiet, under a `hz` synergy-command flood, and under
     the same flood on a topic nobody takes (the control: the sender's and DDS's own cost): the medians,
-    and flood_vs_control = flooded rate / control rate (target at least 0.9)."""
+    and flood_vs_control = flooded rate / control rate (target at least 0.9). Beside it,
+    cpu_control_vs_flood = sim_node's CPU seconds per sim second under the control over those under
+    the flood: the node's own cost of the flood, which does not depend on how a loaded machine shares
+    its cores (the rate does: a matched reader also costs the sender CPU)."""
     import statistics
 
     from softhand_sim.ros.domain import reserve_ros_domain
@@ -262,9 +274,13 @@ def flood_cost(rounds: int = 3, window: float = 3.0, hz: int = 2000) -> dict:
         probe.close()
     med = {k: statistics.median(r for r, _ in v) for k, v in
            (('quiet', quiet), ('flooded', flooded), ('control', control))}
+    cpu = {k: statistics.median(c for _, c in v) for k, v in (('flooded', flooded), ('control', control))}
     return {'flood_hz': hz, 'rtf_quiet': round(med['quiet'], 4), 'rtf_flooded': round(med['flooded'], 4),
             'rtf_control': round(med['control'], 4),
             'flood_vs_control': round(med['flooded'] / med['control'], 4) if med['control'] else None,
+            'cpu_per_sim_s_flooded': round(cpu['flooded'], 4),
+            'cpu_per_sim_s_control': round(cpu['control'], 4),
+            'cpu_control_vs_flood': round(cpu['control'] / cpu['flooded'], 4) if cpu['flooded'] else None,
             'flood_load_average': [round(load0, 2), round(os.getloadavg()[0], 2)]}
 
 

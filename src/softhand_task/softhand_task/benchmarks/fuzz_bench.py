@@ -461,6 +461,8 @@ def main(argv=None) -> int:
             print(f'{"2 kHz flood":16s} rate {f["rtf_flooded"]:.3f} against {f["rtf_control"]:.3f} on the '
                   f'control topic ({f["flood_vs_control"]:.3f}, target at least {FLOOD_TARGET}); quiet '
                   f'{f["rtf_quiet"]:.3f}')
+            print(f'{"":16s} its CPU per sim second {f["cpu_per_sim_s_flooded"]:.3f} against '
+                  f'{f["cpu_per_sim_s_control"]:.3f} ({f["cpu_control_vs_flood"]:.3f})')
     return 0 if summary['all_ok'] else 1
 
 
