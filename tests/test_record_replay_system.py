@@ -9,7 +9,7 @@ from geometry_msgs.msg import PoseStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64, String
 
 from harness import Probe, running
 from softhand_sim.recording.bag import Bag
@@ -42,9 +42,12 @@ def _record(probe, bag, steps=100):
         return any(i.node_name == 'recorder' for i in subs)
     seen = []
     sub = probe.node.create_subscription(JointState, '/joint_states', seen.append, RELIABLE)
+    synergy = probe.node.create_publisher(Float64, '/synergy_command', 10)
     with running('softhand_sim', 'sim_node', params={'camera_rate': 0.0, 'gui': False}):
         with running('softhand_sim', 'recorder', params={'out': str(bag)}) as rec:
             probe.wait_for(subscribed, 60, 'the recorder to subscribe')
+            probe.wait_for(lambda: synergy.get_subscription_count() > 0, 60, 'sim_node to take synergy')
+            synergy.publish(Float64(data=1.0))      # the hand closes while recorded
             start = len(seen)
             probe.wait_for(lambda: len(seen) >= start + steps, 120, f'{steps} joint states')
             assert rec.alive(), rec.output()[-3000:]
@@ -101,3 +104,21 @@ def test_a_recorded_run_holds_every_topic_with_tf_and_replays_byte_for_byte(prob
     replayed = [deserialize_message(d, JointState) for d in got['/joint_states']]
     assert [(list(m.name), list(m.position), list(m.velocity), list(m.effort)) for m in replayed] == \
         [(list(m.name), list(m.position), list(m.velocity), list(m.effort)) for m in joints]
+    _the_bag_alone_pictures_the_run(bag, tmp_path, object_ids)
+
+
+def _the_bag_alone_pictures_the_run(bag, tmp_path, object_ids):
+    import numpy as np
+    from PIL import Image
+
+    from softhand_sim.recording import bag_picture
+
+    run = bag_picture.read_run(bag)
+    assert (run.scene, run.hand, run.object_ids) == ('basket', 'softhand', object_ids)
+    first, last = run.joints[0][0], run.joints[-1][0]
+    sigma = [q[run.synergy_joint] for _, q in run.joints]
+    assert sigma[-1] > sigma[0] + 0.1, 'the closing was recorded'
+    frames = [np.asarray(f, dtype=int) for f in bag_picture.render_frames(run, [first, last])]
+    assert np.abs(frames[0] - frames[1]).sum(axis=2).astype(bool).mean() > 0.002, 'the closed hand shows'
+    png = bag_picture.picture(bag, tmp_path / 'run.png', frames=3)
+    assert Image.open(png).size == (3 * bag_picture.FRAME_W, bag_picture.FRAME_H + bag_picture.PLOT_H)

@@ -84,6 +84,10 @@ def cmd_play(args) -> int:
                                  'topics': ','.join(args.topics or [])}, 'play')
 
 
+def cmd_picture(args) -> int:
+    return subprocess.call([sys.executable, '-m', 'softhand_sim.recording.bag_picture', *args.args])
+
+
 def cmd_bench(args) -> int:
     if args.name not in BENCHMARKS:
         print(f'softhand bench: unknown benchmark {args.name!r}; benchmarks: {", ".join(BENCHMARKS)}',
@@ -198,6 +202,10 @@ def main(argv=None) -> int:
     s.add_argument('--rate', type=float, default=1.0, help='speed: 1 as recorded, 0 as fast as possible')
     s.add_argument('--topics', nargs='*', help='only these topics (default: every recorded topic)')
     s.set_defaults(func=cmd_play)
+    s = sub.add_parser('picture', help='a PNG of a recorded bag: frames re-posed from it, synergy and palm '
+                       'height over time (./softhand picture --help)', add_help=False)
+    s.add_argument('args', nargs=argparse.REMAINDER)
+    s.set_defaults(func=cmd_picture)
     s = sub.add_parser('bench', help='run a benchmark: ' + ', '.join(BENCHMARKS))
     s.add_argument('name')
     s.add_argument('--json', action='store_true', help='print one JSON object')

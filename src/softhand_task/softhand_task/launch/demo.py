@@ -255,10 +255,14 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
                 'wall_s': round(time.monotonic() - t0, 1), 'time': {}, 'ranks': {}, 'seed': seed,
                 'state': 'no summary',
                 'reason': msg, 'status': rc, 'bag': bag, 'summary': None}
-    png = gif = None
+    png = gif = bag_png = None
     if pictures:
         try:
             png, gif = render_run(summary, seed, out_dir)
+            if bag is not None:      # the run re-posed from its bag alone, with synergy and palm height
+                from softhand_sim.recording.bag_picture import picture
+
+                bag_png = picture(bag, out_dir / f'demo_seed{seed}_bag.png', frames=6)
         except Exception as e:  # pictures are a by-product: report, never lose the result for them
             print(f'softhand demo: could not render pictures: {e}', file=sys.stderr)
     n = len(summary['objects'])
@@ -268,7 +272,8 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
             'ranks': {o['object']: chosen_ranks(summary, o['object']) for o in summary['objects']},
             'seed': seed, 'state': summary['state'],
             'reason': summary['reason'], 'status': rc, 'bag': bag, 'png': str(png) if png else None,
-            'gif': str(gif) if gif else None, 'summary': summary}
+            'gif': str(gif) if gif else None, 'bag_png': str(bag_png) if bag_png else None,
+            'summary': summary}
 
 
 def main(argv=None) -> int:
@@ -344,7 +349,8 @@ def main(argv=None) -> int:
         print(f'\nscore {r["score"]} of {5 * n} ({r["placed"]} of {n} objects in the box), '
               f'task {r["state"]}: {r["reason"]}')
         pics = (f'; pictures: {r["png"]}, {r["gif"]}' if r['png'] else '') + \
-            (f'; bag: {r["bag"]}' if r['bag'] else '')
+            (f'; bag: {r["bag"]}' if r['bag'] else '') + \
+            (f' (its picture: {r["bag_png"]})' if r.get('bag_png') else '')
         rebuilt = f' (grasp database rebuilt in {db["build_s"]:.0f} s)' if db['rebuilt'] else ''
         print(f'{wall:.0f} s wall{rebuilt}, {r["sim_s"]:.0f} s sim{pics}')
         tb = r['time']
