@@ -56,17 +56,19 @@ CLAMP_GRASPS = [Pose((-0.0689, 0.0, 0.0210), (0.70711, 0.70711, 0.0, 0.0)),
                 Pose((-0.0275, 0.0, 0.0284), (-0.70664, 0.70757, 0.0, 0.0))]
 
 
-def test_a_reused_world_repeats_a_fresh_one_bit_for_bit():
+@pytest.mark.parametrize('engine', ['pybullet', 'mujoco'])
+def test_a_reused_world_repeats_a_fresh_one_bit_for_bit(engine):
     """pybullet's restoreState restores bodies, not the contact cache: a compound object resting on
-    several children kept the previous trial's contact points and gave other results."""
+    several children kept the previous trial's contact points and gave other results. MuJoCo's state
+    holds no contacts or forces either: read before the next step, they were the previous trial's."""
     from softhand_sim.world.objects import get_object
 
     clamp, soap = get_object('large_clamp'), get_object('soap_bar')
     fresh = []
     for k, g in enumerate(CLAMP_GRASPS):
-        with GraspTrialWorld('softhand') as w:
+        with GraspTrialWorld('softhand', engine=engine) as w:
             fresh.append(w.run(clamp, g, seed=k, shake=True).as_dict())
-    with GraspTrialWorld('softhand') as w:
+    with GraspTrialWorld('softhand', engine=engine) as w:
         w.run(soap, GOOD, seed=9, shake=True)           # another object first
         reused = {k: w.run(clamp, CLAMP_GRASPS[k], seed=k, shake=True).as_dict() for k in (3, 1, 2, 0)}
     for k, a in enumerate(fresh):

@@ -27,7 +27,11 @@ SOLVER_ITERATIONS = 100
 LS_ITERATIONS = 50
 TOLERANCE = 1e-8
 IMPRATIO = 10.0
-VELOCITY_CAP = 100.0          # rad/s: no engine clamp here; a hand joint this fast has blown up
+# rad/s: MuJoCo clamps no joint speed, so a pinched phalanx's contact spike may pass pybullet's 100 rad/s
+# clamp for a substep or two and settle (the shelf's book, seed 0: 102 rad/s, then a sane rehearsal);
+# a blow-up diverges past this within a few substeps, and the emulator's saturation rule catches one
+# that stays near it
+VELOCITY_CAP = 1000.0
 _NO_CONTACTS = ()
 
 
@@ -146,7 +150,11 @@ class MujocoWorld(MujocoSpawning):
             h.restore(snap)
         d.warning[mj.mjtWarning.mjWARN_BADQACC].number = 0
         self.diverged = False
-        self._stale = True
+        # the state holds no contacts, forces or accelerations: without this, what is read before the
+        # next step (contact forces, qacc) would be the previous trial's, and a reused world would
+        # drift from a fresh one in the 7th digit, enough to flip a marginal grasp's label
+        mj.mj_forward(m, d)
+        self._stale = False
 
     def remove_state(self, state: int) -> None:
         self._states.pop(state, None)
