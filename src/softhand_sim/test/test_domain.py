@@ -27,21 +27,23 @@ def test_processes_started_together_get_different_domains():
 
 
 def test_a_domain_another_ros_tool_holds_is_skipped_and_exported():
-    held, taken = [], []
-    for d in range(80, 89):   # what launch_testing does for a domain it uses
+    held = {}
+    for d in range(80, 90):   # what launch_testing does for a domain it uses
         s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         try:
             s.bind(('', PORT_BASE + d))
-            held.append(s)
-            taken.append(d)
-        except OSError:       # held by someone else already: skipped all the same
+            held[d] = s
+        except OSError:       # held by another process of the suite already: skipped all the same
             s.close()
+    assert held, 'every domain of 80-89 is held by other processes'
+    free = max(held)          # the one domain of the range this test leaves free
+    held.pop(free).close()
     before = os.environ['ROS_DOMAIN_ID']
     try:
         got = reserve_ros_domain(80, 89)
-        assert got not in taken and 80 <= got <= 89 and os.environ['ROS_DOMAIN_ID'] == str(got)
+        assert got not in held and 80 <= got <= 89 and os.environ['ROS_DOMAIN_ID'] == str(got)
         assert os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     finally:
         os.environ['ROS_DOMAIN_ID'] = before   # the rest of this process keeps its own domain
-        for s in held:
+        for s in held.values():
             s.close()
