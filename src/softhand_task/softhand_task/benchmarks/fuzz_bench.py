@@ -261,7 +261,10 @@ class FuzzRun:
             return None
         marks = self.outputs.marks()
         self._wait(lambda: self.outputs.counts['/diagnostics'] > marks['/diagnostics'])
-        return self.outputs.diagnostic(key)
+        value = self.outputs.diagnostic(key)
+        if value is None:     # a spec naming a counter the node does not publish is a finding too
+            self.failures.append(f'{sub["name"]}: the node\'s /diagnostics carry no integer {key!r}')
+        return value
 
     def after_batch(self, sub: dict, rejected_before: int | None, sent: int) -> None:
         """The checks after one subscription's batch: outputs publish again and are finite, and the
