@@ -46,6 +46,8 @@ from softhand_task.benchmarks.fuzz_startup import fuzz_startup
 ROOT = pathlib.Path(__file__).resolve().parents[4]
 FLOOD_COUNT = 2000
 SETTLE = 2.0         # s of wall time the outputs are watched before the first batch
+OUTPUT_PATIENCE = 10  # after a batch, wait while the node publishes this many times its settle output
+REJECTION_REPORTS = 5  # fresh /diagnostics within which a batch's rejections must be counted
 CONCURRENT = 8
 # A node is hung when it neither answers nor gains CPU time for ANSWER_TIMEOUT s: on a starved machine
 # it starts and answers slowly, but keeps gaining CPU. HUNG_LIMIT bounds a node that spins without answering.
@@ -181,8 +183,9 @@ class FuzzRun:
         self.probe.destroy_node()
         rclpy.try_shutdown(context=self.ctx)
 
-    def _wait(self, pred, timeout: float = ANSWER_TIMEOUT) -> bool:
-        """Spin until pred(); False after `timeout` s in which the node gained no CPU time."""
+    def _wait(self, pred, timeout: float = ANSWER_TIMEOUT, give_up=None) -> bool:
+        """Spin until pred(); False after `timeout` s in which the node gained no CPU time, or once
+        give_up() (a bound in the node's own output: a busy node gains CPU time whatever it does)."""
         from softhand_sim.ros.domain import cpu_seconds
 
         start = last_sign = time.monotonic()
@@ -191,7 +194,7 @@ class FuzzRun:
             now, used = time.monotonic(), cpu_seconds(self.pid)
             if used > cpu:
                 cpu, last_sign = used, now
-            if now - last_sign > timeout or now - start > HUNG_LIMIT:
+            if now - last_sign > timeout or now - start > HUNG_LIMIT or (give_up is not None and give_up()):
                 return bool(pred())
             self.ex.spin_once(timeout_sec=0.02)
         return True
@@ -239,11 +242,13 @@ class FuzzRun:
                 pub.publish(msg)
                 self.cases += 1
                 self.ex.spin_once(timeout_sec=0.002)
-            flood_count = FLOOD_COUNT // (10 if self.quick else 1)
-            for _ in range(flood_count):
+            # counted before the flood: a flood may push the hostile messages out of the writer's
+            # history (keep-last) before they are delivered
+            self._check_rejections(sub, rejected, len(sent))
+            for _ in range(FLOOD_COUNT // (10 if self.quick else 1)):
                 pub.publish(flood)
             self.cases += 1
-            self.after_batch(sub, rejected, len(sent) + flood_count)
+            self.after_batch(sub)
             self.probe.destroy_publisher(pub)
 
     def settle(self) -> None:
@@ -259,32 +264,43 @@ class FuzzRun:
         key = sub.get('rejections')
         if not key:
             return None
-        marks = self.outputs.marks()
-        self._wait(lambda: self.outputs.counts['/diagnostics'] > marks['/diagnostics'])
-        value = self.outputs.diagnostic(key)
+        out = self.outputs
+        marks, limit = out.marks(), out.total(out.marks()) + OUTPUT_PATIENCE * max(1, out.settle_total)
+        self._wait(lambda: out.counts['/diagnostics'] > marks['/diagnostics'],
+                   give_up=lambda: out.total(out.counts) > limit)
+        value = out.diagnostic(key)
         if value is None:     # a spec naming a counter the node does not publish is a finding too
             self.failures.append(f'{sub["name"]}: the node\'s /diagnostics carry no integer {key!r}')
         return value
 
-    def after_batch(self, sub: dict, rejected_before: int | None, sent: int) -> None:
-        """The checks after one subscription's batch: outputs publish again and are finite, and the
-        rejections were counted (at least one, at most what was sent)."""
-        marks = self.outputs.marks()
-        if not self._wait(lambda: self.outputs.published_since(marks)):
-            self.failures.append(f'{sub["name"]}: {", ".join(self.outputs.silent_since(marks))} stopped '
+    def _check_rejections(self, sub: dict, before: int | None, sent: int) -> None:
+        """The node's rejection counter rose for the batch: at least one (every batch holds a
+        non-finite value), at most what was sent; waited for through at most REJECTION_REPORTS fresh
+        /diagnostics."""
+        if before is None:
+            return
+        key, out = sub['rejections'], self.outputs
+        marks = out.marks()
+        reports = lambda: out.counts['/diagnostics'] - marks['/diagnostics']  # noqa: E731
+        self._wait(lambda: reports() > 0 and (out.diagnostic(key) or 0) > before,
+                   give_up=lambda: reports() > REJECTION_REPORTS)
+        counted = (out.diagnostic(key) or 0) - before
+        self.rejections[sub['name']] = counted
+        if not 0 < counted <= sent:
+            self.failures.append(f'{sub["name"]}: {counted} rejections counted in /diagnostics {key} '
+                                 f'for {sent} hostile messages')
+
+    def after_batch(self, sub: dict) -> None:
+        """After one subscription's batch and flood: the outputs that published on their own publish
+        again (waited for while the node publishes up to OUTPUT_PATIENCE times what it did as it
+        settled) and none holds a non-finite number."""
+        out = self.outputs
+        marks, limit = out.marks(), out.total(out.marks()) + OUTPUT_PATIENCE * max(1, out.settle_total)
+        if not self._wait(lambda: out.published_since(marks), give_up=lambda: out.total(out.counts) > limit):
+            self.failures.append(f'{sub["name"]}: {", ".join(out.silent_since(marks))} stopped '
                                  'publishing after the batch')
-        for bad in self.outputs.nonfinite():
+        for bad in out.nonfinite():
             self.failures.append(f'{sub["name"]}: a non-finite output after the batch, {bad}')
-        if rejected_before is not None:
-            key = sub['rejections']
-            marks = self.outputs.marks()
-            self._wait(lambda: self.outputs.counts['/diagnostics'] > marks['/diagnostics']
-                       and (self.outputs.diagnostic(key) or 0) > rejected_before)
-            counted = (self.outputs.diagnostic(key) or 0) - rejected_before
-            self.rejections[sub['name']] = counted
-            if not 0 < counted <= sent:
-                self.failures.append(f'{sub["name"]}: {counted} rejections counted in /diagnostics {key} '
-                                     f'for {sent} messages, some of them not finite')
 
     def services(self) -> None:
         for srv in self.spec['services']:

@@ -65,7 +65,7 @@ class OutputWatch:
 
     def __init__(self, probe, spec: dict, msg_class):
         self.node = spec['node']
-        self.newest, self.counts, self.periodic = {}, {}, set()
+        self.newest, self.counts, self.periodic, self.settle_total = {}, {}, set(), 0
         for pub in spec['publishers']:
             self.counts[pub['name']] = 0
             probe.create_subscription(msg_class(pub['type']), pub['name'],
@@ -80,6 +80,11 @@ class OutputWatch:
     def settled(self) -> None:
         """The topics that publish on their own, as the node settled: each must go on doing so."""
         self.periodic = {t for t, n in self.counts.items() if n >= 2}
+        self.settle_total = self.total(self.counts)
+
+    def total(self, counts: dict) -> int:
+        """Messages of the periodic topics in ``counts``: the node's own pace, to bound waits by."""
+        return sum(counts[t] for t in self.periodic)
 
     def marks(self) -> dict:
         return dict(self.counts)
