@@ -215,8 +215,10 @@ def test_moves_toward_the_grasp(world, tmp_path):
     try:
         world.publish_scene()
         # the hand is commanded toward the safe pose in front of the shelf, palm facing +x
-        assert world.spin_until(lambda: world.commands and 'parking' in world.states, 60.0), _stop(proc, log)
-        assert world.synergy and world.synergy[-1] == pytest.approx(0.0)
+        # every tick publishes both commands, but they arrive on two topics: wait for both
+        assert world.spin_until(lambda: world.commands and world.synergy and 'parking' in world.states,
+                                60.0), _stop(proc, log)
+        assert world.synergy[-1] == pytest.approx(0.0)
         assert any(x == 'parking' for x in world.states)
     finally:
         _stop(proc, log)

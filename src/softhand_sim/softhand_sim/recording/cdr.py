@@ -104,8 +104,10 @@ def pose_array(data: bytes) -> tuple:
 
 
 def float64(data: bytes) -> float:
-    """std_msgs/Float64: its data."""
-    return float(_Reader(data).doubles(1)[0])
+    """std_msgs/Float64: its data (one struct read: a flood of them is sim_node's hottest path)."""
+    if len(data) < 12 or bytes(data[:2]) not in _ENCAPSULATION:
+        raise ValueError('not a little-endian CDR std_msgs/Float64')
+    return struct.unpack_from('<d', data, 4)[0]
 
 
 def twist(data: bytes) -> tuple:
