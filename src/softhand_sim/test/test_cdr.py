@@ -5,10 +5,9 @@ import math
 
 import numpy as np
 import pytest
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, Twist, TwistStamped
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 
 from softhand_sim.recording import cdr
 
@@ -39,24 +38,6 @@ def test_the_readers_match_rclpy(frame):
     assert got_frame == frame and poses.shape == (3, 7)
     assert np.array_equal(poses[:, 1], [0.0, 1.0, 2.0]) and np.array_equal(poses[:, 5], [0.0, -1.0, -2.0])
     assert cdr.pose_array(serialize_message(PoseArray()))[2].shape == (0, 7)
-
-
-@pytest.mark.parametrize('frame', ['', 'palm_link'])
-def test_the_command_readers_match_rclpy_non_finite_numbers_included(frame):
-    assert cdr.float64(serialize_message(Float64(data=0.25))) == 0.25
-    assert math.isnan(cdr.float64(serialize_message(Float64(data=math.nan))))
-    tw = Twist()
-    tw.linear.x, tw.linear.z, tw.angular.y = 0.1, -math.inf, 3.0
-    linear, angular = cdr.twist(serialize_message(tw))
-    assert linear.tolist() == [0.1, 0.0, -math.inf] and angular.tolist() == [0.0, 3.0, 0.0]
-    ts = TwistStamped()
-    _header(ts, frame)
-    ts.twist = tw
-    stamp, got_frame, linear, angular = cdr.twist_stamped(serialize_message(ts))
-    assert (stamp, got_frame, linear.tolist(), angular.tolist()) == (1234_567_890_123, frame,
-                                                                     [0.1, 0.0, -math.inf], [0.0, 3.0, 0.0])
-    with pytest.raises(ValueError):
-        cdr.twist(serialize_message(tw)[:20])
 
 
 def test_a_truncated_or_foreign_buffer_is_refused():

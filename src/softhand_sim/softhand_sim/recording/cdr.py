@@ -1,12 +1,10 @@
-"""Messages read straight out of their serialized bytes (no rclpy, no message objects).
+"""The fields TF is computed from, read straight out of serialized messages (no rclpy, no message objects).
 
-A recorder turns every joint state, wrist pose and object-pose array into TF, and sim_node takes every
-command that arrives: deserializing them into Python message objects (a Pose, Point and Quaternion
-object per pose) was most of the recorder's CPU time and twice what a raw take costs the simulator
-under a command flood. These readers take the CDR bytes as they came off the wire (little-endian
-XCDR1: a 4-byte encapsulation header, then every primitive aligned to its size from the end of that
-header) and return numbers and numpy arrays. A message of another layout (a big-endian sender, a
-truncated buffer) raises ValueError.
+A recorder turns every joint state, wrist pose and object-pose array into TF; deserializing them into
+Python message objects (a Pose, Point and Quaternion object per pose) was most of its CPU time. These
+readers take the CDR bytes as they came off the wire (little-endian XCDR1: a 4-byte encapsulation
+header, then every primitive aligned to its size from the end of that header) and return numbers and
+numpy arrays. A message of another layout (a big-endian sender, a truncated buffer) raises ValueError.
 """
 
 from __future__ import annotations
@@ -101,24 +99,3 @@ def pose_array(data: bytes) -> tuple:
     stamp, frame = r.header()
     n = r.u32()
     return stamp, frame, r.doubles(7 * n).reshape(n, 7)
-
-
-def float64(data: bytes) -> float:
-    """std_msgs/Float64: its data (one struct read: a flood of them is sim_node's hottest path)."""
-    if len(data) < 12 or bytes(data[:2]) not in _ENCAPSULATION:
-        raise ValueError('not a little-endian CDR std_msgs/Float64')
-    return struct.unpack_from('<d', data, 4)[0]
-
-
-def twist(data: bytes) -> tuple:
-    """geometry_msgs/Twist: (linear x y z, angular x y z)."""
-    v = _Reader(data).doubles(6)
-    return v[:3], v[3:]
-
-
-def twist_stamped(data: bytes) -> tuple:
-    """geometry_msgs/TwistStamped: (stamp ns, frame_id, linear x y z, angular x y z)."""
-    r = _Reader(data)
-    stamp, frame = r.header()
-    v = r.doubles(6)
-    return stamp, frame, v[:3], v[3:]

@@ -40,7 +40,6 @@ from softhand_sim.emulator.sim_loop import (
 )
 from softhand_sim.emulator.sim_world import WORLD_FRAME, SimWorld, Workspace
 from softhand_sim.engine import DEFAULT_ENGINE, ENGINES, check_engine
-from softhand_sim.recording import cdr
 from softhand_sim.ros.common import (
     PolledGroup,
     descriptor,
@@ -201,17 +200,17 @@ class SimNode(Node):
     def _make_subscriptions(self) -> None:
         """The commands, in a PolledGroup: the loop thread takes them (take_commands), no executor."""
         polled = PolledGroup()
-        # taken raw and read by recording.cdr: half the cost of rclpy's message objects under a flood
         self._command_subs = [
-            (self.create_subscription(cls, topic, self._on_raw, COMMAND_QOS, callback_group=polled, raw=True),
-             reader, source)
-            for cls, topic, reader, source in (
-                (Float64, 'synergy_command', self._on_synergy, 'synergy'),
-                (PoseStamped, 'wrist_pose_command', self._on_pose, 'wrist_pose'),
-                (TwistStamped, 'wrist_twist_command', self._on_twist, 'wrist_twist'),
-                # what teleop_twist_keyboard, teleop_twist_joy and Foxglove's teleop panel send: a Twist
-                # in the robot's base frame (here the hand's base link)
-                (Twist, 'cmd_vel', self._on_cmd_vel, 'wrist_twist'))]
+            (self.create_subscription(Float64, 'synergy_command', self._on_synergy, COMMAND_QOS,
+                                      callback_group=polled), self._on_synergy),
+            (self.create_subscription(PoseStamped, 'wrist_pose_command', self._on_pose, COMMAND_QOS,
+                                      callback_group=polled), self._on_pose),
+            (self.create_subscription(TwistStamped, 'wrist_twist_command', self._on_twist, COMMAND_QOS,
+                                      callback_group=polled), self._on_twist),
+            # what teleop_twist_keyboard, teleop_twist_joy and Foxglove's teleop panel send: a Twist in
+            # the robot's base frame (here the hand's base link)
+            (self.create_subscription(Twist, 'cmd_vel', self._on_cmd_vel, COMMAND_QOS,
+                                      callback_group=polled), self._on_cmd_vel)]
         self._step_sub = self.create_subscription(JointState, 'step_command', self._on_step_command, RELIABLE,
                                                   callback_group=polled)
 
@@ -281,23 +280,20 @@ class SimNode(Node):
         return response
 
     # ---- commands: messages -> the loop's inbox (called in the loop thread) ----------------------
-    def _on_raw(self, data) -> None:
-        """Never called: no executor runs the polled group (take_commands reads the subscriptions)."""
+    def _on_synergy(self, msg: Float64) -> None:
+        self.inbox.put_synergy(msg.data)
 
-    def _on_synergy(self, data: bytes) -> None:
-        self.inbox.put_synergy(cdr.float64(data))
+    def _on_pose(self, msg: PoseStamped) -> None:
+        p, q = msg.pose.position, msg.pose.orientation
+        self.inbox.put_wrist_pose(PoseCommand((p.x, p.y, p.z), (q.x, q.y, q.z, q.w), msg.header.frame_id))
 
-    def _on_pose(self, data: bytes) -> None:
-        _, frame, p, q = cdr.pose_stamped(data)
-        self.inbox.put_wrist_pose(PoseCommand(tuple(p), tuple(q), frame))
+    def _on_cmd_vel(self, msg: Twist) -> None:
+        t, a = msg.linear, msg.angular
+        self.inbox.put_twist(TwistCommand((t.x, t.y, t.z), (a.x, a.y, a.z), self.world.hand_frame))
 
-    def _on_cmd_vel(self, data: bytes) -> None:
-        linear, angular = cdr.twist(data)
-        self.inbox.put_twist(TwistCommand(tuple(linear), tuple(angular), self.world.hand_frame))
-
-    def _on_twist(self, data: bytes) -> None:
-        _, frame, linear, angular = cdr.twist_stamped(data)
-        self.inbox.put_twist(TwistCommand(tuple(linear), tuple(angular), frame))
+    def _on_twist(self, msg: TwistStamped) -> None:
+        t, a = msg.twist.linear, msg.twist.angular
+        self.inbox.put_twist(TwistCommand((t.x, t.y, t.z), (a.x, a.y, a.z), msg.header.frame_id))
 
     def _on_step_command(self, msg: JointState) -> None:
         try:
@@ -310,13 +306,9 @@ class SimNode(Node):
     def take_commands(self) -> bool:
         """Move waiting command messages into the inbox; True if any arrived."""
         got = False
-        for sub, reader, source in self._command_subs:
-            for data in take_all(sub):
-                try:
-                    reader(data)
-                except ValueError as e:       # bytes no typed publisher of ours would send
-                    self.loop.reject(source, f'{source} bytes',
-                                     f'{sub.topic_name}: unreadable message ({e}): rejected')
+        for sub, callback in self._command_subs:
+            for msg in take_all(sub):
+                callback(msg)
                 got = True
         return got
 
