@@ -265,7 +265,7 @@ class FuzzRun:
         if not key:
             return None
         out = self.outputs
-        marks, limit = out.marks(), out.total(out.marks()) + OUTPUT_PATIENCE * max(1, out.settle_total)
+        marks, limit = out.marks(), out.patience(OUTPUT_PATIENCE)
         self._wait(lambda: out.counts['/diagnostics'] > marks['/diagnostics'],
                    give_up=lambda: out.total(out.counts) > limit)
         value = out.diagnostic(key)
@@ -295,7 +295,7 @@ class FuzzRun:
         again (waited for while the node publishes up to OUTPUT_PATIENCE times what it did as it
         settled) and none holds a non-finite number."""
         out = self.outputs
-        marks, limit = out.marks(), out.total(out.marks()) + OUTPUT_PATIENCE * max(1, out.settle_total)
+        marks, limit = out.marks(), out.patience(OUTPUT_PATIENCE)
         if not self._wait(lambda: out.published_since(marks), give_up=lambda: out.total(out.counts) > limit):
             self.failures.append(f'{sub["name"]}: {", ".join(out.silent_since(marks))} stopped '
                                  'publishing after the batch')

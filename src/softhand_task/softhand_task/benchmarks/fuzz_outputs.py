@@ -86,6 +86,11 @@ class OutputWatch:
         """Messages of the periodic topics in ``counts``: the node's own pace, to bound waits by."""
         return sum(counts[t] for t in self.periodic)
 
+    def patience(self, times: int) -> int:
+        """The periodic total at which a wait begun now gives up: once the node has published
+        ``times`` what it published as it settled."""
+        return self.total(self.counts) + times * max(1, self.settle_total)
+
     def marks(self) -> dict:
         return dict(self.counts)
 
