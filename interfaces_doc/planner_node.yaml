@@ -78,7 +78,10 @@ services:
     type: nav_msgs/srv/GetPlan
     description: >-
       The online scene filter (softhand_planner.scene.scene_filter). Request as for plan_grasps, but
-      goal.header.frame_id must be a library object id stored in the grasp database (grasp_db). Response:
+      goal.header.frame_id must be an object the grasp database (grasp_db) holds: a library id, or the path
+      of a mesh or URDF file inside object_dirs, found by its content (a moved or renamed copy of the file
+      a build read is the same object; an edited file is a new one, with no grasps until built; a file
+      more than 2 m across, as a mesh in millimetres reads, is refused). Response:
       plan.poses = the object's successful database grasps (current provenance; a database built for
       another mesh or hand is refused as stale) moved to world_frame by goal.pose, keeping only those
       whose hand does not touch the fixture boxes of `scene`, open and closed (the configuration the trial

@@ -164,7 +164,11 @@ parameters:
     default: ""
     read_only: true
     units: ""
-    description: Comma-separated object ids (softhand_sim.world.objects); empty = the scene's default set.
+    description: >-
+      Comma-separated object ids (softhand_sim.world.objects), or paths of mesh (OBJ/STL/PLY/DAE) or URDF
+      files, which the scene markers then name by the path as given (softhand_sim.world.user_objects; a
+      file more than 2 m across, as a mesh in millimetres reads, is refused); empty = the scene's default
+      set.
   - name: engine
     type: string
     default: pybullet

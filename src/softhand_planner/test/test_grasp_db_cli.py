@@ -196,3 +196,39 @@ def test_prune_refuses_a_file_that_is_no_database_and_makes_none(tmp_path, capsy
     rc, _, err = run(capsys, 'prune', '--db', str(db))
     assert rc == 2 and 'no grasp database' in err and 'Traceback' not in err
     assert (db.exists() and db.stat().st_size == 0) if kind == 'empty' else not db.exists()
+
+
+def test_a_users_file_is_found_by_its_content_moved_renamed_or_edited(tmp_path, capsys):
+    """Built from one path, the object's grasps are found from a moved and renamed copy of the file
+    (same content); an edited file is a new object, refused with the command that builds it."""
+    import shutil
+
+    import trimesh
+
+    from softhand_planner.database.grasp_db import UnknownObjectError
+    from softhand_sim.world.user_objects import user_object
+
+    first = tmp_path / 'a' / 'tea_box.obj'
+    first.parent.mkdir()
+    trimesh.creation.box(extents=(0.06, 0.09, 0.2)).export(str(first))
+    db = tmp_path / 'g.sqlite'
+    _fake_build(db, objects=(str(first),))
+    moved = tmp_path / 'b' / 'my_box.obj'
+    moved.parent.mkdir()
+    shutil.copy(first, moved)
+    with GraspDB(db, readonly=True) as g:
+        assert g.stored_id(user_object(str(moved)), 'softhand') == 'tea_box'
+        assert g.resolve(str(moved), 'softhand')[0] == 'tea_box'
+        assert g.resolve('soap_bar', 'softhand') == ('soap_bar', None)
+    rc, out, err = run(capsys, 'export', '--db', str(db), '--object', str(moved), '--format', 'json')
+    assert rc == 0 and json.loads(out) and all(r['object_id'] == 'tea_box' for r in json.loads(out))
+    trimesh.creation.box(extents=(0.06, 0.09, 0.21)).export(str(moved))   # edited: a new object
+    with GraspDB(db, readonly=True) as g, pytest.raises(UnknownObjectError, match='grasp_db build'):
+        g.resolve(str(moved), 'softhand')
+    rc, _, err = run(capsys, 'export', '--db', str(db), '--object', str(moved))
+    assert rc == 2 and 'no object of its content' in err and len(err.strip().splitlines()) == 1
+    mm = tmp_path / 'mm.obj'   # a 20 cm box written in millimetres
+    trimesh.creation.box(extents=(60.0, 90.0, 200.0)).export(str(mm))
+    rc, _, err = run(capsys, 'build', '--db', str(tmp_path / 'h.sqlite'), '--objects', str(mm),
+                     '--workers', '0', '--no-progress')
+    assert rc == 2 and 'millimetres' in err and len(err.strip().splitlines()) == 1

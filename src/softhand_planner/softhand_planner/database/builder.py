@@ -243,8 +243,9 @@ def _dask_run(factory, config, spec: TrialSpec):
 
 # -- candidates ------------------------------------------------------------------------------------------
 def _resolve_objects(objects, resolve):
-    if resolve is None:
-        from softhand_sim.world.objects import get_object as resolve
+    from softhand_sim.world.user_objects import UnitsError, user_object
+
+    resolve = resolve or user_object   # library ids, and files checked where they enter (units)
     out = []
     for o in objects:
         if not isinstance(o, str):
@@ -253,7 +254,8 @@ def _resolve_objects(objects, resolve):
         try:
             out.append(resolve(o))
         except (KeyError, ValueError) as exc:
-            raise BuildError(f'unknown object {o!r}: {exc}') from exc
+            raise BuildError(str(exc) if isinstance(exc, UnitsError) else f'unknown object {o!r}: {exc}') \
+                from exc
     return out
 
 

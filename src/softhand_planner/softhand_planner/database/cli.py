@@ -113,9 +113,11 @@ def cmd_stats(args) -> int:
 
 def cmd_export(args) -> int:
     with GraspDB(args.db, readonly=True, engine=args.engine or 'pybullet') as db:
+        object_id = None
         if args.object:
-            db.current(args.object, args.hand)   # a clear error for an unknown object
-        rows = db.rows(args.object, args.hand if args.object else None, engine=args.engine)
+            object_id, _ = db.resolve(args.object, args.hand)   # a file: found by its content
+            db.current(object_id, args.hand)   # a clear error for an unknown object
+        rows = db.rows(object_id, args.hand if args.object else None, engine=args.engine)
     if args.format == 'json':
         text = json.dumps(rows, indent=1)
         if args.out == '-':
@@ -162,7 +164,8 @@ def cmd_compare(args) -> int:
     if len(engines) != 2 or not set(engines) <= set(ENGINES) or engines[0] == engines[1]:
         raise ValueError(f'--engines takes two of {", ".join(ENGINES)}, got {args.engines!r}')
     with GraspDB(args.db, readonly=True) as db:
-        result = compare_engines(db, args.hand, engines, args.objects)
+        objects = [db.resolve(o, args.hand)[0] for o in args.objects] if args.objects else None
+        result = compare_engines(db, args.hand, engines, objects)
     if not result['objects']:
         raise LookupError(f'{args.db} holds no object labelled on both {engines[0]} and {engines[1]} '
                           f'for hand {args.hand!r}: build it with `grasp_db build --engine ...`')

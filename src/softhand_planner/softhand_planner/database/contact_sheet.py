@@ -15,14 +15,16 @@ from softhand_planner.database.grasp_db import GraspDB, UnknownObjectError
 TILE = 320   # px
 
 
-def render_tiles(object_id: str, hand: str, grasps, *, size: int = TILE, options: dict | None = None) -> list:
-    """(image (H, W, 3) uint8, caption) per stored grasp, rendered after its re-simulated lift."""
+def render_tiles(obj, hand: str, grasps, *, size: int = TILE, options: dict | None = None) -> list:
+    """(image (H, W, 3) uint8, caption) per stored grasp of obj (an ObjectSpec or a library id),
+    rendered after its re-simulated lift."""
     from softhand_sim.emulator.grasp_trial import GraspTrialWorld, TrialSettings
     from softhand_sim.engine import render
     from softhand_sim.hand.model import load_hand_model
     from softhand_sim.world.objects import get_object
 
-    obj = get_object(object_id)
+    if isinstance(obj, str):
+        obj = get_object(obj)
     model = load_hand_model(hand)
     tiles = []
     with GraspTrialWorld(model, settings=TrialSettings(**(options or {}))) as world:
@@ -37,13 +39,15 @@ def render_tiles(object_id: str, hand: str, grasps, *, size: int = TILE, options
 
 def contact_sheet(db: GraspDB, object_id: str, hand: str, out, *, n: int = 6, size: int = TILE,
                   columns: int = 3, successful_only: bool = True) -> pathlib.Path:
-    """Write a PNG of the n best successful grasps of object_id (successful_only=False: the n best
-    trials, failures included); returns its path. Raises UnknownObjectError for an object the database
-    does not hold, and LookupError when it holds no successful grasp of it."""
+    """Write a PNG of the n best successful grasps of object_id (a library id or a file's path;
+    successful_only=False: the n best trials, failures included); returns its path. Raises
+    UnknownObjectError for an object the database does not hold, and LookupError when it holds no
+    successful grasp of it."""
     from PIL import Image, ImageDraw
 
     if n < 1:
         raise ValueError(f'n must be >= 1, got {n}')
+    object_id, spec = db.resolve(object_id, hand)
     prov = db.current(object_id, hand)
     best = db.grasps(object_id, hand, limit=n, successful_only=successful_only)
     if not best:
@@ -52,7 +56,7 @@ def contact_sheet(db: GraspDB, object_id: str, hand: str, out, *, n: int = 6, si
     seeds = {r['candidate_index']: r['seed'] for r in db.rows(object_id, hand)}
     config = db.current_config(object_id, hand)
     rows = [_WithSeed(g, seeds[g.candidate_index]) for g in best]
-    tiles = render_tiles(object_id, hand, rows, size=size, options=config.get('options') or {})
+    tiles = render_tiles(spec or object_id, hand, rows, size=size, options=config.get('options') or {})
     cols = min(columns, len(tiles))
     nrows = math.ceil(len(tiles) / cols)
     sheet = Image.new('RGB', (cols * size, nrows * (size + 20) + 24), (255, 255, 255))

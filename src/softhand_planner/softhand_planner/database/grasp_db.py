@@ -539,6 +539,36 @@ class GraspDB:
                 + (f'; it holds: {", ".join(known)}' if known else '; it holds no objects for this hand'))
         return Provenance(object_id, row[0], hand_id, row[1], row[2], row[3], engine)
 
+    def stored_id(self, spec, hand_id: str, engine: str | None = None) -> str:
+        """The id this database keeps an object's grasps under (spec: its ObjectSpec): a library
+        object's own id; a file's found by its content (the mesh hash), so a moved or renamed copy is
+        the object it was built as, and an edited file a new one (UnknownObjectError until built)."""
+        from softhand_sim.world.user_objects import is_file_object
+
+        if not is_file_object(spec):
+            return spec.id
+        engine = engine or self.engine
+        ids = [r[0] for r in self._con.execute(
+            f'SELECT object_id FROM {_CURRENT} WHERE mesh_hash = ? AND hand_id = ? AND engine = ? '
+            'ORDER BY object_id', (spec.mesh_hash, hand_id, engine))]
+        if ids:
+            return spec.id if spec.id in ids else ids[0]
+        raise UnknownObjectError(
+            f'the grasp database {self.path} has no grasps of {spec.source!r} for hand {hand_id!r} on '
+            f'{engine}: no object of its content (mesh {spec.mesh_hash[:12]}) was built (an edited file is '
+            f'a new object): grasp_db build --objects {spec.source}')
+
+    def resolve(self, object_id: str, hand_id: str) -> tuple:
+        """(the id this database keeps object_id's grasps under, the file's ObjectSpec or None): a path
+        (softhand_sim.world.user_objects.is_object_path) is read, checked and found by its content
+        (stored_id); a library id is taken as it is."""
+        from softhand_sim.world.user_objects import is_object_path, user_object
+
+        if not is_object_path(object_id):
+            return object_id, None
+        spec = user_object(object_id)
+        return self.stored_id(spec, hand_id), spec
+
     def current_config(self, object_id: str, hand_id: str, engine: str | None = None) -> dict:
         row = self._con.execute(f'SELECT config, candidates FROM {_CURRENT} WHERE object_id = ? AND '
                                 'hand_id = ? AND engine = ?', (object_id, hand_id, engine or self.engine)

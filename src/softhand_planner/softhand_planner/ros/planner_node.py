@@ -72,17 +72,16 @@ def object_spec(object_id: str, object_dirs: str):
     """The ObjectSpec of a request's object: a library id, or a mesh/URDF path inside one of the
     allowed_object_dirs. Any ROS peer may send a request, so a path outside those folders is refused
     before anything reads it (ValueError)."""
-    from softhand_sim.world.objects import MESH_SUFFIXES, get_object
+    from softhand_sim.world.user_objects import is_object_path, user_object
 
-    path = pathlib.Path(object_id)
-    if '/' in object_id or path.suffix.lower() in (*MESH_SUFFIXES, '.urdf'):
-        real = path.expanduser().resolve()
+    if is_object_path(object_id):
+        real = pathlib.Path(object_id).expanduser().resolve()
         allowed = allowed_object_dirs(object_dirs)
         if not any(real.is_relative_to(d) for d in allowed):
             raise ValueError(f'object path {object_id!r} is not inside object_dirs '
                              f'({", ".join(map(str, allowed))}): only library ids and files there are read')
-        return get_object(str(real))
-    return get_object(object_id)
+        return user_object(str(real))
+    return user_object(object_id)
 
 
 def parameter_problem(name: str, value) -> str | None:
@@ -321,11 +320,11 @@ class PlannerNode(Node):
         progress()
         try:
             T_wo, start = _goal(request, object_id, 'a library id')
+            spec = object_spec(object_id, self.get_parameter('object_dirs').value)
             with GraspDB(self.get_parameter('grasp_db').value or None, readonly=True,
                          engine=self.get_parameter('engine').value) as db:
-                stored = db.grasps(object_id, self._hand.name, mesh_hash=object_spec(
-                    object_id, self.get_parameter('object_dirs').value).mesh_hash,
-                                   hand_hash=self._hand.params_hash)
+                stored = db.grasps(db.stored_id(spec, self._hand.name), self._hand.name,
+                                   mesh_hash=spec.mesh_hash, hand_hash=self._hand.params_hash)
             progress()
             scene = build_scene(self.get_parameter('scene').value, objects=[])
             others = {}

@@ -346,6 +346,7 @@ def _resolve_objects(objects, preferred, count):
     """Objects given as ids or specs; None picks the preferred library objects, filled up to count."""
     if objects is None or any(isinstance(o, str) for o in objects):
         from softhand_sim.world import objects as library  # the object library, only when ids are given
+        from softhand_sim.world.user_objects import scene_object  # a file's id in a scene: its path
     if objects is None:
         available = list(library.list_objects())
         ids = [o for o in preferred if o in available]
@@ -355,7 +356,7 @@ def _resolve_objects(objects, preferred, count):
     for o in objects:
         if isinstance(o, str):
             try:
-                out.append(library.get_object(o))
+                out.append(scene_object(o))
             except (KeyError, ValueError) as exc:
                 raise SceneError(f'unknown object {o!r}: {exc}') from exc
         else:
