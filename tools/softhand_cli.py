@@ -24,6 +24,7 @@ BENCHMARKS = {
     'teleop': 'softhand_sim.benchmarks.teleop_bench',
     'mvbb': 'softhand_planner.benchmarks.mvbb_bench',
     'db': 'softhand_planner.benchmarks.db_bench',
+    'objects': 'softhand_planner.benchmarks.objects_bench',
     'shelf': 'softhand_task.benchmarks.shelf_bench',
     'fuzz': 'softhand_task.benchmarks.fuzz_bench',
     'record': 'softhand_task.benchmarks.record_bench',

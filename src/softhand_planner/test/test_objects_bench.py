@@ -1,0 +1,19 @@
+"""The user-objects benchmark's meshes are what it says they are: the kinds users bring (one closed
+box, open and concave shells, concatenated parts, a 10k-face mesh), in metres, resting on z = 0."""
+
+from softhand_planner.benchmarks.objects_bench import user_meshes
+from softhand_sim.world.user_objects import MAX_EXTENT
+
+
+def test_the_benchmark_meshes_are_the_kinds_users_bring():
+    meshes = user_meshes()
+    assert meshes['tea_box'].is_watertight
+    assert not meshes['open_box'].is_watertight and not meshes['bowl'].is_watertight
+    for name in ('mug_parts', 'bracket_l', 'bottle_parts', 'hammer_parts'):
+        assert len(meshes[name].split(only_watertight=False)) > 1, name
+    assert 9000 <= len(meshes['egg_10k'].faces) <= 11000
+    for name, m in meshes.items():
+        assert max(m.extents) < MAX_EXTENT and abs(m.bounds[0][2]) < 1e-9, name
+    # concave: the mesh fills clearly less than its convex hull
+    for name in ('bracket_l', 'hammer_parts'):
+        assert meshes[name].volume < 0.8 * meshes[name].convex_hull.volume, name
