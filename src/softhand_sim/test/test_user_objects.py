@@ -44,3 +44,40 @@ def test_a_scene_holds_a_file_under_its_path(tmp_path):
     assert scene.object_ids() == ['soap_bar', path]
     with pytest.raises(SceneError, match='millimetres'):
         build_scene('shelf', objects=[_box(tmp_path / 'big.obj', (60.0, 90.0, 200.0))], seed=1)
+
+
+URDF = '''<?xml version="1.0"?>
+<robot name="two_boxes">
+  <link name="base">
+    <inertial><mass value="0.2"/>
+      <inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><mesh filename="package://my_objects/meshes/{mesh}"/></geometry></collision>
+  </link>
+  <link name="top">
+    <inertial><mass value="0.1"/>
+      <inertia ixx="1e-4" iyy="1e-4" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 0.05"/><geometry><box size="0.02 0.02 0.06"/></geometry></collision>
+  </link>
+  <joint name="fix" type="fixed"><parent link="base"/><child link="top"/><origin xyz="0.03 0 0.01"/></joint>
+</robot>
+'''
+
+
+def _urdf(root, mesh='part.obj'):
+    (root / 'my_objects' / 'meshes').mkdir(parents=True, exist_ok=True)
+    (root / 'my_objects' / 'urdf').mkdir(exist_ok=True)
+    _box(root / 'my_objects' / 'meshes' / 'part.obj', (0.08, 0.05, 0.02))
+    path = root / 'my_objects' / 'urdf' / 'two_boxes.urdf'
+    path.write_text(URDF.format(mesh=mesh))
+    return str(path)
+
+
+def test_a_urdf_is_every_link_with_package_paths_and_the_links_masses(tmp_path, monkeypatch):
+    monkeypatch.setenv('SOFTHAND_CACHE', str(tmp_path / 'cache'))
+    spec = user_object(_urdf(tmp_path))
+    # the base's mesh (package:// resolved) and the top link's box, 0.02 + 0.08 m high together
+    assert spec.extents == pytest.approx((0.08, 0.05, 0.10), abs=1e-6)
+    assert spec.mass == pytest.approx(0.3) and spec.id == 'two_boxes' and spec.source.endswith('.urdf')
+    assert scene_object(spec.source).id == spec.source
+    with pytest.raises(ObjectError, match='cannot read URDF'):
+        user_object(_urdf(tmp_path / 'broken', mesh='missing.obj'))

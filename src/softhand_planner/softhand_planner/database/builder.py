@@ -171,11 +171,11 @@ class _SimRunner:
 
     def __call__(self, spec: TrialSpec) -> dict:
         from softhand_sim.emulator.grasp_trial import GraspTrialWorld, TrialSettings
-        from softhand_sim.world.objects import get_object
+        from softhand_sim.world.user_objects import user_object
 
         key = (spec.object_id, spec.source)
         if key != self.object_id:
-            self.obj = get_object(spec.source or spec.object_id)
+            self.obj = user_object(spec.source or spec.object_id)   # a file read as every entry reads it
             self.object_id = key
             self._drop_world()
         if self.world is None:

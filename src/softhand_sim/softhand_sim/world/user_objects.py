@@ -10,9 +10,17 @@ every node that reads the scene can load the same file.
 from __future__ import annotations
 
 import functools
+import os
 import pathlib
 
-from softhand_sim.world.objects import MESH_SUFFIXES, ObjectError, ObjectSpec, get_object, load_object
+from softhand_sim.world.objects import (
+    MESH_SUFFIXES,
+    ObjectError,
+    ObjectSpec,
+    cache_dir,
+    get_object,
+    load_object,
+)
 
 MAX_EXTENT = 2.0   # m: the hand spans 0.2 m and the shelf 0.5 m; a file read a thousand times too big
                    # (a mesh in millimetres) is far beyond this
@@ -59,7 +67,46 @@ def user_object(object_id: str) -> ObjectSpec:
 
 @functools.lru_cache(maxsize=64)
 def _file_object(path: str, mtime_ns: int, size: int) -> ObjectSpec:
-    return load_object(path)
+    return _urdf_object(path) if path.lower().endswith('.urdf') else load_object(path)
+
+
+def _urdf_object(path: str) -> ObjectSpec:
+    """A URDF (read with yourdfpy) as one rigid object: every link's collision geometry, meshes and
+    primitives, placed where the links are at the zero configuration (movable joints held there),
+    package:// resolved by yourdfpy beside and above the file; the links' masses summed (none given:
+    density x volume). Its convex pieces and identity come from that geometry (load_object of the
+    merged mesh, cached by content)."""
+    import hashlib
+
+    import trimesh
+    import yourdfpy
+
+    resolve = functools.partial(yourdfpy.filename_handler_magic, dir=os.path.dirname(path))
+    try:
+        urdf = yourdfpy.URDF.load(path, build_scene_graph=False, build_collision_scene_graph=True,
+                                  load_meshes=False, load_collision_meshes=True, filename_handler=resolve)
+        merged = urdf.collision_scene.to_mesh()
+    except Exception as exc:  # noqa: BLE001 -- any parser or mesh failure is a broken file to the caller
+        raise ObjectError(f'cannot read URDF {path!r}: {exc}') from None
+    for link in urdf.robot.links:   # yourdfpy leaves out a mesh it cannot find: an error here
+        for c in link.collisions:
+            mesh = c.geometry.mesh
+            if mesh is not None and not os.path.isfile(resolve(mesh.filename)):
+                raise ObjectError(f'cannot read URDF {path!r}: link {link.name!r} names a mesh that is not '
+                                  f'there: {mesh.filename}')
+    if not isinstance(merged, trimesh.Trimesh) or len(merged.faces) == 0:
+        raise ObjectError(f'URDF {path!r} has no collision geometry')
+    mass = sum(float(link.inertial.mass) for link in urdf.robot.links
+               if link.inertial is not None and link.inertial.mass) or None
+    data = trimesh.exchange.obj.export_obj(merged, include_normals=False, include_texture=False)
+    out = cache_dir() / f'urdf_{hashlib.sha256(data.encode()).hexdigest()[:16]}.obj'
+    if not out.exists():
+        tmp = out.with_suffix(f'.{os.getpid()}.tmp')
+        tmp.write_text(data)
+        os.replace(tmp, out)
+    spec = load_object(str(out), object_id=pathlib.Path(path).stem, mass=mass)
+    spec.source = path   # what is read again (user_object): the URDF, not its cached mesh
+    return spec
 
 
 def scene_object(object_id: str) -> ObjectSpec:
