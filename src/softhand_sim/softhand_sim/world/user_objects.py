@@ -9,6 +9,7 @@ every node that reads the scene can load the same file.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import pathlib
@@ -17,6 +18,7 @@ from softhand_sim.world.objects import (
     MESH_SUFFIXES,
     ObjectError,
     ObjectSpec,
+    _atomic_write,
     cache_dir,
     get_object,
     load_object,
@@ -101,9 +103,7 @@ def _urdf_object(path: str) -> ObjectSpec:
     data = trimesh.exchange.obj.export_obj(merged, include_normals=False, include_texture=False)
     out = cache_dir() / f'urdf_{hashlib.sha256(data.encode()).hexdigest()[:16]}.obj'
     if not out.exists():
-        tmp = out.with_suffix(f'.{os.getpid()}.tmp')
-        tmp.write_text(data)
-        os.replace(tmp, out)
+        _atomic_write(out, data)
     spec = load_object(str(out), object_id=pathlib.Path(path).stem, mass=mass)
     spec.source = path   # what is read again (user_object): the URDF, not its cached mesh
     return spec
@@ -114,6 +114,5 @@ def scene_object(object_id: str) -> ObjectSpec:
     scene load), a library object's under its id."""
     spec = user_object(object_id)
     if is_object_path(object_id) and spec.id != object_id:
-        import dataclasses
         spec = dataclasses.replace(spec, id=object_id)
     return spec
