@@ -16,6 +16,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from softhand_sim.poses import Pose, PoseError
@@ -241,6 +242,10 @@ def run_node(node_factory, args=None, close=None, executor_factory=None) -> int:
                 executor.spin_once(timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except _rclpy.RCLError:
+        if rclpy.ok():
+            raise
+        # a shutdown (the signal handler) between rclpy.ok() and the executor's wait: the same end
     finally:
         if node is not None:
             if close is not None:
