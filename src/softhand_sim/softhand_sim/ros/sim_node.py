@@ -170,10 +170,12 @@ class SimNode(Node):
         self.create_service(Trigger, 'step', self._on_step)
         self.description_pub.publish(String(data=self.world.model.urdf_path.read_text()))
         self.publish_scene()
-        self.loop.start()
         self.get_logger().info(f'{self.world.scene_name} scene, hand {self.world.hand_name}, {self.engine}, '
                                f'seed {self.loop.seed}, real_time_factor {self.loop.real_time_factor:g}, '
                                f'{"GUI" if self.gui else "headless"}')
+        # last: a free-running loop thread holds the GIL most of the time, and the rest of __init__
+        # (rclpy's logger inspects the caller's frames) then took more than 10 s
+        self.loop.start()
 
     def _make_world(self, gp) -> SimWorld:
         objects = [o.strip() for o in gp('objects').split(',') if o.strip()]
