@@ -123,13 +123,18 @@ class GraphTap(Node):
     def _run(self) -> None:
         discovery, poll = self._periods
         next_look = 0.0
-        while not self._stop.is_set():
-            if time.monotonic() >= next_look:
-                next_look = time.monotonic() + discovery
-                self._discover()
+        try:
+            while not self._stop.is_set():
+                if time.monotonic() >= next_look:
+                    next_look = time.monotonic() + discovery
+                    self._discover()
+                self._take()
+                self._stop.wait(poll)
             self._take()
-            self._stop.wait(poll)
-        self._take()
+        except Exception:
+            # a signal shuts the context down under this thread (before close() stops it): the end
+            if self.context.ok():
+                raise
 
     def _discover(self) -> None:
         self._looks += 1
