@@ -14,6 +14,9 @@ import xml.etree.ElementTree as ET
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PACKAGES = ('softhand_sim', 'softhand_planner', 'softhand_task')
+# the system tests' pytest processes, run side by side: (name, pytest targets)
+SYSTEM_STREAMS = (('system_shelf', ('tests/test_shelf_system.py',)),
+                  ('system', ('tests', '--ignore=tests/test_shelf_system.py')))
 
 # bench NAME -> module with main(argv); each prints one JSON object with --json.
 BENCHMARKS = {
@@ -127,41 +130,46 @@ def cmd_test(args) -> int:
         old.unlink()
 
     # The system tests spend much of their time waiting on DDS and on lock-step peers, the package
-    # tests mostly on one core: the two streams run side by side (each test in its own ROS domain),
-    # the system tests' output kept in a file and printed after the package tests'.
-    junit = results / 'system.xml'
-    system_log = results / 'system.log'
-    print(f'== system tests (tests/) started beside the package tests; output: {system_log} ==',
-          flush=True)
-    with open(system_log, 'wb') as log:
-        system = subprocess.Popen([sys.executable, '-m', 'pytest', 'tests', '-v', '-rfEs',
-                                   f'--junitxml={junit}', *extra], stdout=log, stderr=subprocess.STDOUT)
+    # tests mostly on one core: they run side by side (each test process in its own ROS domain), the
+    # shelf's system tests (the longest, a seed replayed on one core) in a stream of their own; the
+    # streams' output is kept in files and printed after the package tests'.
+    streams = []
+    try:
+        for name, targets in SYSTEM_STREAMS:
+            junit, log_path = results / f'{name}.xml', results / f'{name}.log'
+            print(f'== system tests ({" ".join(targets)}) started beside the package tests; output: '
+                  f'{log_path} ==', flush=True)
+            with open(log_path, 'wb') as log:
+                streams.append((name, junit, log_path, subprocess.Popen(
+                    [sys.executable, '-m', 'pytest', *targets, '-v', '-rfEs', f'--junitxml={junit}', *extra],
+                    stdout=log, stderr=subprocess.STDOUT)))
         print('== package tests (colcon test) ==', flush=True)
         colcon = [str(pathlib.Path(sys.executable).parent / 'colcon'), '--log-base', 'log', 'test',
                   '--event-handlers', 'console_direct+']
         if extra:
             colcon += ['--pytest-args', *extra]
-        try:
-            rc_colcon = subprocess.call(colcon)
-            rc_sys = system.wait()
-        except BaseException:
-            system.kill()
-            raise
-    print('== system tests (tests/) ==', flush=True)
-    sys.stdout.flush()
-    sys.stdout.buffer.write(system_log.read_bytes())
-    sys.stdout.flush()
+        rc_colcon = subprocess.call(colcon)
+        rc_sys = [proc.wait() for *_, proc in streams]
+    except BaseException:
+        for *_, proc in streams:
+            proc.kill()
+        raise
+    for name, _, log_path, _ in streams:
+        print(f'== system tests: {name} ==', flush=True)
+        sys.stdout.buffer.write(log_path.read_bytes())
+        sys.stdout.flush()
 
-    xmls = [ROOT / 'build' / p / 'pytest.xml' for p in PACKAGES] + [junit]
+    xmls = [ROOT / 'build' / p / 'pytest.xml' for p in PACKAGES] + [junit for _, junit, *_ in streams]
     c = _junit_counts(p for p in xmls if p.exists())
     failed = c['failures'] + c['errors']
     passed = c['tests'] - failed - c['skipped']
-    print(f'\nsofthand test: colcon exit {rc_colcon}, system tests exit {rc_sys}')
+    print(f'\nsofthand test: colcon exit {rc_colcon}, system tests exit {", ".join(map(str, rc_sys))}')
     print(f'{passed} passed, {failed} failed, {c["skipped"]} skipped')
     if c['tests'] == 0:
         print('softhand test: no test ran: that is a failure', file=sys.stderr)
         return 1
-    if rc_colcon != 0 or rc_sys not in (0,) or failed:
+    # a stream whose tests a -k filter left out collects none (pytest's 5): the count above decides
+    if rc_colcon != 0 or any(rc not in (0, 5) for rc in rc_sys) or failed:
         return 1
     return 0
 
