@@ -111,6 +111,39 @@ def test_stable_supports_of_a_box():
     assert by_height == [(0.01, 0.03)] * 2 + [(0.03, 0.01)] * 2 + [(0.05, 0.01)] * 2
 
 
+def test_a_smooth_mesh_has_the_supports_qhull_gives_every_face():
+    """The triangle shortcut only skips faces qhull would refuse: on a 5k-face ellipsoid the supports
+    equal those of the plain rule (every face through qhull)."""
+    from scipy.spatial import ConvexHull
+
+    egg = trimesh.creation.uv_sphere(radius=1.0, count=[48, 30])
+    egg.apply_scale((0.03, 0.025, 0.04))
+    egg.apply_translation((0.004, -0.002, 0.006))   # the CoM off the centre: few faces carry it
+    hull = egg.convex_hull
+    v = np.asarray(hull.vertices)
+    plain = []
+    for n in np.unique(np.round(np.asarray(hull.face_normals), 6), axis=0):
+        n = n / np.linalg.norm(n)
+        d = v @ n
+        on = v[d > d.max() - o.SUPPORT_TOL]
+        u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+        u /= np.linalg.norm(u)
+        w = np.cross(n, u)
+        margin = float(-ConvexHull(np.c_[on @ u, on @ w]).equations[:, 2].max())
+        if margin > o.MIN_MARGIN:
+            plain.append((n.tolist(), float(d.max()), margin))
+    fast = [(n.tolist(), h, m) for n, h, m in o.stable_supports(egg)]
+    assert fast == plain and 0 < len(fast) < len(hull.faces) // 10
+
+
+def test_triangle_margin_is_the_distance_to_the_nearest_edge():
+    slanted = 2.0 / 10.0 ** 0.5    # the origin's distance to the edge (1, -1)-(0, 2)
+    assert o._triangle_margin([-1.0, 1.0, 0.0], [-1.0, -1.0, 2.0]) == pytest.approx(slanted)
+    assert o._triangle_margin([1.0, -1.0, 0.0], [-1.0, -1.0, 2.0]) == pytest.approx(slanted)   # clockwise
+    assert o._triangle_margin([1.0, 3.0, 2.0], [1.0, 1.0, 3.0]) == pytest.approx(-1.0)    # outside
+    assert o._triangle_margin([0.0, 1.0, 2.0], [0.0, 1.0, 2.0]) == -float('inf')         # degenerate
+
+
 def test_rest_pose_prefers_the_upright_else_the_widest_support(tmp_path):
     # a 50 x 50 x 200 mm block modelled z-up stands (14 deg to tip over), not lying on its side
     tall = _box_file(tmp_path, 'tall', (0.05, 0.05, 0.2))

@@ -37,6 +37,7 @@ DEFAULT_DENSITY = 500.0    # kg/m^3 for meshes without a known mass (plausible f
 MASS_RANGE = (0.01, 3.0)   # documented clamp of density-derived masses, kg
 N_RANDOM_LISTED = 10       # random_urdfs listed by list_objects(); all 1000 resolve by id
 SUPPORT_TOL = 1e-4         # m: hull vertices this close to a support plane carry the object
+MIN_MARGIN = 1e-6          # m: a rest whose CoM projects closer than this to the support's edge tips
 UPRIGHT_TILT = math.radians(2.0)      # a support this close to the mesh's -z counts as its upright
 UPRIGHT_MIN_TIP = math.radians(10.0)  # ... and is used when it takes this much tilt to tip over
 
@@ -319,24 +320,48 @@ def stable_supports(mesh: trimesh.Trimesh) -> list[tuple[np.ndarray, float, floa
 
     hull = mesh.convex_hull
     v = np.asarray(hull.vertices)
+    normals = np.array([n / np.linalg.norm(n) for n in
+                        np.unique(np.round(np.asarray(hull.face_normals), 6), axis=0)]).reshape(-1, 3)
+    # (u, w) spans each support plane; the crosses row by row, as for one normal at a time
+    seed = np.where(np.abs(normals[:, :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    us = np.cross(normals, seed)
+    us = np.array([u / np.linalg.norm(u) for u in us]).reshape(-1, 3)
+    ws = np.cross(normals, us)
     out = []
-    for n in np.unique(np.round(np.asarray(hull.face_normals), 6), axis=0):
-        n = n / np.linalg.norm(n)
+    for n, u, w in zip(normals, us, ws):
         d = v @ n
         h = float(d.max())
         on = v[d > h - SUPPORT_TOL]
         if len(on) < 3:
             continue
-        u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
-        u /= np.linalg.norm(u)
-        w = np.cross(n, u)
+        pu, pw = on @ u, on @ w
+        if len(on) == 3 and _triangle_margin(pu.tolist(), pw.tolist()) < 0.5 * MIN_MARGIN:
+            continue    # a smooth mesh's many triangles: the CoM's projection is clearly outside
+        flat = np.stack((pu, pw), axis=1)
         try:
-            eq = ConvexHull(np.c_[on @ u, on @ w]).equations
+            eq = ConvexHull(flat).equations
         except (QhullError, ValueError):
             continue
         margin = float(-eq[:, 2].max())       # unit normals: -offset is the CoM's distance inside
-        if margin > 1e-6:
+        if margin > MIN_MARGIN:
             out.append((n, h, margin))
+    return out
+
+
+def _triangle_margin(xs, ys) -> float:
+    """Signed distance from the origin to the nearest edge of the 2-D triangle of corners (xs[i],
+    ys[i]): positive inside, -inf for a degenerate triangle (qhull refuses those)."""
+    (ax, bx, cx), (ay, by, cy) = xs, ys
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    if abs(area) < 1e-18:
+        return -math.inf
+    sign = 1.0 if area > 0 else -1.0
+    out = math.inf
+    for (x0, y0), (x1, y1) in (((ax, ay), (bx, by)), ((bx, by), (cx, cy)), ((cx, cy), (ax, ay))):
+        length = math.hypot(x1 - x0, y1 - y0)
+        if length == 0.0:
+            return -math.inf
+        out = min(out, sign * ((x1 - x0) * (-y0) - (y1 - y0) * (-x0)) / length)
     return out
 
 
