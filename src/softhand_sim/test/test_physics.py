@@ -46,6 +46,26 @@ def test_contact_forces_with_friction_sign_rule_balance_gravity(client, slope_de
     assert np.linalg.norm(normal_only + weight) > 0.2 * 9.81 * mass
 
 
+def test_body_frame_pose_follows_a_reused_body_id(client):
+    """The inertial frame read once per body is dropped with it: a new body given the removed one's
+    id reads its own."""
+    def body(turn):
+        q = pb.getQuaternionFromEuler([0.0, 0.0, turn])
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[0.05, 0.02, 0.01], physicsClientId=client)
+        return pb.createMultiBody(0.2, col, basePosition=[0.0, 0.0, 1.0],
+                                  baseInertialFramePosition=[0.01, 0, 0], baseInertialFrameOrientation=q,
+                                  physicsClientId=client)
+
+    a = body(0.0)
+    np.testing.assert_allclose(physics.body_frame_pose(client, a).position, [0.0, 0.0, 1.0], atol=1e-12)
+    physics.remove_body(client, a)
+    b = body(0.7)
+    assert b == a
+    frame = physics.body_frame_pose(client, b)
+    np.testing.assert_allclose(frame.position, [0.0, 0.0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(frame.rotation(), np.eye(3), atol=1e-12)
+
+
 def test_quat_rotate_matches_matrix():
     q = np.array([0.3, -0.2, 0.5, 0.78])
     q /= np.linalg.norm(q)

@@ -60,12 +60,14 @@ def make_client(gui: bool = False, solver_iterations: int = SOLVER_ITERATIONS, d
     pb.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), numSubSteps=0,
                                  solverResidualThreshold=SOLVER_RESIDUAL, deterministicOverlappingPairs=1,
                                  physicsClientId=cid)
+    _forget_inertial_frames(cid)
     return cid
 
 
 def reset_world(cid: int, solver_iterations: int = SOLVER_ITERATIONS, dt: float = PHYSICS_DT) -> None:
     """Empty the client (resetSimulation) and re-apply the project's settings."""
     pb.resetSimulation(physicsClientId=cid)
+    _forget_inertial_frames(cid)
     pb.setGravity(0.0, 0.0, GRAVITY, physicsClientId=cid)
     pb.setTimeStep(dt, physicsClientId=cid)
     pb.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), numSubSteps=0,
@@ -79,6 +81,7 @@ def set_solver_iterations(cid: int, iterations: int) -> None:
 
 
 def disconnect(cid: int) -> None:
+    _forget_inertial_frames(cid)
     try:
         pb.disconnect(physicsClientId=cid)
     except pb.error:
@@ -118,6 +121,7 @@ def remove_state(cid: int, state_id: int) -> None:
 
 def remove_body(cid: int, body: int) -> None:
     pb.removeBody(body, physicsClientId=cid)
+    _INERTIAL_FRAMES.pop((cid, body), None)     # pybullet reuses the id
 
 
 def body_pose(cid: int, body: int) -> Pose:
@@ -132,9 +136,27 @@ def body_frame_pose(cid: int, body: int) -> Pose:
     pybullet reports the base inertial frame, which ObjectSpec.spawn turns to the principal axes of
     inertia: world_inertial = world_frame * local_inertial, so world_frame = world_inertial *
     inverse(local_inertial)."""
-    dyn = pb.getDynamicsInfo(body, -1, physicsClientId=cid)
-    local = Pose(dyn[3], dyn[4])
-    return body_pose(cid, body) * local.inverse()
+    _, local_inverse = _inertial_frame(cid, body)
+    return Pose.from_matrix(body_pose(cid, body).matrix() @ local_inverse)   # = body_pose * local^-1
+
+
+# (cid, body) -> (the base inertial frame in the body frame, the inverse's matrix). Set when the body
+# is made, so read once: getDynamicsInfo and the inverse cost more than the rest of an object's pose.
+_INERTIAL_FRAMES: dict = {}
+
+
+def _inertial_frame(cid: int, body: int) -> tuple:
+    frames = _INERTIAL_FRAMES.get((cid, body))
+    if frames is None:
+        dyn = pb.getDynamicsInfo(body, -1, physicsClientId=cid)
+        local = Pose(dyn[3], dyn[4])
+        frames = _INERTIAL_FRAMES[(cid, body)] = (local, local.inverse().matrix())
+    return frames
+
+
+def _forget_inertial_frames(cid: int) -> None:
+    for key in [k for k in _INERTIAL_FRAMES if k[0] == cid]:
+        del _INERTIAL_FRAMES[key]
 
 
 def body_position(cid: int, body: int) -> tuple:
@@ -154,8 +176,7 @@ def reset_body(cid: int, body: int, pose: Pose) -> None:
 
 def reset_body_frame(cid: int, body: int, pose: Pose) -> None:
     """Place a body's own base frame (as body_frame_pose reads it) at pose, at rest."""
-    dyn = pb.getDynamicsInfo(body, -1, physicsClientId=cid)
-    reset_body(cid, body, pose * Pose(dyn[3], dyn[4]))
+    reset_body(cid, body, pose * _inertial_frame(cid, body)[0])
 
 
 def contact_points(cid: int, body_a: int, body_b: int | None = None) -> tuple:
