@@ -72,6 +72,18 @@ def test_stale_rows_are_separated(tmp_path):
         assert db.prune_stale() == 4 and db.stale_count() == 0
 
 
+def test_pruning_gives_the_space_back(tmp_path):
+    path = tmp_path / 'g.sqlite'
+    with GraspDB(path) as db:
+        _fill(db, n=2000)
+        _fill(db, Provenance('soap', 'm2', 'softhand', 'h1', 'c1', 'cfg1'), 2)
+        pages = db._con.execute('PRAGMA page_count').fetchone()[0]
+        assert db.prune_stale() == 2000
+        assert db._con.execute('PRAGMA freelist_count').fetchone()[0] == 0
+        assert db._con.execute('PRAGMA page_count').fetchone()[0] < pages / 4
+        assert len(db.rows()) == 2
+
+
 def test_provenance_report_missing_and_incomplete(tmp_path):
     with GraspDB(tmp_path / 'g.sqlite') as db:
         db.set_current(PROV, {}, 5)

@@ -513,9 +513,17 @@ class GraspDB:
             (time.time(), int(trials_run), status, int(build_id))))
 
     def prune_stale(self) -> int:
-        """Delete every row whose provenance is not the current one of its (object, hand, engine)."""
-        return self._write(lambda con: con.execute(
+        """Delete every row whose provenance is not the current one of its (object, hand, engine), and
+        give the freed pages back (VACUUM): a rebuilt database is shipped, and the space of its old
+        rows would stay in the file."""
+        n = self._write(lambda con: con.execute(
             'DELETE FROM trials WHERE id NOT IN (SELECT t.id FROM trials t' + _JOIN_CURRENT + ')').rowcount)
+        if n:
+            try:
+                self._con.execute('VACUUM')
+            except sqlite3.OperationalError as exc:
+                raise _sqlite_failure(self.path, exc) from exc
+        return n
 
     # -- reading -------------------------------------------------------------------------------------
     def finished(self, prov: Provenance) -> set:
