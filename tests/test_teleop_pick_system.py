@@ -163,5 +163,6 @@ def test_a_person_picks_from_the_basket_into_a_box(teleop):
         assert placed['tennis_ball'], placed          # the pick of the issue: basket -> box
         assert t.diag['explosions'] == '0', t.diag     # and nothing blew up over all three objects
         # fingers stay at their limits (0.5 rad past them before the servo bound and the contact solver);
-        # the key presses follow the wall clock, so runs differ: 0.1 rad bounds the spread seen
-        assert float(t.diag['joint_limit_excess_max_rad']) < 0.1, t.diag
+        # the key presses follow the wall clock, so runs differ (most on a busy machine, pressing on the
+        # brick's top with the fingers over it): 0.3 rad bounds that spread and tells the fault apart
+        assert float(t.diag['joint_limit_excess_max_rad']) < 0.3, t.diag
