@@ -112,8 +112,8 @@ def test_stable_supports_of_a_box():
 
 
 def test_a_smooth_mesh_has_the_supports_qhull_gives_every_face():
-    """The triangle shortcut only skips faces qhull would refuse: on a 5k-face ellipsoid the supports
-    equal those of the plain rule (every face through qhull)."""
+    """The shortcut before qhull only skips faces qhull would refuse: on a 3k-face ellipsoid the
+    supports equal those of the plain rule (every face through qhull)."""
     from scipy.spatial import ConvexHull
 
     egg = trimesh.creation.uv_sphere(radius=1.0, count=[48, 30])
@@ -134,14 +134,6 @@ def test_a_smooth_mesh_has_the_supports_qhull_gives_every_face():
             plain.append((n.tolist(), float(d.max()), margin))
     fast = [(n.tolist(), h, m) for n, h, m in o.stable_supports(egg)]
     assert fast == plain and 0 < len(fast) < len(hull.faces) // 10
-
-
-def test_triangle_margin_is_the_distance_to_the_nearest_edge():
-    slanted = 2.0 / 10.0 ** 0.5    # the origin's distance to the edge (1, -1)-(0, 2)
-    assert o._triangle_margin([-1.0, 1.0, 0.0], [-1.0, -1.0, 2.0]) == pytest.approx(slanted)
-    assert o._triangle_margin([1.0, -1.0, 0.0], [-1.0, -1.0, 2.0]) == pytest.approx(slanted)   # clockwise
-    assert o._triangle_margin([1.0, 3.0, 2.0], [1.0, 1.0, 3.0]) == pytest.approx(-1.0)    # outside
-    assert o._triangle_margin([0.0, 1.0, 2.0], [0.0, 1.0, 2.0]) == -float('inf')         # degenerate
 
 
 def test_rest_pose_prefers_the_upright_else_the_widest_support(tmp_path):

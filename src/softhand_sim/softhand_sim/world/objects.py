@@ -334,10 +334,11 @@ def stable_supports(mesh: trimesh.Trimesh) -> list[tuple[np.ndarray, float, floa
         on = v[d > h - SUPPORT_TOL]
         if len(on) < 3:
             continue
-        pu, pw = on @ u, on @ w
-        if len(on) == 3 and _triangle_margin(pu.tolist(), pw.tolist()) < 0.5 * MIN_MARGIN:
-            continue    # a smooth mesh's many triangles: the CoM's projection is clearly outside
-        flat = np.stack((pu, pw), axis=1)
+        flat = np.stack((on @ u, on @ w), axis=1)
+        # the support polygon within MIN_MARGIN of a line through the CoM's projection (0, 0) cannot
+        # carry it: a smooth mesh's many faces, skipped before qhull
+        if float((flat @ _SEPARATING).max(axis=0).min()) < 0.5 * MIN_MARGIN:
+            continue
         try:
             eq = ConvexHull(flat).equations
         except (QhullError, ValueError):
@@ -348,21 +349,10 @@ def stable_supports(mesh: trimesh.Trimesh) -> list[tuple[np.ndarray, float, floa
     return out
 
 
-def _triangle_margin(xs, ys) -> float:
-    """Signed distance from the origin to the nearest edge of the 2-D triangle of corners (xs[i],
-    ys[i]): positive inside, -inf for a degenerate triangle (qhull refuses those)."""
-    (ax, bx, cx), (ay, by, cy) = xs, ys
-    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-    if abs(area) < 1e-18:
-        return -math.inf
-    sign = 1.0 if area > 0 else -1.0
-    out = math.inf
-    for (x0, y0), (x1, y1) in (((ax, ay), (bx, by)), ((bx, by), (cx, cy)), ((cx, cy), (ax, ay))):
-        length = math.hypot(x1 - x0, y1 - y0)
-        if length == 0.0:
-            return -math.inf
-        out = min(out, sign * ((x1 - x0) * (-y0) - (y1 - y0) * (-x0)) / length)
-    return out
+# 8 unit directions in a support plane: a polygon whose extent along one of them stays below
+# MIN_MARGIN leaves the origin within MIN_MARGIN of its edge (or outside it)
+_SEPARATING = np.array([[math.cos(a) for a in np.arange(8) * math.pi / 4],
+                        [math.sin(a) for a in np.arange(8) * math.pi / 4]])
 
 
 def _stable_rotation(mesh: trimesh.Trimesh) -> np.ndarray:
