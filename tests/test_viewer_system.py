@@ -52,11 +52,19 @@ def _connect(port: int, timeout: float):
 
 
 class Client:
-    """A Foxglove WebSocket client: channels as advertised, the messages of the subscribed ones."""
+    """A Foxglove WebSocket client: channels as advertised, the messages of the subscribed ones.
+
+    foxglove-sdk's server sends a channel's advertisement before it records the channel as advertised
+    to that client, so a prompt subscription may be refused as an unknown channel: as Foxglove's own
+    client would, this one subscribes again on the next call."""
+
+    UNKNOWN_CHANNEL = 'Unknown channel ID: '
 
     def __init__(self, ws):
         self.ws, self.channels, self.messages, self.assets = ws, {}, {}, {}
         self._subscribed = {}
+        self._next_sub = 1
+        self.refused = 0
 
     def poll(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -70,6 +78,8 @@ class Client:
                 if msg.get('op') == 'advertise':
                     for ch in msg['channels']:
                         self.channels[ch['topic']] = ch
+                elif msg.get('op') == 'status' and msg.get('message', '').startswith(self.UNKNOWN_CHANNEL):
+                    self._refused(int(msg['message'][len(self.UNKNOWN_CHANNEL):]))
             elif frame[0] == MESSAGE_DATA:
                 sub_id, = struct.unpack_from('<I', frame, 1)
                 self.messages.setdefault(self._subscribed[sub_id], []).append(frame[13:])
@@ -77,11 +87,17 @@ class Client:
                 req, status, n = struct.unpack_from('<IBI', frame, 1)
                 self.assets[req] = (status, frame[10 + n:])
 
+    def _refused(self, channel_id: int) -> None:
+        self.refused += 1
+        for sub_id, topic in list(self._subscribed.items()):
+            if self.channels[topic]['id'] == channel_id and not self.messages.get(topic):
+                del self._subscribed[sub_id]
+
     def subscribe(self, topics) -> None:
         subs = []
         for topic in topics:
             if topic in self.channels and topic not in self._subscribed.values():
-                sub_id = len(self._subscribed) + 1
+                sub_id, self._next_sub = self._next_sub, self._next_sub + 1
                 self._subscribed[sub_id] = topic
                 subs.append({'id': sub_id, 'channelId': self.channels[topic]['id']})
         if subs:
