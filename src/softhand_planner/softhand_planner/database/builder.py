@@ -37,7 +37,7 @@ from softhand_sim.poses import Pose
 _TRIAL_MODULES = ('softhand_sim.emulator.grasp_trial', 'softhand_sim.emulator.hand_emulator',
                   'softhand_sim.emulator.contact_torques', 'softhand_sim.emulator.wrist_tracker',
                   'softhand_sim.engine.physics', 'softhand_sim.engine.spawn', 'softhand_sim.hand.synergy',
-                  'softhand_sim.poses', 'softhand_sim.world.objects')
+                  'softhand_sim.poses', 'softhand_sim.world.objects', 'softhand_sim.world.decomposition')
 _CANDIDATE_MODULES = ('softhand_planner.candidates.mvbb', 'softhand_planner.candidates.grasp_poses',
                       'softhand_planner.candidates.collision', 'softhand_planner.database.candidate_set',
                       'softhand_planner.scene.scene_filter')

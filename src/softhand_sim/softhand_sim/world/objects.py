@@ -5,15 +5,15 @@ Every object is an :class:`ObjectSpec` in its own *object frame*, whose origin i
 
 - ``mesh``: a trimesh surface in the object frame (what the planner samples and collision-checks);
 - ``parts``: the pybullet collision shape, a compound of convex pieces: exact primitives
-  (box, sphere, cylinder, capsule) for the procedural objects, convex hulls (from the file's own
-  decomposition or pybullet's V-HACD, cached) for meshes;
+  (box, sphere, cylinder, capsule) for the procedural objects, convex hulls for meshes (each body's
+  own hull, or the pieces of a convex decomposition: softhand_sim.world.decomposition, cached);
 - ``mass`` (kg) and ``friction``.
 
-Generated files (collision OBJ files, V-HACD output) live in the cache directory
+Generated files (collision OBJ files, decompositions) live in the cache directory
 (``$SOFTHAND_CACHE``, else ``$XDG_CACHE_HOME/softhand``, else ``~/.cache/softhand``), never in the
 source tree, keyed by the mesh hash, so :meth:`ObjectSpec.spawn` is cheap to call again.
 The engine is reached only by :meth:`ObjectSpec.spawn` (through the world's boundary, either engine:
-MuJoCo takes the same convex pieces as meshes) and the V-HACD step (pybullet's).
+MuJoCo takes the same convex pieces as meshes) and the decomposition's V-HACD (pybullet's).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ import numpy as np
 import trimesh
 
 from softhand_sim.poses import Pose
+from softhand_sim.world.decomposition import convex_pieces
 
 MESH_SUFFIXES = ('.obj', '.stl', '.ply', '.dae')
 MAX_FACES = 20000          # meshes above this are simplified before anything else (paper Sect. 7.2)
@@ -673,38 +674,8 @@ def simplify_mesh(mesh: trimesh.Trimesh, max_faces: int = MAX_FACES) -> trimesh.
 
 
 def _convex_parts(col_mesh: trimesh.Trimesh, key: str) -> list:
-    """Convex pieces: the bodies of an already-decomposed mesh, its hull if nearly convex, else V-HACD."""
-    bodies = col_mesh.split(only_watertight=False)
-    if len(bodies) > 1:
-        return [Part('convex', (), hull=np.asarray(b.convex_hull.vertices))
-                for b in bodies if len(b.vertices) >= 4]
-    hull = col_mesh.convex_hull
-    if col_mesh.is_watertight and col_mesh.volume > 0.9 * hull.volume:
-        return [Part('convex', (), hull=np.asarray(hull.vertices))]
-    out = cache_dir() / f'vhacd_{key[:16]}.obj'
-    if not out.exists():
-        from softhand_sim.engine import spawn
-
-        src = cache_dir() / f'vhacd_{key[:16]}_in.obj'
-        _atomic_write(src, trimesh.exchange.obj.export_obj(col_mesh, include_normals=False,
-                                                           include_texture=False))
-        log = cache_dir() / f'vhacd_{key[:16]}.log'
-        tmp = cache_dir() / f'vhacd_{key[:16]}.{os.getpid()}.obj'
-        spawn.vhacd(src, tmp, log, resolution=50000, max_vertices_per_hull=32)
-        os.replace(tmp, out)
-    parts = [Part('convex', (), hull=v) for v in _obj_vertex_groups(out) if len(v) >= 4]
-    return parts or [Part('convex', (), hull=np.asarray(hull.vertices))]
-
-
-def _obj_vertex_groups(path: pathlib.Path) -> list:
-    """The vertices after each 'o' line of an OBJ file (V-HACD writes one hull per object)."""
-    groups = [[]]
-    for line in path.read_text().splitlines():
-        if line.startswith('o ') and groups[-1]:
-            groups.append([])
-        elif line.startswith('v '):
-            groups[-1].append([float(x) for x in line.split()[1:4]])
-    return [np.asarray(g) for g in groups if g]
+    """The collision mesh's convex pieces (softhand_sim.world.decomposition), as Parts."""
+    return [Part('convex', (), hull=v) for v in convex_pieces(col_mesh, key, cache_dir())]
 
 
 def load_object(path_or_id, *, object_id: str | None = None, mass: float | None = None,
