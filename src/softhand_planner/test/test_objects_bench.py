@@ -17,3 +17,17 @@ def test_the_benchmark_meshes_are_the_kinds_users_bring():
     # concave: the mesh fills clearly less than its convex hull
     for name in ('bracket_l', 'hammer_parts'):
         assert meshes[name].volume < 0.8 * meshes[name].convex_hull.volume, name
+
+
+def test_the_decompositions_are_compared_on_the_concave_bodies_only():
+    """The mug's wall (a tube) is the one concave solid body of mug_parts; the tea box is convex."""
+    from softhand_planner.benchmarks.objects_bench import compare_decompositions
+    from softhand_sim.world.decomposition import METHODS
+
+    meshes = user_meshes()
+    rows = compare_decompositions({k: meshes[k] for k in ('mug_parts', 'tea_box')})
+    assert list(rows) == ['mug_parts']
+    row = rows['mug_parts']
+    assert set(row) == set(METHODS)
+    assert 0.95 < row['coacd']['hull_volume_ratio'] < 1.3 < row['vhacd']['hull_volume_ratio']
+    assert all(r['pieces'] > 1 and r['seconds'] > 0 for r in row.values())

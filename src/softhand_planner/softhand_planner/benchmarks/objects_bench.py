@@ -7,7 +7,10 @@ object goes through, by its path:
 - loading (softhand_sim.world.user_objects.user_object): faces, watertight, convex pieces, and where the
   mesh has a volume (every body watertight) hull_volume_ratio = the pieces' hull volume / the mesh's;
 - planning: the planner's candidates (database.candidate_set.planner_candidates), wall seconds;
-- a grasp database build by path with real trials (--max-candidates each, 2 workers).
+- a grasp database build by path with real trials (--max-candidates each, 2 workers);
+- the convex decomposition methods side by side (softhand_sim.world.decomposition: CoACD, the default,
+  and pybullet's V-HACD 2.2) on every concave solid body of these meshes and of pybullet's bunny:
+  hull volume over the body's volume, pieces, seconds (computed afresh, no cache).
 It prints objects, objects_built, objects_with_success (target: at least 80 % of the objects),
 success_rate, median_planning_s and max_planning_s (target: at most 3 s for the 10k-face mesh), and a
 row per object. With --json, one JSON object on stdout; progress goes to stderr.
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pathlib
 import statistics
 import sys
 import tempfile
@@ -83,6 +87,39 @@ def _volume_ratio(spec) -> float | None:
     return round(hulls / solid, 3) if solid > 0 else None
 
 
+def compare_decompositions(meshes: dict) -> dict:
+    """name -> {method: {hull_volume_ratio, pieces, seconds}} for every concave solid body of the meshes
+    (the bodies decomposition.convex_pieces splits), each method run afresh in its own empty cache."""
+    from softhand_sim.world import decomposition
+
+    out = {}
+    for name, mesh in meshes.items():
+        for k, body in enumerate(mesh.split(only_watertight=False)):
+            if not (body.is_watertight and body.volume > 0) or \
+                    body.volume >= decomposition.NEARLY_CONVEX * body.convex_hull.volume:
+                continue
+            row = out[name if k == 0 else f'{name}#{k}'] = {}
+            for method in decomposition.METHODS:
+                with tempfile.TemporaryDirectory(prefix='decomposition_') as cache:
+                    t0 = time.perf_counter()
+                    pieces = decomposition.convex_pieces(body, name, pathlib.Path(cache), method)
+                    dt = time.perf_counter() - t0
+                hulls = sum(trimesh.convex.convex_hull(p).volume for p in pieces)
+                row[method] = {'hull_volume_ratio': round(hulls / body.volume, 3), 'pieces': len(pieces),
+                               'seconds': round(dt, 2)}
+            _log(f'  {name:14s} ' + '  '.join(f'{m} {r["hull_volume_ratio"]:.2f} ({r["pieces"]} pieces, '
+                                            f'{r["seconds"]:.1f} s)' for m, r in row.items()))
+    return out
+
+
+def _bunny() -> trimesh.Trimesh:
+    """pybullet's bunny at the library's scale (12 cm tall), the issue's reference mesh."""
+    import pybullet_data
+
+    mesh = trimesh.load(os.path.join(pybullet_data.getDataPath(), 'bunny.obj'), force='mesh')
+    return mesh.apply_scale(0.12 / float(mesh.extents[2]))
+
+
 def load_and_plan(paths: dict, max_candidates: int) -> dict:
     """Per object: the loaded mesh's figures and the planner's candidates, timed."""
     from softhand_planner.database.candidate_set import planner_candidates
@@ -128,10 +165,14 @@ def main(argv=None) -> int:
     p.add_argument('--max-candidates', type=int, default=20, help='per object (default: %(default)s)')
     p.add_argument('--workers', type=int, default=2)
     p.add_argument('--skip-build', action='store_true', help='load and plan only, no trials')
+    p.add_argument('--skip-decomposition', action='store_true', help='no side-by-side decompositions')
     args = p.parse_args(argv)
+    meshes = user_meshes()
+    decompositions = {} if args.skip_decomposition else compare_decompositions(
+        {**meshes, 'pb_bunny': _bunny()})
     with tempfile.TemporaryDirectory(prefix='objects_bench_') as tmp:
         paths = {}
-        for name, mesh in user_meshes().items():
+        for name, mesh in meshes.items():
             paths[name] = f'{tmp}/{name}.obj'
             mesh.export(paths[name])
         _log(f'objects: {len(paths)} user-style meshes in {tmp}')
@@ -143,7 +184,7 @@ def main(argv=None) -> int:
     planning = [r['planning_s'] for r in rows.values()]
     result = {'objects': len(rows), 'median_planning_s': round(statistics.median(planning), 2),
               'max_planning_s': round(max(planning), 2), 'planning_s_10k': rows['egg_10k']['planning_s'],
-              'per_object': rows}
+              'per_object': rows, 'decomposition': decompositions}
     checks = {'planning_s_10k': result['planning_s_10k'] <= TARGETS['planning_s_10k']}
     if not args.skip_build:
         trials = sum(r['trials'] for r in rows.values())
@@ -164,6 +205,10 @@ def main(argv=None) -> int:
         trials = f'{r.get("successes", "-")}/{r.get("trials", "-")}'
         print(f'{name:14s} {r["faces"]:6d} {str(r["watertight"]):>5s} {r["parts"]:6d} {ratio:>8s} '
               f'{r["planning_s"]:6.2f} {r["candidates"]:5d} {trials:>9s}')
+    for name, row in decompositions.items():
+        print(f'decomposition {name:12s} ' + '  '.join(
+            f'{m} {r["hull_volume_ratio"]:.2f} hull/vol, {r["pieces"]} pieces, {r["seconds"]:.1f} s'
+            for m, r in row.items()))
     for key in ('objects_with_success', 'success_rate', 'median_planning_s', 'planning_s_10k'):
         if key in result:
             ok = checks.get(key)
