@@ -93,6 +93,21 @@ def test_provenance_report_missing_and_incomplete(tmp_path):
         assert 'missing: drill' in rep.summary()
 
 
+def test_a_renamed_file_is_the_object_its_content_was_built_as(tmp_path):
+    """A file's rows are kept under the name it was built from; the same content under another name
+    (a moved or renamed copy) is that object to the report, while new content is missing."""
+    built = Provenance('tea_box', 'mesh_of_the_box', 'softhand', 'h1', 'c1', 'cfg1')
+    with GraspDB(tmp_path / 'g.sqlite') as db:
+        _fill(db, built, n=3)
+        renamed = dataclasses.replace(built, object_id='renamed')
+        assert check_provenance(db, [renamed]).fresh
+        assert db.ids_of_mesh('mesh_of_the_box', 'softhand', 'pybullet') == ['tea_box']
+        edited = dataclasses.replace(built, object_id='renamed', mesh_hash='other_mesh')
+        assert check_provenance(db, [edited]).missing == ('renamed',)
+        stale = dataclasses.replace(renamed, code_version='c2')
+        assert check_provenance(db, [stale]).stale == (('tea_box', 'code version'),)
+
+
 def test_unknown_object_and_empty_answers(tmp_path):
     with GraspDB(tmp_path / 'g.sqlite') as db:
         with pytest.raises(UnknownObjectError, match='holds no objects'):

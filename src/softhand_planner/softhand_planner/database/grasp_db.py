@@ -38,7 +38,7 @@ import os
 import pathlib
 import sqlite3
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -556,15 +556,19 @@ class GraspDB:
         if not is_file_object(spec):
             return spec.id
         engine = engine or self.engine
-        ids = [r[0] for r in self._con.execute(
-            f'SELECT object_id FROM {_CURRENT} WHERE mesh_hash = ? AND hand_id = ? AND engine = ? '
-            'ORDER BY object_id', (spec.mesh_hash, hand_id, engine))]
+        ids = self.ids_of_mesh(spec.mesh_hash, hand_id, engine)
         if ids:
             return spec.id if spec.id in ids else ids[0]
         raise UnknownObjectError(
             f'the grasp database {self.path} has no grasps of {spec.source!r} for hand {hand_id!r} on '
             f'{engine}: no object of its content (mesh {spec.mesh_hash[:12]}) was built (an edited file is '
             f'a new object): grasp_db build --objects {spec.source}')
+
+    def ids_of_mesh(self, mesh_hash: str, hand_id: str, engine: str) -> list:
+        """The ids whose current grasps were built from a mesh of this content hash, sorted."""
+        return [r[0] for r in self._con.execute(
+            f'SELECT object_id FROM {_CURRENT} WHERE mesh_hash = ? AND hand_id = ? AND engine = ? '
+            'ORDER BY object_id', (mesh_hash, hand_id, engine))]
 
     def resolve(self, object_id: str, hand_id: str) -> tuple:
         """(the id this database keeps object_id's grasps under, the file's ObjectSpec or None): a path
@@ -713,8 +717,13 @@ def check_provenance(db: GraspDB, expected) -> ProvenanceReport:
         try:
             have = db.current(prov.object_id, prov.hand_id, prov.engine)
         except UnknownObjectError:
-            missing.append(prov.object_id)
-            continue
+            # a file moved or renamed since the build is the object its content was built as
+            same = db.ids_of_mesh(prov.mesh_hash, prov.hand_id, prov.engine)
+            if not same:
+                missing.append(prov.object_id)
+                continue
+            prov = replace(prov, object_id=same[0])
+            have = db.current(prov.object_id, prov.hand_id, prov.engine)
         diffs = [name for name in ('mesh_hash', 'hand_hash', 'code_version', 'config_hash')
                  if getattr(have, name) != getattr(prov, name)]
         if diffs:

@@ -75,9 +75,10 @@ class _Tee:
 
 
 def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
-                    max_candidates: int = DEMO_DB_CANDIDATES, engine: str = 'pybullet') -> dict:
-    """Check the demo's grasp database (trials on ``engine``) against the current provenance; rebuild
-    it when not fresh.
+                    max_candidates: int = DEMO_DB_CANDIDATES, engine: str = 'pybullet',
+                    objects=None) -> dict:
+    """Check the demo's grasp database (trials on ``engine``) of ``objects`` (ids or files; default the
+    demo's five) against the current provenance; rebuild it when not fresh.
 
     Returns {'path', 'fresh' (before any rebuild), 'problems', 'rebuilt', 'build_s'}. With rebuild
     False a stale database is reported, not touched. The build is the project's own
@@ -87,8 +88,9 @@ def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
     from softhand_planner.database.grasp_db import GraspDB, GraspDBError, check_provenance
     from softhand_sim.engine import stdout_to_stderr
 
+    objects = list(DEMO_OBJECTS if objects is None else objects)
     config = TrialConfig(engine=engine)
-    expected = expected_provenance(DEMO_OBJECTS, config=config)
+    expected = expected_provenance(objects, config=config)
     info = {'path': str(path), 'fresh': False, 'problems': '', 'rebuilt': False, 'build_s': 0.0}
     if path.exists():
         try:
@@ -102,11 +104,11 @@ def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
     if info['fresh'] or not rebuild:
         return info
     print(f'softhand demo: grasp database {path} not fresh ({info["problems"]}): rebuilding it '
-          f'({len(DEMO_OBJECTS)} objects x {max_candidates} candidates, {workers} workers)', file=sys.stderr)
+          f'({len(objects)} objects x {max_candidates} candidates, {workers} workers)', file=sys.stderr)
     path.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     with stdout_to_stderr():   # the builder's progress bar and pybullet's banner stay off stdout
-        build(path, list(DEMO_OBJECTS), config=config, workers=workers, max_candidates=max_candidates,
+        build(path, objects, config=config, workers=workers, max_candidates=max_candidates,
               progress=True)
         with GraspDB(path) as db:
             db.prune_stale()
@@ -120,17 +122,21 @@ def ensure_database(path: pathlib.Path, rebuild: bool = True, workers: int = 2,
 
 def run_shelf(seed: int, out_dir: pathlib.Path, stall_timeout: float, max_attempts: int = 3,
               echo: bool = True, resolve=find_executable, grasp_db: pathlib.Path | None = None,
-              record: pathlib.Path | None = None, extra_args=()) -> tuple[int, dict | None, float]:
+              record: pathlib.Path | None = None, extra_args=(),
+              object_dirs=()) -> tuple[int, dict | None, float]:
     """Run the shelf profile once; (launch status, the task's summary or None, wall seconds). The run
     is stopped only when its nodes print nothing for stall_timeout wall seconds (hung: the task logs
     every transition and rehearsal), never for taking long. record: a bag file the whole graph is
-    recorded into (replaced if it exists). extra_args: more launch arguments (e.g. objects:=a,b)."""
+    recorded into (replaced if it exists). extra_args: more launch arguments (e.g. objects:=a,b).
+    object_dirs: the folders of object files the planner may read (its object_dirs parameter)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     summary_path = out_dir / f'summary_seed{seed}.json'
     if summary_path.exists():
         summary_path.unlink()
-    extra = {'task': {'summary_path': str(summary_path), 'autostart': 'true'},
-             'planner': {'grasp_db': str(grasp_db)} if grasp_db else {}}
+    planner = {'grasp_db': str(grasp_db)} if grasp_db else {}
+    if object_dirs:
+        planner['object_dirs'] = ':'.join(sorted({str(d) for d in object_dirs}))
+    extra = {'task': {'summary_path': str(summary_path), 'autostart': 'true'}, 'planner': planner}
     profile = [dataclasses.replace(n, params={**n.params, **extra.get(n.name, {})})
                for n in PROFILES['shelf']]
     if record is not None:
@@ -182,7 +188,8 @@ def table(summary: dict) -> str:
     return '\n'.join(lines)
 
 
-def render_run(summary: dict, seed: int, out_dir: pathlib.Path, width: int = 320, height: int = 240):
+def render_run(summary: dict, seed: int, out_dir: pathlib.Path, width: int = 320, height: int = 240,
+               objects=None):
     """A PNG strip (up to STRIP_FRAMES frames) and a GIF of every snapshot, rendered in our own
     pybullet client: the shelf scene of this seed, objects and hand posed as the task saw them."""
     from PIL import Image
@@ -198,7 +205,7 @@ def render_run(summary: dict, seed: int, out_dir: pathlib.Path, width: int = 320
         return None, None
     cid = physics.make_client()
     try:
-        scene = build_scene('shelf', seed=seed)
+        scene = build_scene('shelf', objects, seed=seed)
         bodies = scene.spawn(cid)
         ids = {o.id: b for o, b in zip(scene.objects, bodies.object_bodies)}
         model = load_hand_model(hand_urdf_path('softhand'))
@@ -245,8 +252,10 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
     t0 = time.monotonic()
     print(f'softhand demo: shelf task, seed {seed} (log in {out_dir})', file=sys.stderr)
     bag = out_dir / f'demo_seed{seed}.mcap' if args.record else None
+    extra = [f'engine:={args.engine}'] + ([f'objects:={",".join(args.objects)}'] if args.objects else [])
+    files = [pathlib.Path(o).parent for o in args.objects or () if os.sep in o]   # the planner reads them
     rc, summary, _ = run_shelf(seed, out_dir, args.stall_timeout, args.max_attempts, grasp_db=db_path,
-                               record=bag, extra_args=[f'engine:={args.engine}'])
+                               record=bag, extra_args=extra, object_dirs=files)
     bag = str(bag) if bag is not None and bag.exists() else None
     if summary is None:
         msg = f'the task wrote no summary (launch status {rc}); see {out_dir}/launch_seed{seed}.log'
@@ -258,7 +267,7 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
     png = gif = bag_png = None
     if pictures:
         try:
-            png, gif = render_run(summary, seed, out_dir)
+            png, gif = render_run(summary, seed, out_dir, objects=args.objects)
             if bag is not None:      # the run re-posed from its bag alone, with synergy and palm height
                 from softhand_sim.recording.bag_picture import picture
 
@@ -274,6 +283,24 @@ def run_one(seed: int, args, out_dir: pathlib.Path, db_path: pathlib.Path, pictu
             'reason': summary['reason'], 'status': rc, 'bag': bag, 'png': str(png) if png else None,
             'gif': str(gif) if gif else None, 'bag_png': str(bag_png) if bag_png else None,
             'summary': summary}
+
+
+def _check_objects(ap, objects) -> list:
+    """The --objects as the scene will take them (files by absolute path); ap.error names the first
+    one that is unknown, missing or broken, before anything is built or started."""
+    from softhand_sim.world.scenes import SceneError, build_scene
+
+    out = [str(pathlib.Path(o).resolve()) if os.sep in o or pathlib.Path(o).suffix else o for o in objects]
+    for o in out:
+        if ',' in o or (os.sep in o and ':' in o):   # the launch list and object_dirs' separators
+            ap.error(f'--objects: {o!r}: a comma or colon cannot be passed to the nodes; rename the file')
+    if len(set(out)) != len(out):
+        ap.error('--objects: each object once')
+    try:
+        build_scene('shelf', out, seed=0)
+    except (SceneError, ValueError) as e:
+        ap.error(f'--objects: {e}')
+    return out
 
 
 def main(argv=None) -> int:
@@ -294,6 +321,11 @@ def main(argv=None) -> int:
     ap.add_argument('--engine', choices=ENGINES, default=DEFAULT_ENGINE,
                     help='physics engine of the simulator, the rehearsals and the grasp labels (default '
                          '%(default)s)')
+    ap.add_argument('--objects', nargs='+', metavar='ID_OR_FILE',
+                    help='the shelf\'s objects instead of the five: library ids or mesh/URDF files (their '
+                         'grasps are labelled into OUT/user_grasps.sqlite unless --db is given)')
+    ap.add_argument('--max-candidates', type=int, default=DEMO_DB_CANDIDATES,
+                    help='candidates simulated per object when a database is built (default %(default)s)')
     ap.add_argument('--db', help=f'grasp database (default: the shipped {DEMO_DB}, every engine\'s labels)')
     ap.add_argument('--no-rebuild', action='store_true',
                     help='do not rebuild a stale database (run on it anyway, reporting it)')
@@ -306,14 +338,21 @@ def main(argv=None) -> int:
         seeds = parse_seeds(args.sweep) if args.sweep else [args.seed]
     except ValueError as e:
         ap.error(str(e))
+    if args.max_candidates < 1:
+        ap.error('--max-candidates must be >= 1')
+    if args.objects:
+        args.objects = _check_objects(ap, args.objects)
     t0 = time.monotonic()
     from softhand_sim.ros.domain import reserve_ros_domain
     domain = reserve_ros_domain()   # every node process inherits it: no other run hears this one
     print(f'softhand demo: ROS_DOMAIN_ID {domain}', file=sys.stderr)
     out_dir = pathlib.Path(args.out)
-    db_path = pathlib.Path(args.db) if args.db else DEMO_DB   # it holds every engine's labels
+    # the shipped database holds every engine's labels of the five; a user's objects get their own
+    default_db = out_dir / 'user_grasps.sqlite' if args.objects else DEMO_DB
+    db_path = pathlib.Path(args.db) if args.db else default_db
     try:
-        db = ensure_database(db_path, rebuild=not args.no_rebuild, engine=args.engine)
+        db = ensure_database(db_path, rebuild=not args.no_rebuild, engine=args.engine,
+                             max_candidates=args.max_candidates, objects=args.objects)
     except Exception as e:  # noqa: BLE001 -- a failed build is reported, the demo runs without it
         print(f'softhand demo: could not rebuild the grasp database: {e}', file=sys.stderr)
         db = {'path': str(db_path), 'fresh': False, 'problems': str(e), 'rebuilt': False, 'build_s': 0.0}
