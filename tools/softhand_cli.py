@@ -15,8 +15,9 @@ import xml.etree.ElementTree as ET
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PACKAGES = ('softhand_sim', 'softhand_planner', 'softhand_task')
 # the system tests' pytest processes, run side by side: (name, pytest targets)
-SYSTEM_STREAMS = (('system_shelf', ('tests/test_shelf_system.py',)),
-                  ('system', ('tests', '--ignore=tests/test_shelf_system.py')))
+SYSTEM_STREAMS = (('system_shelf', ('tests/test_shelf_system.py', 'tests/test_demo_user_objects_system.py')),
+                  ('system', ('tests', '--ignore=tests/test_shelf_system.py',
+                              '--ignore=tests/test_demo_user_objects_system.py')))
 
 # bench NAME -> module with main(argv); each prints one JSON object with --json.
 BENCHMARKS = {
