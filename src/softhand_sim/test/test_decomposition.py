@@ -55,6 +55,22 @@ def test_convex_bodies_keep_their_hulls_and_shells_go_through_vhacd(tmp_path):
     assert len(shell) > 1 and list(tmp_path.glob('vhacd_*.obj'))
 
 
+def test_flat_bodies_are_no_pieces_and_open_parts_of_a_file_are_hulls(tmp_path):
+    """A file's parts come apart into open tubes and flat caps (a cylinder's cap loaded on its own):
+    the tube is its hull, the cap no piece, and nothing goes to a decomposition (V-HACD hung on a cap)."""
+    tube = trimesh.creation.cylinder(radius=0.035, height=0.16)
+    side = tube.triangles_center[:, 2] ** 2 < 0.079 ** 2
+    cap = trimesh.Trimesh(tube.vertices, tube.faces[~side & (tube.triangles_center[:, 2] > 0)])
+    tube.update_faces(side)
+    cap.remove_unreferenced_vertices()
+    tube.remove_unreferenced_vertices()
+    apart = trimesh.util.concatenate([tube, cap.apply_translation((0.3, 0.0, 0.0))])
+    assert len(apart.split(only_watertight=False)) == 2 and not tube.is_watertight
+    pieces = d.convex_pieces(apart, 'apart', tmp_path)
+    assert len(pieces) == 1 and not list(tmp_path.iterdir())
+    np.testing.assert_allclose(np.ptp(pieces[0], axis=0), [0.07, 0.07, 0.16], atol=1e-3)
+
+
 @pytest.mark.parametrize('method', ['', 'vhacd4', None])
 def test_an_unknown_method_is_refused(tmp_path, method):
     with pytest.raises(d.DecompositionError, match='unknown decomposition method'):

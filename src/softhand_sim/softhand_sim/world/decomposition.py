@@ -2,14 +2,17 @@
 import at module level (pybullet's V-HACD is imported only when asked for by name).
 
 Each body of the mesh (a user's OBJ is often several concatenated parts) is its own convex hull when it
-is nearly convex (solid volume over hull volume at least NEARLY_CONVEX); a concave body with a volume
-(watertight) is split by CoACD (collision-aware approximate convex decomposition, Wei et al. 2022); an
-open shell (a bowl without its thickness) by pybullet's V-HACD 2.2, which voxelises it (CoACD first
-remeshes it into a solid: 156 s for a 624-face bowl). ``method='vhacd'`` takes V-HACD for every concave
-body, for comparison (``./softhand bench objects`` prints both side by side).
+is nearly convex (solid volume over hull volume at least NEARLY_CONVEX); a flat body (thinner than
+MIN_THICKNESS: a lone face, a cap a file's parts left apart) is no piece; a concave body with a volume
+(watertight) is split by CoACD (collision-aware approximate convex decomposition, Wei et al. 2022). A
+mesh that is one open shell (a bowl without its thickness) goes to pybullet's V-HACD 2.2, which
+voxelises it (CoACD first remeshes it into a solid: 156 s for a 624-face bowl); an open body among
+several (a tube a file's caps came apart from) is its hull, as V-HACD cut such tubes into 30-50 thin
+pieces. ``method='vhacd'`` takes V-HACD for the concave solids too, for comparison (``./softhand bench
+objects`` prints both side by side).
 
 Why CoACD (src/softhand_sim/docs/user_objects.md has the figures): its pieces follow the surface (hull
-volume over mesh volume 1.05 on pybullet's bunny, 1.07 on a mug made of a tube, against 1.47 and 1.86
+volume over mesh volume 1.06 on pybullet's bunny, 1.07 on a mug made of a tube, against 1.47 and 1.86
 with V-HACD 2.2), so a grasp meets the object where its mesh is; it is slower (seconds per mesh, once:
 the pieces are cached by the mesh's content hash and the method).
 """
@@ -25,6 +28,8 @@ import trimesh
 METHODS = ('coacd', 'vhacd')
 DEFAULT_METHOD = 'coacd'
 NEARLY_CONVEX = 0.9        # solid volume / hull volume at or above this: the hull is the piece
+MIN_THICKNESS = 1e-3       # m: a body whose hull is thinner than this (a lone face, a flat cap that a
+                           # file's parts left apart) is no piece; V-HACD hung voxelising one
 COACD_THRESHOLD = 0.05     # CoACD's concavity bound (its default; lower splits finer and slower)
 COACD_MAX_PIECES = 32      # an engine collides with every piece: more cost more per step
 COACD_SEED = 0             # CoACD's tree search is seeded: the same mesh gives the same pieces
@@ -41,21 +46,33 @@ def convex_pieces(mesh: trimesh.Trimesh, key: str, cache: pathlib.Path,
     if method not in METHODS:
         raise DecompositionError(f'unknown decomposition method {method!r}; known: {", ".join(METHODS)}')
     pieces = []
-    for k, body in enumerate(mesh.split(only_watertight=False)):
+    bodies = mesh.split(only_watertight=False)
+    for k, body in enumerate(bodies):
         if len(body.vertices) < 4:
             continue
         try:
             hull = body.convex_hull
         except (ValueError, RuntimeError):   # a flat or degenerate body (qhull): no volume to collide
             continue
-        solid = body.is_watertight and body.volume > 0
-        if solid and body.volume >= NEARLY_CONVEX * hull.volume:
-            pieces.append(np.asarray(hull.vertices))
+        if _thickness(hull) < MIN_THICKNESS:
             continue
-        pieces += _cached(body, f'{key[:16]}_{k}', cache, method if solid else 'vhacd')
+        solid = body.is_watertight and body.volume > 0
+        if solid and body.volume < NEARLY_CONVEX * hull.volume:
+            pieces += _cached(body, f'{key[:16]}_{k}', cache, method)
+        elif not solid and len(bodies) == 1:
+            pieces += _cached(body, f'{key[:16]}_{k}', cache, 'vhacd')
+        else:
+            pieces.append(np.asarray(hull.vertices))
     if not pieces:    # degenerate bodies only: the whole mesh's hull
         pieces.append(np.asarray(mesh.convex_hull.vertices))
     return pieces
+
+
+def _thickness(hull: trimesh.Trimesh) -> float:
+    """The least width of a convex hull: the smallest extent of its minimum-volume bounding box."""
+    if hull.volume <= 0:
+        return 0.0
+    return float(np.min(hull.bounding_box_oriented.primitive.extents))
 
 
 def _cached(body: trimesh.Trimesh, key: str, cache: pathlib.Path, method: str) -> list:
