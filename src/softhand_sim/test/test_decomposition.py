@@ -75,3 +75,15 @@ def test_flat_bodies_are_no_pieces_and_open_parts_of_a_file_are_hulls(tmp_path):
 def test_an_unknown_method_is_refused(tmp_path, method):
     with pytest.raises(d.DecompositionError, match='unknown decomposition method'):
         d.convex_pieces(_tube(), 'tube', tmp_path, method=method)
+
+
+def test_a_box_without_its_lid_stays_open(tmp_path):
+    """trimesh's split closes the hole of a one-body mesh: the mesh itself is what is judged, so the
+    open box goes to V-HACD (pieces along its walls) instead of becoming one closed box."""
+    box = trimesh.creation.box(extents=(0.08, 0.12, 0.06))
+    box.update_faces(box.face_normals[:, 2] < 0.9)
+    box.remove_unreferenced_vertices()
+    assert not box.is_watertight and box.split(only_watertight=False)[0].is_watertight
+    pieces = d.convex_pieces(box, 'open_box', tmp_path)
+    assert len(pieces) > 1 and list(tmp_path.glob('vhacd_*.obj'))
+    assert _volume(pieces) < 0.9 * box.convex_hull.volume     # the inside is not filled

@@ -47,6 +47,8 @@ def convex_pieces(mesh: trimesh.Trimesh, key: str, cache: pathlib.Path,
         raise DecompositionError(f'unknown decomposition method {method!r}; known: {", ".join(METHODS)}')
     pieces = []
     bodies = mesh.split(only_watertight=False)
+    if len(bodies) == 1:   # the mesh itself: split fills holes, and a box without its lid came out closed
+        bodies = [mesh]
     for k, body in enumerate(bodies):
         if len(body.vertices) < 4:
             continue
