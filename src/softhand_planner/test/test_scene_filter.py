@@ -8,7 +8,8 @@ import pytest
 
 from softhand_planner.database.grasp_db import StoredGrasp
 from softhand_planner.scene.approach import ApproachRule
-from softhand_planner.scene.scene_filter import SceneFilter, SceneFilterError, obb_overlap
+from softhand_planner.scene.hand_boxes import obb_overlap
+from softhand_planner.scene.scene_filter import SceneFilter, SceneFilterError
 from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose
 from softhand_sim.world.scenes import H_DOWN, H_FORWARD, shelf_scene
@@ -78,6 +79,35 @@ def test_ranked_by_quality_and_rotation(hand, shelf):
     assert flt.filter([], OBJECT) == []
 
 
+def test_fingers_that_close_through_the_lip_come_last(hand, shelf):
+    """A grasp from above just behind the lip: the open hand passes over it and the closed fingers curl
+    in front of it, but half way they go through it (and in a rehearsal they stop on it). It stays
+    offered, after a swept grasp of lower quality."""
+    over_lip = Pose((0.80, 0.0, 0.59), H_DOWN)
+    flt = SceneFilter(hand, shelf.fixture_boxes(), approach_distance=0.0)
+    t = np.array([over_lip.matrix(), FREE.matrix()])
+    assert flt.free_mask(t).tolist() == [True, True]
+    assert flt.swept_mask(t).tolist() == [False, True]
+    out = flt.filter([stored(0, over_lip, 0.9), stored(1, FREE, 0.5)], OBJECT)
+    assert [(g.candidate_index, g.swept) for g in out] == [(1, True), (0, False)]
+    # open all the way (sigma 0) the sweep is the open hand: nothing to flag
+    assert SceneFilter(hand, shelf.fixture_boxes(), closed_sigma=0.0).swept_mask(t).tolist() == [True, True]
+
+
+def test_open_hand_free_is_the_filters_open_check(hand, shelf):
+    """The offline candidates' support-plane check (hand_boxes.open_hand_free) is the open-hand check
+    the scene filter makes: a database row's provenance covers only this kernel."""
+    from softhand_planner.scene.hand_boxes import open_hand_free
+
+    rng = np.random.default_rng(5)
+    t = np.array([Pose((rng.uniform(0.7, 1.05), rng.uniform(-0.3, 0.3), rng.uniform(0.45, 0.75)),
+                       rng.normal(size=4)).matrix() for _ in range(150)])
+    free = open_hand_free(hand, shelf.fixture_boxes(), t)
+    assert 10 < free.sum() < 140
+    both = SceneFilter(hand, shelf.fixture_boxes(), approach_distance=0.0, closed_sigma=0.0).free_mask(t)
+    assert np.array_equal(free, both)
+
+
 def test_numpy_agrees_with_fcl(hand, shelf):
     rng = np.random.default_rng(3)
     poses = []
@@ -117,12 +147,12 @@ def test_bad_input(hand, shelf):
 
 def test_batched_closed_hand_matches_the_model(hand):
     """The per-grasp closed hand (batched forward kinematics) equals the model's own geometry."""
-    from softhand_planner.scene.scene_filter import _BatchedHandBoxes
+    from softhand_planner.scene.hand_boxes import BatchedHandBoxes
 
     inv = np.linalg.inv(hand.T_base_grasp)
     qs = [hand.free_closure(s) for s in (0.0, 0.4, 1.0)]
     qs[1] = {k: v * 0.7 for k, v in qs[1].items()}
-    bt = _BatchedHandBoxes(hand, inv)
+    bt = BatchedHandBoxes(hand, inv)
     got = bt.poses(bt.angles(qs))
     for q, boxes in zip(qs, got):
         want = [inv @ s.T_base_shape for s in hand.collision_geometry(q)]

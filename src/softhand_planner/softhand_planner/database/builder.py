@@ -40,7 +40,7 @@ _TRIAL_MODULES = ('softhand_sim.emulator.grasp_trial', 'softhand_sim.emulator.ha
                   'softhand_sim.poses', 'softhand_sim.world.objects', 'softhand_sim.world.decomposition')
 _CANDIDATE_MODULES = ('softhand_planner.candidates.mvbb', 'softhand_planner.candidates.grasp_poses',
                       'softhand_planner.candidates.collision', 'softhand_planner.database.candidate_set',
-                      'softhand_planner.scene.scene_filter')
+                      'softhand_planner.scene.hand_boxes')
 # An engine's own modules, beyond those above: its rows' code version covers them too. pybullet's
 # boundary (engine.pybullet_engine, engine.world) joins the shared list at its database's next rebuild;
 # until then its rows keep the digest they were built with.

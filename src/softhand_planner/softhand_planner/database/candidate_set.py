@@ -25,17 +25,16 @@ def planner_candidates(obj, hand_model, max_candidates: int, seed: int) -> list:
     Candidates whose open hand cuts the support plane at the object's rest pose are left out: the
     trial would reject them at t = 0 (``hand_in_ground``), and they would only use up the budget."""
     from softhand_planner.candidates import grasp_poses
-    from softhand_planner.scene.scene_filter import SceneFilter
+    from softhand_planner.scene.hand_boxes import open_hand_free
 
     # the paper's 40 per box for a small budget (its best candidates are the same as before the added
     # faces), up to SAMPLES_PER_BOX for a large one
     per_box = min(SAMPLES_PER_BOX, max(40, int(max_candidates)))
     cands = grasp_poses.candidates(obj, hand_model, n_boxes=5, samples_per_box=per_box, seed=seed)
     if cands:
-        plane = SceneFilter(hand_model, [((4.0, 4.0, 1.0), Pose((0.0, 0.0, -0.5)))], approach_distance=0.0,
-                            closed_sigma=0.0)
+        plane = [((4.0, 4.0, 1.0), Pose((0.0, 0.0, -0.5)))]
         rest = obj.rest_pose().matrix()
-        free = plane.free_mask(np.array([rest @ c.pose.matrix() for c in cands]))
+        free = open_hand_free(hand_model, plane, np.array([rest @ c.pose.matrix() for c in cands]))
         cands = [c for c, ok in zip(cands, free) if ok]
     by_box = {}
     for c in cands:
