@@ -110,6 +110,31 @@ def test_shelf_wall_gaps_keep_side_and_back_room():
                                 wall_gaps=[(0.1, 0.2, 0.3)])
 
 
+def test_the_drill_shows_its_grasp_side_to_the_middle(monkeypatch):
+    """The drill's grasp side (its -x, turned to world +y by its base yaw) faces the shelf's middle in
+    either half, and turning it moves neither its footprint nor the other objects."""
+    halves = set()
+    for seed in range(6):
+        sc = scenes.build_scene('shelf', seed=seed)
+        drill = dict(zip(sc.object_ids(), sc.object_poses))['power_drill']
+        y = drill.position[1]
+        halves.add(bool(y > 0))
+        assert (drill.rotation() @ (-1.0, 0.0, 0.0))[1] * np.sign(y) < -0.9, seed   # toward y = 0
+    assert halves == {True, False}
+    left = next(s for s in range(6) if scenes.build_scene('shelf', seed=s).object_poses[
+        scenes.build_scene('shelf', seed=s).object_ids().index('power_drill')].position[1] > 0)
+    turned = scenes.build_scene('shelf', seed=left)
+    monkeypatch.setattr(scenes, 'SHELF_FACE_MIDDLE', ())
+    plain = scenes.build_scene('shelf', seed=left)
+    for o, a, b in zip(turned.objects, turned.object_poses, plain.object_poses):
+        oid = o.id
+        va, vb = _world_vertices(o, a), _world_vertices(o, b)
+        for f in (np.min, np.max):
+            assert np.allclose(f(va, axis=0), f(vb, axis=0), atol=5e-3), oid   # the same footprint
+        cos = abs(float(np.dot(a.quaternion, b.quaternion)))        # cos of half the turn between them
+        assert cos == pytest.approx(0.0 if oid == 'power_drill' else 1.0, abs=1e-6), oid
+
+
 def _hull4(pts):
     centre = pts.mean(axis=0)
     order = np.argsort(np.arctan2(pts[:, 1] - centre[1], pts[:, 0] - centre[0]))

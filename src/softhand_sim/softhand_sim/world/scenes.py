@@ -40,11 +40,17 @@ _SHELF_OBJECTS = ('large_clamp', 'soap_bar', 'power_drill', 'cracker_box', 'book
 # Shelf yaws (rad) per object, about the rest pose: the hand comes from the front (-x) or from above
 # within the 0.3 m height, so each object shows the face its feasible grasps need. Long axis along the
 # depth x: the cracker box's 60 mm face toward the hand (a front grasp with the fingers up), the soap
-# bar and the clamp under a top grasp with the fingers along their length; the drill's side toward the
-# hand: its +y side, where the database's side grasps of the grip hold (the mirrored side drops it).
+# bar and the clamp under a top grasp with the fingers along their length; the drill's grip side to
+# world +y, where the database's side grasps of the grip come from (SHELF_FACE_MIDDLE below).
 # Objects not listed take any multiple of 90 deg.
 SHELF_YAWS = {'cracker_box': (0.0, math.pi), 'soap_bar': (0.0, math.pi), 'large_clamp': (0.0, math.pi),
               'power_drill': (-0.5 * math.pi,), 'book': (0.0, math.pi)}
+# Objects whose grasps need the side the yaw above turns to world +y (the drill's side grasps of its
+# grip: from its chuck's side the body overhangs the grip and the hand has no way in): one that stands
+# in the left half (y > 0) is turned a half turn, so that side faces the shelf's middle and not the
+# wall 3 cm away, where no hand reaches it. The same footprint, so the other objects' placement does
+# not change.
+SHELF_FACE_MIDDLE = ('power_drill',)
 SHELF_OBJECT_GAP = 0.004   # m between objects (and to the walls) at placement
 # Room (m) kept around an object from every other one: the front grasps of the tall thin objects wrap
 # the fingers round their sides (finger 14 mm thick)
@@ -391,7 +397,8 @@ def _floor() -> FixtureBox:
     return FixtureBox.from_bounds('floor', (-3.0, -3.0, -0.05), (3.0, 3.0, 0.0), (0.8, 0.8, 0.8, 1.0))
 
 
-def _place(objects, region: Region, seed: int, object_poses, yaws=None, wall_gaps=None, clearances=None):
+def _place(objects, region: Region, seed: int, object_poses, yaws=None, wall_gaps=None, clearances=None,
+           face_middle=()):
     if object_poses is not None:
         if len(object_poses) != len(objects):
             raise SceneError(f'{len(object_poses)} object poses given for {len(objects)} objects')
@@ -402,6 +409,9 @@ def _place(objects, region: Region, seed: int, object_poses, yaws=None, wall_gap
                              yaws=[(yaws or {}).get(o.id) for o in objects],
                              wall_gaps=[(wall_gaps or {}).get(o.id, 0.0) for o in objects],
                              clearances=[(clearances or {}).get(o.id, 0.0) for o in objects])
+    mid = region.centre()
+    slots = [(x, y, z, yaw + math.pi if o.id in face_middle and y > mid[1] else yaw)
+             for o, (x, y, z, yaw) in zip(objects, slots)]
     return [object_pose_from_placement(o.rest_pose(), fp, *slot)
             for o, fp, slot in zip(objects, footprints, slots)]
 
@@ -447,9 +457,10 @@ def shelf_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
     regions = {'shelf': shelf, 'box': _open_box_region('box', box_xy, 0.0, BOX_OUTER, True)}
     objs = _resolve_objects(objects, _SHELF_OBJECTS, 5)
     try:
-        poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, SHELF_WALL_GAPS, SHELF_CLEARANCES)
+        poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, SHELF_WALL_GAPS, SHELF_CLEARANCES,
+                       SHELF_FACE_MIDDLE)
     except PlacementError:   # the gaps leave too little room for this seed: the same seed, no gaps
-        poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS)
+        poses = _place(objs, shelf, seed, object_poses, SHELF_YAWS, face_middle=SHELF_FACE_MIDDLE)
     # top grasps slide in under the shelf's top from a pre-grasp whose whole hand (H to fingertip
     # 0.15 m) is in front of the shelf
     return Scene('shelf', fixtures, objs, poses, regions, Pose((0.0, 0.0, z0 + 0.5 * h), H_FORWARD), seed,
