@@ -88,8 +88,11 @@ services:
       stored, else the free closure at closed_sigma) at the grasp, closed and raised by the scene's lift
       (the shelf: 5 cm, the 4 cm lip and 1 cm), and open along the approach the task flies (softhand_planner.scene.approach:
       1 cm steps back along H's z up to approach_distance; in the shelf also level in from in front of it,
-      and a grasp from above slid in under the shelf's top, 3 cm above it, then down). Best first by quality - rotation_weight x rotation distance to start.pose / pi
-      (interfaces_doc/grasp_quality.md). Empty when nothing is free, the object is not in the database or
+      and a grasp from above slid in under the shelf's top, 3 cm above it, then down). Ranked: first the
+      grasps whose fingers also sweep clear of the fixtures while closing (the hand checked a quarter, half
+      and three quarters of the way from open to closed; a finger that curls through the shelf's lip stops
+      on it), then the others; in each group best first by quality - rotation_weight x rotation distance
+      to start.pose / pi (interfaces_doc/grasp_quality.md). Empty when nothing is free, the object is not in the database or
       the database is missing, foreign or damaged (reason in /diagnostics as "planner_node:
       filter_grasps" and in the log).
 parameters:
