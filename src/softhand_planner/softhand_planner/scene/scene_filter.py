@@ -228,13 +228,12 @@ class SceneFilter:
         bt = self._batched_model()
         rest = bt.angles([self.model.free_closure(0.0)])
         closed = bt.angles(self._closed_configs(closed_q, range(n)))
-        for f in SWEEP_FRACTIONS:
-            tb = bt.poses(rest + f * (closed - rest))
-            ext = (np.abs(tb[:, :, :3, :3]) @ bt.half[None, :, :, None])[..., 0]
-            lo, hi = (tb[:, :, :3, 3] - ext).min(axis=1), (tb[:, :, :3, 3] + ext).max(axis=1)
+        for f in SWEEP_FRACTIONS:   # the grasps still clear; interpolated angles stay within the limits
             idx = np.nonzero(ok)[0]
-            boxes = (tb[idx], bt.half, (0.5 * (lo + hi)[idx], 0.5 * (hi - lo)[idx]))
-            ok[idx[self.boxes.hand_collides(T_world_h[idx], boxes)]] = False
+            if not len(idx):
+                break
+            configs = [dict(zip(bt.movable, row)) for row in rest + f * (closed[idx] - rest)]
+            ok[idx[self.boxes.hand_collides(T_world_h[idx], bt.boxes(configs))]] = False
         return ok
 
     # -- the filter ----------------------------------------------------------------------------------
