@@ -15,7 +15,7 @@ import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
@@ -208,6 +208,19 @@ def parse_step_command(msg) -> tuple:
         v = [got[n] for n in STEP_WRIST]
         wrist = (v[:3], v[3:])
     return stamp_ns(msg.header.stamp), got.get(STEP_SYNERGY), wrist
+
+
+def events_executor():
+    """rclpy's EventsExecutor where it exists (Jazzy ships it as experimental), for a node whose
+    callbacks all run in its executor: in lock-step every control step brings several messages, and
+    the SingleThreadedExecutor's rebuilt wait set per message cost more than the step's physics (seed 0
+    of the shelf: task_node took 90 s of wall time against 74 s; planner_node, which only listens
+    then, a fifth of a core). Not for a node that takes messages itself (sim_node's polled group)."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return SingleThreadedExecutor()
+    return EventsExecutor()
 
 
 def run_node(node_factory, args=None, close=None, executor_factory=None) -> int:

@@ -9,7 +9,6 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray, PoseStamped
 from nav_msgs.srv import GetPlan
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -22,6 +21,7 @@ from softhand_sim.poses import Pose, PoseError
 from softhand_sim.ros.common import (
     SceneObjects,
     descriptor,
+    events_executor,
     pose_from_msg,
     pose_to_msg,
     qos_latched,
@@ -166,7 +166,8 @@ class TaskNode(Node):
             if self.rehearse else None
         self.replies = PlannerReplies(self.task, pool, scene=self.scene_name, hand=self.hand,
                                       engine=self.engine, limit=self.rehearse,
-                                      confirm=bool(gp('rehearse_confirm').value), log=self._log)
+                                      confirm=bool(gp('rehearse_confirm').value), log=self._log,
+                                      plan_ahead=self._plan_ahead)
         self.report = RunReport(self.task, self.seed, str(gp('summary_path').value))
 
         self.palm: Pose | None = None
@@ -390,6 +391,27 @@ class TaskNode(Node):
 
         future.add_done_callback(done)
 
+    def _plan_ahead(self, req, placing: str, done):
+        """Ask the planner about the object expected next, in the scene of the state answered last with
+        ``placing`` gone (the rehearsals ahead, softhand_task.rehearsal.ahead); done(grasps), None when
+        the call failed."""
+        if not self.planner.service_is_ready():
+            done(None)
+            return
+        t = self._last_obs.t if self._last_obs is not None else self._sim_time()
+        msg = _plan_request(req, t)
+        msg.goal.header.frame_id = f'{req.object_id}|{placing}'   # planner_node's filter_grasps: without
+        future = self.planner.call_async(msg)
+
+        def on_done(f):
+            try:
+                grasps = _ranked_grasps(f.result())[0]
+            except Exception:  # noqa: BLE001 -- nothing is played ahead; the real request asks again
+                grasps = None
+            done(grasps)
+
+        future.add_done_callback(on_done)
+
     def close(self):
         """Stop the rehearsal workers (at shutdown)."""
         self.replies.close()
@@ -490,17 +512,6 @@ def _worker_count(value: int) -> int:
     return default_workers() if value == 0 else available_cores() if value < 0 else value
 
 
-def _executor():
-    """rclpy's EventsExecutor where it exists (Jazzy ships it as experimental): in lock-step every
-    control step brings two messages, and the SingleThreadedExecutor's rebuilt wait set per message
-    cost more than the step's physics (seed 0 of the shelf: 90 s of wall time against 74 s)."""
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
-        return SingleThreadedExecutor()
-    return EventsExecutor()
-
-
 def _close(node: TaskNode) -> None:
     if node.task.state != State.WAIT:
         node.write_summary()   # interrupted (Ctrl-C, the profile stopping): what happened so far
@@ -508,7 +519,7 @@ def _close(node: TaskNode) -> None:
 
 
 def main(args=None):
-    return run_node(TaskNode, args, close=_close, executor_factory=_executor)
+    return run_node(TaskNode, args, close=_close, executor_factory=events_executor)
 
 
 if __name__ == '__main__':
