@@ -78,9 +78,7 @@ services:
     type: nav_msgs/srv/GetPlan
     description: >-
       The online scene filter (softhand_planner.scene.scene_filter). Request as for plan_grasps, but
-      goal.header.frame_id must be an object the grasp database (grasp_db) holds, optionally followed by
-      "|" and comma-separated ids of objects to leave out of the scene (the task asking about the scene an
-      attempt will leave, "soap_bar|large_clamp"): a library id, or the path
+      goal.header.frame_id must be an object the grasp database (grasp_db) holds: a library id, or the path
       of a mesh or URDF file inside object_dirs, found by its content (a moved or renamed copy of the file
       a build read is the same object; an edited file is a new one, with no grasps until built; a file
       more than 2 m across, as a mesh in millimetres reads, is refused). Response:

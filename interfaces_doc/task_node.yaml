@@ -36,8 +36,7 @@ publishers:
       One status "task_node: shelf task" (level ERROR when failed, else OK; message = state and reason)
       with values state, score, placed, objects, current_object, attempts, sim_time, wall_time, and
       where the time went: planning_wall_s, rehearsing_wall_s, rehearsal_sim_s, rehearsals_run,
-      attempts_wall_s, attempts_sim_s, rehearsal_workers, rehearsals_ahead (played during an attempt for
-      the object expected next), rehearsals_adopted (of those, the ones a real request took over).
+      attempts_wall_s, attempts_sim_s, rehearsal_workers.
   - name: /wrist_pose_command
     type: geometry_msgs/msg/PoseStamped
     qos: {reliability: reliable, durability: volatile, depth: 10}
@@ -214,15 +213,8 @@ parameters:
       places the object in the box is the one tried, none = no feasible grasp for that object now. 0 = off
       (the planner's ranking as it is). Each rehearsal runs at most 45 s of sim time, on
       rehearsal_workers worker processes side by side; the choice is the one of the serial rule whatever
-      order they finish in, and rehearsals it no longer needs are cancelled. As an attempt starts, the
-      object the next round will ask about first is asked about now and its best grasps are played ahead
-      on the workers the attempt leaves idle, in the world the attempt's own rehearsal ended in
-      (softhand_task.rehearsal.ahead); a real request takes such a rehearsal over only when its world is
-      the same within 1 mm and 1 deg for every object on the shelf (in the box: anywhere), the hand's
-      start within 2 mm and 1 deg and the grasp the same, else it is cancelled and played afresh: a
-      function of the simulated states, so the same seed gives the same run. The world waits for the
-      answer about the next object before it moves on. Outcomes go to the log and the summary's
-      "rehearsals", the chosen ranks to its "choices".
+      order they finish in, and rehearsals it no longer needs are cancelled. Outcomes go to the log and
+      the summary's "rehearsals", the chosen ranks to its "choices".
   - name: rehearse_confirm
     type: bool
     default: true

@@ -92,9 +92,6 @@ def test_objects_end_in_the_box_by_the_simulators_state_and_a_seed_replays_under
     key = [(r['object'], r['grasp'], r['outcome'], r['sim_s']) for r in s['rehearsals']]
     assert [(r['object'], r['grasp'], r['outcome'], r['sim_s']) for r in s2['rehearsals']] == key
     assert s2['choices'] == s['choices']
-    # the second object's rehearsals were played during the first's attempt and taken over, in both
-    ahead = [(r['time']['rehearsals_ahead'], r['time']['rehearsals_adopted']) for r in (s, s2)]
-    assert ahead[0] == ahead[1] and ahead[0][1] >= 1, ahead
     assert s2['sim_time'] == s['sim_time']
     final = {k: p.position.tolist() for k, p in objs.items()}
     assert {k: p.position.tolist() for k, p in objs2.items()} == final

@@ -106,9 +106,9 @@ def test_filter_grasps_uses_the_scene_of_the_requests_stamp(graph):
     cli = client_node.create_client(GetPlan, 'filter_grasps')
     assert cli.wait_for_service(timeout_sec=10.0)
 
-    def ask(sec, frame_id='soap_bar'):
+    def ask(sec):
         req = GetPlan.Request(goal=PoseStamped())
-        req.goal.header.frame_id = frame_id
+        req.goal.header.frame_id = 'soap_bar'
         req.goal.header.stamp.sec = sec
         req.goal.pose = pose_to_msg(OBJECT)
         fut = cli.call_async(req)
@@ -120,8 +120,6 @@ def test_filter_grasps_uses_the_scene_of_the_requests_stamp(graph):
 
     assert ask(1) == 1        # the scene the request is about: the neighbour away
     assert ask(2) == 0        # the neighbour on the object
-    assert ask(2, 'soap_bar|cracker_box') == 1   # asked ahead: the scene once the neighbour is gone
-    assert ask(2, 'soap_bar|mug') == 0           # one not in the scene changes nothing
     assert ask(0) == 0        # unstamped: the latest scene
     assert ask(5) == 0        # newer than any kept: the newest not after it
     client_node.destroy_publisher(scene_pub)

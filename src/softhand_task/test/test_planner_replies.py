@@ -39,7 +39,7 @@ class FakeWork:
     made = []
 
     def __init__(self, pool, scene, objects, palm, object_id, grasps, cfg, *, limit, hand, engine, confirm,
-                 report, ahead=None):
+                 report):
         self.kw = dict(scene=scene, object_id=object_id, limit=limit, hand=hand, engine=engine,
                        confirm=confirm)
         self.steps, self.choice_ = 2, (1, False)
@@ -100,7 +100,7 @@ def test_without_a_pool_the_replies_go_on_as_they_are():
     budget = r.time_budget(10.0, 33.333)
     assert budget == {'planning_wall_s': 2.0, 'rehearsing_wall_s': 0.0, 'rehearsal_sim_s': 0.0,
                       'rehearsals_run': 0, 'attempts_wall_s': 8.0, 'attempts_sim_s': 33.33,
-                      'rehearsal_workers': 0, 'rehearsals_ahead': 0, 'rehearsals_adopted': 0}
+                      'rehearsal_workers': 0}
 
 
 def test_a_rehearsed_reply_offers_the_chosen_grasp(work):

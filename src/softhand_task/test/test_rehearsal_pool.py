@@ -10,9 +10,7 @@ import pytest
 from softhand_sim.poses import Pose
 from softhand_sim.ros.domain import cpu_seconds
 from softhand_sim.world.scenes import build_scene
-from softhand_task.machine.task_types import TaskGeometry
-from softhand_task.rehearsal.ahead import RehearsalsAhead
-from softhand_task.rehearsal.pool import RankedRehearsals, RehearsalPool, default_workers
+from softhand_task.rehearsal.pool import RehearsalPool, default_workers
 
 ON_AIR = ('not lifted', 'dropped')   # what a grasp that closes on air fails with
 
@@ -86,35 +84,3 @@ def test_a_lost_worker_is_replaced_and_its_job_played_again(job, fault):
         assert st.state == 'done' and st.result.reason.startswith(ON_AIR) and st.tries == 2
         assert pool.lost_workers == 1 and pool.alive() == 1 and pool._workers[0].process.pid != pid
         assert 'replaced' in pool.events[0][1]
-
-
-def test_a_rehearsal_played_ahead_is_adopted_only_by_the_same_world(job):
-    geometry = TaskGeometry.from_scene(build_scene('shelf', objects=[]))
-    soap, grasp = job['objects']['soap_bar'], job['grasp']
-    base = {k: job[k] for k in ('scene', 'hand')}
-
-    def moved(d):   # the soap and its grasp d m along x
-        return {'soap_bar': Pose(soap.position + (d, 0.0, 0.0), soap.quaternion)}, \
-            Pose(grasp.position + (d, 0.0, 0.0), grasp.quaternion)
-
-    with RehearsalPool(1) as pool:
-        ahead = RehearsalsAhead(pool, geometry)
-        ahead.play(job['objects'], job['palm'], 'soap_bar', [grasp], confirm=False, limit=1, **base)
-        assert ahead.pending == 1 and ahead.played == 1
-        # 0.3 mm off: the same world to a rehearsal; the request plays nothing anew
-        objects, g = moved(0.0003)
-        work = RankedRehearsals(pool, 'shelf', objects, job['palm'], 'soap_bar', [g], confirm=False, limit=1,
-                                ahead=ahead)
-        assert work.run() == (None, False) and ahead.adopted == 1 and len(pool._status) == 1
-        played_ahead = work.used()[0][1]
-        assert played_ahead.reason.startswith(ON_AIR)
-
-        ahead.play(job['objects'], job['palm'], 'soap_bar', [grasp], confirm=False, limit=1, **base)
-        first = max(pool._status)
-        # 5 mm off: another world; the one played ahead is cancelled and the grasp played afresh
-        objects, g = moved(0.005)
-        work = RankedRehearsals(pool, 'shelf', objects, job['palm'], 'soap_bar', [g], confirm=False, limit=1,
-                                ahead=ahead)
-        assert pool.status(first).state == 'cancelled' and ahead.pending == 0 and ahead.adopted == 1
-        work.run()
-        assert len(pool._status) == 3 and work.used()[0][1].reason.startswith(ON_AIR)

@@ -20,7 +20,6 @@ from softhand_task.machine.shelf_task import (
     min_jerk,
     slerp,
 )
-from softhand_task.rehearsal.ahead import same_world
 
 GEOM = TaskGeometry.from_scene(build_scene('shelf', objects=[]))
 DT = 0.01
@@ -165,34 +164,6 @@ def test_front_most_object_first():
     run(task, world)
     picked = [w.split(':')[0] for _, _, to, w in task.transitions if to == 'parking']
     assert picked == ['a', 'b', 'c']   # x = 0.90, 0.95, 1.00
-
-
-def test_the_line_a_new_round_would_ask_is_predicted_without_touching_the_records():
-    task, world = ShelfTask(GEOM), World()
-    run(task, world, until=lambda t: t.state == State.PARKING)   # 'a' is being picked
-    poses = {k: Pose(p) for k, p in world.objects.items()}
-    before = task.summary()
-    assert task.in_line(poses) == ['a', 'b', 'c']
-    assert task.in_line(poses, placing='a') == ['b', 'c']
-    poses['c'] = Pose((0.80, 0.0, 0.56))            # pushed to the front
-    poses['b'] = Pose(GEOM.box_drop_point() * (1.0, 1.0, 0.0) + (0.0, 0.0, 0.1))   # fell in the box
-    assert task.in_line(poses, placing='a') == ['c']
-    task.records['c'].attempts = task.cfg.max_attempts   # given up
-    assert task.in_line(poses, placing='a') == []
-    task.records['c'].attempts = 0
-    assert task.summary() == before
-
-
-def test_same_world_to_a_rehearsal_within_a_millimetre_on_the_shelf_anywhere_in_the_box():
-    shelf = Pose((0.95, 0.0, 0.56))
-    box = Pose(GEOM.box_drop_point() * (1.0, 1.0, 0.0) + (0.0, 0.0, 0.1))   # in the box
-    near = Pose((0.9508, 0.0, 0.56))
-    turned = Pose((0.95, 0.0, 0.56), (0.0, 0.0, math.sin(math.radians(0.75)), math.cos(math.radians(0.75))))
-    assert same_world({'a': shelf, 'b': box}, {'a': near, 'b': Pose(box.position + (0.05, 0.05, 0.0))}, GEOM)
-    assert not same_world({'a': shelf}, {'a': turned}, GEOM)          # 1.5 deg
-    assert not same_world({'a': shelf}, {'a': Pose((0.952, 0.0, 0.56))}, GEOM)
-    assert not same_world({'a': shelf, 'b': box}, {'a': shelf, 'b': shelf}, GEOM)
-    assert not same_world({'a': shelf}, {'a': shelf, 'b': box}, GEOM)
 
 
 def test_same_inputs_same_run():

@@ -312,9 +312,7 @@ class PlannerNode(Node):
 
         response.plan.header.frame_id = self.get_parameter('world_frame').value
         response.plan.header.stamp = self.get_clock().now().to_msg()
-        # "id|a,b": the scene as it will be once a and b are gone (the task asking ahead)
-        object_id, _, without = request.goal.header.frame_id.strip().partition('|')
-        gone = {k.strip() for k in without.split(',') if k.strip()}
+        object_id = request.goal.header.frame_id.strip()
         t0 = time.perf_counter()
         status = DiagnosticStatus(name='planner_node: filter_grasps', hardware_id=self._hand.name)
 
@@ -333,7 +331,7 @@ class PlannerNode(Node):
             others = {}
             if self.get_parameter('avoid_objects').value:
                 seen = self.scene_objects(stamp_ns(request.goal.header.stamp))
-                others = {k: p for k, p in seen.items() if k != object_id and k not in gone}
+                others = {k: p for k, p in seen.items() if k != object_id}
             kept, clear = disputed_last(*filter_neighbours_first(
                 self._hand, scene.fixture_boxes(), stored, T_wo, start, neighbours=others,
                 object_clearance=self.get_parameter('object_clearance').value, object_id=object_id,

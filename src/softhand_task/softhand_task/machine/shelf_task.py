@@ -263,27 +263,25 @@ class ShelfTask:
         self.goto(State.FAILED, obs, reason)
 
     def _remaining(self, obs) -> list:
-        """Objects still on the shelf and not given up, front-most (smallest x) first; the others'
-        accounts closed."""
-        for k, r in self.records.items():
-            p = obs.objects.get(k)
-            if p is not None and self.geometry.in_box(p.position):
-                if r.result != Result.PLACED:
-                    r.result, r.t_end = Result.PLACED, obs.t
-            elif r.result in OPEN_RESULTS and (p is None or not self.geometry.in_shelf(p.position)):
-                r.result, r.t_end = Result.LOST, obs.t
-            elif r.result in OPEN_RESULTS and r.attempts >= self.cfg.max_attempts:
-                r.result, r.t_end = Result.GAVE_UP, obs.t
-        return self.in_line(obs.objects)
-
-    def in_line(self, objects: dict, placing: str | None = None) -> list:
-        """The objects a new round would ask about, in its order, were they where ``objects`` shows
-        them and ``placing`` in the box: on the shelf, not given up, front-most (smallest x) first."""
+        """Objects still on the shelf and not given up, front-most (smallest x) first."""
         out = []
         for k, r in self.records.items():
-            p = objects.get(k)
-            if (k == placing or p is None or self.geometry.in_box(p.position)
-                    or not self.geometry.in_shelf(p.position) or r.attempts >= self.cfg.max_attempts):
+            p = obs.objects.get(k)
+            if p is None:
+                if r.result in OPEN_RESULTS:
+                    r.result, r.t_end = Result.LOST, obs.t
+                continue
+            if self.geometry.in_box(p.position):
+                if r.result != Result.PLACED:
+                    r.result, r.t_end = Result.PLACED, obs.t
+                continue
+            if not self.geometry.in_shelf(p.position):
+                if r.result in OPEN_RESULTS:
+                    r.result, r.t_end = Result.LOST, obs.t
+                continue
+            if r.attempts >= self.cfg.max_attempts:
+                if r.result in OPEN_RESULTS:
+                    r.result, r.t_end = Result.GAVE_UP, obs.t
                 continue
             out.append((float(p.position[0]), k))
         return [k for _, k in sorted(out)]

@@ -23,7 +23,6 @@ from softhand_sim.poses import rotation_angle
 from softhand_sim.world.objects import get_object
 from softhand_sim.world.scenes import build_scene
 from softhand_task.machine.shelf_task import ShelfTask, TaskConfig, TaskGeometry
-from softhand_task.rehearsal.ahead import RehearsalsAhead
 from softhand_task.rehearsal.pool import RankedRehearsals, RehearsalPool
 from softhand_task.rehearsal.rehearse import REHEARSALS, drive
 
@@ -59,33 +58,20 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
     spent = {'rehearsal_sim_s': 0.0, 'rehearsal_sim_played_s': 0.0, 'rehearsing_wall_s': 0.0,
              'rehearsals_run': 0}
 
-    ahead = RehearsalsAhead(pool, task.geometry)
-
-    def filtered(object_id, object_pose, palm, poses):
-        """planner_node's filter_grasps: the object's database grasps free in this scene, ranked."""
-        others = {k: p for k, p in poses.items() if k != object_id}
-        kept, _ = disputed_last(*filter_neighbours_first(
-            world.model, fixtures, stored[object_id], object_pose, palm,
-            neighbours=others, object_clearance=object_clearance, clearance=SHELF_CLEARANCE,
-            rotation_weight=ROTATION_WEIGHT, approach=approach, lift=empty.lift), stored[object_id])
-        return kept
-
     def plan(request, poses):
-        kept = filtered(request.object_id, request.object_pose, request.palm, poses)
+        others = {k: p for k, p in poses.items() if k != request.object_id}
+        kept, _ = disputed_last(*filter_neighbours_first(
+            world.model, fixtures, stored[request.object_id], request.object_pose, request.palm,
+            neighbours=others, object_clearance=object_clearance, clearance=SHELF_CLEARANCE,
+            rotation_weight=ROTATION_WEIGHT, approach=approach, lift=empty.lift), stored[request.object_id])
         grasps = [g.pose for g in kept]
         if not rehearse or not grasps:
             choices.append({'object': request.object_id, 'rank': 1 if grasps else None})
             return grasps, []
         t0 = time.perf_counter()
         work = RankedRehearsals(pool, 'shelf', poses, request.palm, request.object_id, grasps, cfg,
-                                limit=rehearse, confirm=confirm, engine=engine, ahead=ahead)
+                                limit=rehearse, confirm=confirm, engine=engine)
         k, last = work.run()
-        expected = ahead.expected(task, work, request.object_id) if k is not None else None
-        if expected is not None:   # as task_node: asked about in the scene seen now without the object
-            oid, objects, palm = expected   # being placed, played in the world its rehearsal predicts
-            now = {k: p for k, p in poses.items() if k != request.object_id}
-            ahead.play(objects, palm, oid, [g.pose for g in filtered(oid, objects[oid], palm, now)],
-                       confirm=confirm, limit=rehearse, scene='shelf', engine=engine, config=cfg)
         spent['rehearsing_wall_s'] += time.perf_counter() - t0
         spent['rehearsal_sim_played_s'] += work.sim_time
         spent['rehearsals_run'] += work.played
@@ -107,10 +93,7 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
         return ([grasps[k]], [f'#{k + 1} rehearsed'], last) if k is not None else ([], [])
 
     start = dict(zip(ids, world.object_poses()))
-    sim = drive(world, task, plan, max_sim_time=max_sim,
-                on_step=lambda t: pool.poll() if ahead.pending else None)   # the rehearsals ahead go on
-    ahead.drop()
-    spent['rehearsal_sim_played_s'] += ahead.dropped_sim
+    sim = drive(world, task, plan, max_sim_time=max_sim)
     final = dict(zip(ids, world.object_poses()))
     world.close()
     if log is not None:   # where the objects left behind are, and how far they were moved or tipped
@@ -129,6 +112,5 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
             'rehearsal_sim_s': round(spent['rehearsal_sim_s'], 2),
             'rehearsal_sim_played_s': round(spent['rehearsal_sim_played_s'], 2),
             'rehearsing_wall_s': round(spent['rehearsing_wall_s'], 1),
-            'rehearsals_run': spent['rehearsals_run'], 'rehearsals_ahead': ahead.played,
-            'rehearsals_adopted': ahead.adopted,
+            'rehearsals_run': spent['rehearsals_run'],
             'wall_s': round(time.perf_counter() - wall0, 1)}

@@ -277,7 +277,7 @@ class RankedRehearsals:
 
     def __init__(self, pool: RehearsalPool, scene: str, objects: dict, palm, object_id: str, grasps,
                  config=None, *, limit: int = REHEARSALS, hand: str = 'softhand', engine: str = 'pybullet',
-                 confirm: bool = True, max_sim_time: float = REHEARSAL_SIM_LIMIT, report=None, ahead=None):
+                 confirm: bool = True, max_sim_time: float = REHEARSAL_SIM_LIMIT, report=None):
         self.pool = pool
         self.grasps = list(grasps)
         self.rule = RankedChoice(len(self.grasps), limit, confirm)
@@ -290,11 +290,7 @@ class RankedRehearsals:
         self.sim_time = 0.0                     # s simulated by its rehearsals (cancelled ones too)
         self.played = 0                         # rehearsals run (to the end or cancelled on the way)
         self._choice = None
-        self._ahead = ahead                     # RehearsalsAhead: rehearsals of these inputs played ahead
         self._launch()
-        if ahead is not None:                   # the ones the first jobs did not adopt never will be
-            ahead.drop()
-            self._ahead = None
 
     def _launch(self) -> None:
         wanted = self.rule.wanted()
@@ -304,14 +300,9 @@ class RankedRehearsals:
         for job in wanted:
             if len(self._running) >= self.pool.size:
                 break
-            if job in self._running:
-                continue
-            grasp, base = self.grasps[job.rank], self._base
-            pid = None if self._ahead is None else self._ahead.adopt(
-                base['object_id'], self._objects[False], base['palm'], grasp, job.confirming)
-            if pid is None:
-                pid = self.pool.submit(objects=self._objects[job.confirming], grasp=grasp, **base)
-            self._running[job] = pid
+            if job not in self._running:
+                self._running[job] = self.pool.submit(
+                    objects=self._objects[job.confirming], grasp=self.grasps[job.rank], **self._base)
 
     def step(self, timeout: float = 0.0) -> bool:
         if self._choice is not None:
@@ -350,13 +341,6 @@ class RankedRehearsals:
 
     def used(self) -> list:
         return self.rule.used()
-
-    def prediction(self):
-        """(object id -> Pose, H) at the end of the chosen grasp's rehearsal (not nudged): the world the
-        real attempt is expected to leave; None without a choice."""
-        k = None if self._choice is None else self._choice[0]
-        r = None if k is None else self.rule.results.get(Job(k))
-        return None if r is None or r.palm is None else (dict(r.final), r.palm)
 
     def cancel(self) -> None:
         """Stop every rehearsal of this reply still running or queued."""

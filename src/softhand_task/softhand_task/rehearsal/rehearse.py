@@ -52,8 +52,6 @@ class Rehearsal:
     sim_time: float          # s simulated
     wall_time: float         # s
     toppled: tuple = ()      # other objects still in the shelf that it tilted by TOPPLE_ANGLE or more
-    final: tuple = ()        # (object id, Pose) of every object at the end: the world it predicts
-    palm: Pose | None = None  # H at the end
 
     @property
     def ok(self) -> bool:
@@ -171,7 +169,6 @@ def rehearse(world: SimWorld | WorldCache, objects: dict, palm: Pose, object_id:
                          until=attempt_over, on_step=on_progress)
         rec = task.records[object_id]
         final = dict(zip(ids, world.object_poses()))
-        palm_end = world.emulator.base_pose() * Pose.from_matrix(world.model.T_base_grasp)
     except SimulationExploded as e:
         return Rehearsal(object_id, False, f'the rehearsal exploded: {e}', (), 0.0,
                          time.perf_counter() - wall0)
@@ -189,7 +186,7 @@ def rehearse(world: SimWorld | WorldCache, objects: dict, palm: Pose, object_id:
     else:
         reason = task.reason or rec.result
     return Rehearsal(object_id, bool(placed), reason, disturbed, float(sim_time), time.perf_counter() - wall0,
-                     toppled, tuple(final.items()), palm_end)
+                     toppled)
 
 
 def tilt(before: Pose, after: Pose) -> float:

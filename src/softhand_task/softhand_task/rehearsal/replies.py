@@ -2,18 +2,15 @@
 (task_node), no rclpy: each reply with grasps rehearsed first on a RehearsalPool when there is one
 (RankedRehearsals, stepped on the node's clock), then the reply the machine sees, with the grasp the
 ranked rule chose. Rehearsals nobody will use (the request timed out or was superseded, the task
-ended) are cancelled. As an attempt starts, the next object's grasps are rehearsed ahead in the world
-the attempt's rehearsal predicts (softhand_task.rehearsal.ahead). It keeps what the summary reports:
-every rehearsal the choice looked at, the choice per reply, and where the time went (planning,
-rehearsing, the real attempts)."""
+ended) are cancelled. It keeps what the summary reports of them: every rehearsal the choice looked at,
+the choice per reply, and where the time went (planning, rehearsing, the real attempts)."""
 
 from __future__ import annotations
 
 import queue
 import time
 
-from softhand_task.machine.shelf_task import PlanReply, PlanRequest
-from softhand_task.rehearsal.ahead import RehearsalsAhead
+from softhand_task.machine.shelf_task import PlanReply
 from softhand_task.rehearsal.pool import RankedRehearsals
 
 
@@ -25,14 +22,11 @@ class PlannerReplies:
     """``asked`` when a request goes out, ``answered`` with the planner's grasps (or ``put`` an error
     reply), ``step`` on the node's clock, ``deliver`` the ready replies to the machine. ``pool`` None:
     no rehearsals, the planner's ranking as it is. ``log(level, text)`` gets the rehearsals' reports
-    (level 'info', 'warning' or 'error'). ``plan_ahead(request, placing, done)`` asks the planner about
-    ``request.object_id``, the object expected next, in the scene without ``placing`` (the one the
-    attempt takes away), and calls ``done(grasps)`` with its ranked grasps (None: the call failed), at
-    once or later; without it nothing is rehearsed ahead."""
+    (level 'info', 'warning' or 'error')."""
 
     def __init__(self, task, pool=None, *, scene: str = 'shelf', hand: str = 'softhand',
                  engine: str = 'pybullet', limit: int = 0, confirm: bool = True, log=None,
-                 clock=time.monotonic, plan_ahead=None):
+                 clock=time.monotonic):
         self.task = task              # the ShelfTask the replies go to
         self.pool = pool
         self.scene, self.hand, self.engine, self.limit, self.confirm = scene, hand, engine, limit, confirm
@@ -43,11 +37,6 @@ class PlannerReplies:
         # where the time goes: wall and sim seconds planning and rehearsing
         self.times = {'planning_wall_s': 0.0, 'rehearsing_wall_s': 0.0, 'rehearsal_sim_s': 0.0,
                       'rehearsals_run': 0}
-        self.plan_ahead = plan_ahead
-        self.ahead = RehearsalsAhead(pool, task.geometry) if pool is not None and plan_ahead else None
-        # the planner request ahead still unanswered (a token): replies wait for its answer, so the world
-        # does not move on before the scene it is about has been planned in
-        self._ahead_asked = None
         self._ready = queue.Queue()     # PlanReply, rehearsed
         self._asked: dict = {}          # request id -> (object, wall time asked): the planner's part
         self._rehearsing = None         # (request, labels, grasps, RankedRehearsals, wall start) in work
@@ -72,8 +61,6 @@ class PlannerReplies:
         if self.pool is not None and grasps and self.task.awaiting_plan == req.request_id:
             self._start_rehearsal(req, objects, grasps, labels)
             return
-        if self.ahead is not None:
-            self.ahead.drop()
         if not grasps:
             self.choices.append({'object': req.object_id, 'rank': None})
         self.put(PlanReply(req.request_id, tuple(grasps), tuple(labels)))
@@ -84,16 +71,16 @@ class PlannerReplies:
     @property
     def ready(self) -> bool:
         """A reply waits to be delivered."""
-        return not self._ready.empty() and self._ahead_asked is None
+        return not self._ready.empty()
 
     def deliver(self) -> None:
-        while self.ready:
+        while not self._ready.empty():
             self.task.on_plan(self._ready.get())
 
     # ---- rehearsals -------------------------------------------------------------------------------
     def _start_rehearsal(self, req, objects, grasps, labels):
         """Play the reply's best grasps on the pool (softhand_task.rehearsal.pool.RankedRehearsals)."""
-        self._cancel_rehearsing()
+        self.cancel()
 
         def report(rank, r, confirming):
             label = _label(labels, rank, confirming)
@@ -105,35 +92,12 @@ class PlannerReplies:
 
         work = RankedRehearsals(self.pool, self.scene, objects, req.palm, req.object_id, grasps,
                                 self.task.cfg, limit=self.limit, hand=self.hand, engine=self.engine,
-                                confirm=self.confirm, report=report, ahead=self.ahead)
+                                confirm=self.confirm, report=report)
         self._rehearsing = (req, labels, grasps, work, self.clock())
-
-    def _play_ahead(self, req, work) -> None:
-        """The attempt about to start was rehearsed: ask about the object the next round would ask first,
-        in the world that rehearsal left, and rehearse its best grasps there on the idle workers."""
-        expected = None if self.ahead is None else self.ahead.expected(self.task, work, req.object_id)
-        if expected is None:
-            return
-        oid, objects, palm = expected
-        token = self._ahead_asked = object()
-
-        def done(grasps):
-            if self._ahead_asked is not token:
-                return   # cancelled meanwhile
-            self._ahead_asked = None
-            if grasps and not self.task.finished:
-                self.ahead.play(objects, palm, oid, list(grasps), confirm=self.confirm, limit=self.limit,
-                                scene=self.scene, hand=self.hand, engine=self.engine, config=self.task.cfg)
-
-        self.plan_ahead(PlanRequest(0, oid, objects[oid], palm), req.object_id, done)
 
     def step(self) -> None:
         """Move the rehearsals along; their progress keeps the request alive; hand the choice over."""
         if self._rehearsing is None:
-            if self.ahead is not None and self.ahead.pending:
-                if self.task.finished:
-                    self.ahead.drop()
-                self.pool.poll()   # the rehearsals ahead go on meanwhile
             return
         req, labels, grasps, work, wall0 = self._rehearsing
         if self.task.awaiting_plan != req.request_id or self.task.finished:
@@ -161,8 +125,6 @@ class PlannerReplies:
         chosen, chosen_labels = ([grasps[k]], [f'{_label(labels, k)} rehearsed']) if k is not None \
             else ([], [])
         self.put(PlanReply(req.request_id, tuple(chosen), tuple(chosen_labels), last_resort=last_resort))
-        if k is not None:
-            self._play_ahead(req, work)
 
     def _account(self, work, wall0):
         self.times['rehearsing_wall_s'] += self.clock() - wall0
@@ -170,13 +132,7 @@ class PlannerReplies:
         self.times['rehearsals_run'] += work.played
 
     def cancel(self) -> None:
-        """Stop the rehearsals in work and ahead (nobody needs them)."""
-        self._ahead_asked = None
-        if self.ahead is not None:
-            self.ahead.drop()
-        self._cancel_rehearsing()
-
-    def _cancel_rehearsing(self) -> None:
+        """Stop the rehearsals in work (nobody needs them)."""
         if self._rehearsing is not None:
             *_, work, wall0 = self._rehearsing
             work.cancel()
@@ -192,19 +148,14 @@ class PlannerReplies:
 
     # ---- the report -------------------------------------------------------------------------------
     def time_budget(self, task_wall: float, attempts_sim: float) -> dict:
-        """Wall and sim seconds spent planning (the planner's replies), rehearsing (the machine waiting
-        for the pool) and in the real attempts (the rest of the task's ``task_wall`` s;
-        ``attempts_sim``: the task's sim time), the rehearsal workers, and the rehearsals played ahead
-        and adopted."""
+        """Wall and sim seconds spent planning (the planner's replies), rehearsing (the pool) and in the
+        real attempts (the rest of the task's ``task_wall`` s; ``attempts_sim``: the task's sim time),
+        and the rehearsal workers."""
         t = self.times
-        ahead = self.ahead
         return {'planning_wall_s': round(t['planning_wall_s'], 2),
                 'rehearsing_wall_s': round(t['rehearsing_wall_s'], 2),
-                'rehearsal_sim_s': round(t['rehearsal_sim_s'] + (ahead.dropped_sim if ahead else 0.0), 2),
-                'rehearsals_run': t['rehearsals_run'],
+                'rehearsal_sim_s': round(t['rehearsal_sim_s'], 2), 'rehearsals_run': t['rehearsals_run'],
                 'attempts_wall_s': round(max(0.0, task_wall - t['planning_wall_s']
                                              - t['rehearsing_wall_s']), 2),
                 'attempts_sim_s': round(attempts_sim, 2),
-                'rehearsal_workers': self.pool.size if self.pool is not None else 0,
-                'rehearsals_ahead': ahead.played if ahead is not None else 0,
-                'rehearsals_adopted': ahead.adopted if ahead is not None else 0}
+                'rehearsal_workers': self.pool.size if self.pool is not None else 0}

@@ -166,8 +166,7 @@ class TaskNode(Node):
             if self.rehearse else None
         self.replies = PlannerReplies(self.task, pool, scene=self.scene_name, hand=self.hand,
                                       engine=self.engine, limit=self.rehearse,
-                                      confirm=bool(gp('rehearse_confirm').value), log=self._log,
-                                      plan_ahead=self._plan_ahead)
+                                      confirm=bool(gp('rehearse_confirm').value), log=self._log)
         self.report = RunReport(self.task, self.seed, str(gp('summary_path').value))
 
         self.palm: Pose | None = None
@@ -390,27 +389,6 @@ class TaskNode(Node):
             self.replies.answered(req, objects, *_ranked_grasps(res))
 
         future.add_done_callback(done)
-
-    def _plan_ahead(self, req, placing: str, done):
-        """Ask the planner about the object expected next, in the scene of the state answered last with
-        ``placing`` gone (the rehearsals ahead, softhand_task.rehearsal.ahead); done(grasps), None when
-        the call failed."""
-        if not self.planner.service_is_ready():
-            done(None)
-            return
-        t = self._last_obs.t if self._last_obs is not None else self._sim_time()
-        msg = _plan_request(req, t)
-        msg.goal.header.frame_id = f'{req.object_id}|{placing}'   # planner_node's filter_grasps: without
-        future = self.planner.call_async(msg)
-
-        def on_done(f):
-            try:
-                grasps = _ranked_grasps(f.result())[0]
-            except Exception:  # noqa: BLE001 -- nothing is played ahead; the real request asks again
-                grasps = None
-            done(grasps)
-
-        future.add_done_callback(on_done)
 
     def close(self):
         """Stop the rehearsal workers (at shutdown)."""
