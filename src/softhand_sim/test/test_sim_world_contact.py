@@ -74,3 +74,10 @@ def test_bad_leash_settings_are_rejected():
         SimWorld(scene='table', objects=['tennis_ball'], leash=0.0)
     with pytest.raises(ValueError, match='solver_iterations'):
         SimWorld(scene='table', objects=['tennis_ball'], solver_iterations=80, contact_solver_iterations=40)
+
+
+def test_object_poses_of_some_objects_are_those_of_all(world):
+    every = world.object_poses()
+    some = world.object_poses([2, 0])
+    assert [p.as_list() for p in some] == [every[2].as_list(), every[0].as_list()]
+    assert world.object_poses([]) == []

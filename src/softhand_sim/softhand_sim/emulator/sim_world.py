@@ -421,10 +421,13 @@ class SimWorld:
         """Sim time as integer nanoseconds: exactly steps x control_dt, monotonic across resets."""
         return self.steps * round(self.control_dt * 1e9)
 
-    def object_poses(self) -> list:
+    def object_poses(self, indices=None) -> list:
         """Every object's frame in the world (the frame of its mesh and of its grasps), not pybullet's
-        principal-axes inertial frame."""
-        return [self.world.body_frame_pose(b) for b in self.bodies.object_bodies]
+        principal-axes inertial frame; ``indices``: only those objects' (scene order)."""
+        bodies = self.bodies.object_bodies
+        if indices is not None:
+            bodies = [bodies[i] for i in indices]
+        return [self.world.body_frame_pose(b) for b in bodies]
 
     def camera_intrinsics(self, width: int, height: int) -> tuple:
         """(fx, fy, cx, cy) in pixels of render()'s camera."""

@@ -78,14 +78,17 @@ def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visibl
     T_bg = Pose.from_matrix(world.model.T_base_grasp)
     T_gb = T_bg.inverse()
     ids = [o.id for o in world.scene.objects]
+    # the poses read every step: the visible objects' only (a rehearsal's task sees one of five)
+    shown = None if visible is None else [i for i, k in enumerate(ids) if k in set(visible)]
+    shown_ids = ids if shown is None else [ids[i] for i in shown]
     t0 = world.sim_time_ns
     t = 0.0
     while not task.finished and t <= max_sim_time:
         t = (world.sim_time_ns - t0) * 1e-9
-        poses = dict(zip(ids, world.object_poses()))
-        seen = poses if visible is None else {k: poses[k] for k in visible if k in poses}
+        seen = dict(zip(shown_ids, world.object_poses(shown)))
         cmd = task.update(Observation(t, t, world.emulator.base_pose() * T_bg, seen))
         if cmd.request is not None:
+            poses = seen if shown is None else dict(zip(ids, world.object_poses()))
             grasps, labels, *last = plan(cmd.request, poses)
             task.on_plan(PlanReply(cmd.request.request_id, tuple(grasps or ()), tuple(labels or ()),
                                    last_resort=bool(last and last[0])))
