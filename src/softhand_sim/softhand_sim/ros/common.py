@@ -215,7 +215,9 @@ def events_executor():
     callbacks all run in its executor: in lock-step every control step brings several messages, and
     the SingleThreadedExecutor's rebuilt wait set per message cost more than the step's physics (seed 0
     of the shelf: task_node took 90 s of wall time against 74 s; planner_node, which only listens
-    then, a fifth of a core). Not for a node that takes messages itself (sim_node's polled group)."""
+    then, a fifth of a core). Only for a node whose endpoints all exist before it spins: entities made
+    later (the recorder's subscriptions to topics it discovers) went unserved; and not for a node that
+    takes messages itself (sim_node's polled group)."""
     try:
         from rclpy.experimental import EventsExecutor
     except ImportError:

@@ -12,7 +12,7 @@ import pathlib
 import sys
 
 from softhand_sim.recording.bag import BagWriter
-from softhand_sim.ros.common import descriptor, events_executor, run_node
+from softhand_sim.ros.common import descriptor, run_node
 from softhand_sim.ros.graph_tap import GraphTap
 
 
@@ -52,7 +52,7 @@ class Recorder(GraphTap):
 
 
 def main(args=None):
-    return run_node(Recorder, args, close=Recorder.close, executor_factory=events_executor)
+    return run_node(Recorder, args, close=Recorder.close)
 
 
 if __name__ == '__main__':
