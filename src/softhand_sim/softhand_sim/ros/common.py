@@ -211,13 +211,12 @@ def parse_step_command(msg) -> tuple:
 
 
 def events_executor():
-    """rclpy's EventsExecutor where it exists (Jazzy ships it as experimental), for a node whose
-    callbacks all run in its executor: in lock-step every control step brings several messages, and
-    the SingleThreadedExecutor's rebuilt wait set per message cost more than the step's physics (seed 0
-    of the shelf: task_node took 90 s of wall time against 74 s; planner_node, which only listens
-    then, a fifth of a core). Only for a node whose endpoints all exist before it spins: entities made
-    later (the recorder's subscriptions to topics it discovers) went unserved; and not for a node that
-    takes messages itself (sim_node's polled group)."""
+    """rclpy's EventsExecutor where it exists (Jazzy ships it as experimental), else the
+    SingleThreadedExecutor. In lock-step every control step brings several messages, and rebuilding
+    the SingleThreadedExecutor's wait set for each costs more than the step's physics (figures in
+    softhand_task/docs/shelf_timing.md). Only for a node whose endpoints all exist before it spins
+    (entities made later go unserved: the recorder's) and whose callbacks all run in the executor
+    (not sim_node's polled group)."""
     try:
         from rclpy.experimental import EventsExecutor
     except ImportError:

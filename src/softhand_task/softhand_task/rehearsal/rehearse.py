@@ -79,7 +79,8 @@ def drive(world: SimWorld, task: ShelfTask, plan, *, max_sim_time: float, visibl
     T_gb = T_bg.inverse()
     ids = [o.id for o in world.scene.objects]
     # the poses read every step: the visible objects' only (a rehearsal's task sees one of five)
-    shown = None if visible is None else [i for i, k in enumerate(ids) if k in set(visible)]
+    wanted = None if visible is None else set(visible)
+    shown = None if wanted is None else [i for i, k in enumerate(ids) if k in wanted]
     shown_ids = ids if shown is None else [ids[i] for i in shown]
     t0 = world.sim_time_ns
     t = 0.0
