@@ -183,6 +183,40 @@ def test_a_round_section_is_turned_so_a_face_looks_up(hand):
     assert grasp_poses.round_box_upright(wb, wpts, down) is wb
 
 
+def test_a_ball_is_grasped_palm_down_and_holds(hand):
+    """A sphere's MVBB is a cube at an arbitrary angle (the competition ball's faces tilted the palm
+    34 deg off the vertical, and none of its grasps held): the round box is turned so that a face
+    looks up, the first candidates from above put the palm straight down, and the one with the ball
+    under the finger roots lifts the 1 kg ball in a real trial. A cube keeps its true faces."""
+    import dataclasses
+
+    from softhand_sim.emulator.grasp_trial import grasp_trial
+
+    obj = o.get_object('competition_ball')
+    pts = obj.surface_points(3000, seed=0)
+    down = obj.rest_pose().rotation().T @ np.array([0.0, 0.0, -1.0])
+    box = mvbb.decompose(pts)[0]
+    level = grasp_poses.round_box_level(box, pts, down)
+    assert abs(level.axes[:, 2] @ down) == pytest.approx(1.0, abs=1e-9)
+    assert level.longest != 2                                    # x_H lies across the approach
+    assert np.linalg.det(level.axes) == pytest.approx(1.0, abs=1e-9)
+    local = (pts[box.indices] - level.center) @ level.axes
+    assert np.all(np.abs(local) <= level.extents / 2 + 1e-6)
+    cands = grasp_poses.candidates(obj, hand, seed=0)
+    world_z = [float((obj.rest_pose().rotation() @ c.pose.rotation())[2, 2]) for c in cands[:12]]
+    assert min(world_z) < -0.999                                  # z_H (into the palm) points down
+    wrap = next(c for c in cands if c.finger_shift == pytest.approx(0.04) and c.face == 0)
+    assert grasp_trial(hand, dataclasses.replace(obj, friction=1.0), wrap.pose).success
+    cpts = o.get_object('rubiks_cube').surface_points(3000, seed=0) @ _rot_x(0.4).T   # on an edge
+    tilted = mvbb.decompose(cpts)[0]
+    assert grasp_poses.round_box_level(tilted, cpts, down) is tilted   # the refit would grow: kept
+
+
+def _rot_x(a):
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
 def test_a_tall_box_from_above_gets_the_pinch_and_it_holds(hand):
     """The cracker box (158 x 60 x 210 mm) from above: the approach runs along its longest side, where
     the paper's x_H cannot lie across it. The pinch face puts z_H down onto the top, x_H along the

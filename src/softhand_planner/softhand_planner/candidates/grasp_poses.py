@@ -150,6 +150,48 @@ def round_box_upright(box: mvbb.Box, points, approach, growth: float = 0.03) -> 
     return mvbb.Box(centre, axes, ext, box.indices, box.depth)
 
 
+def _refit(box: mvbb.Box, points, axes: np.ndarray, growth: float) -> mvbb.Box | None:
+    """The box's points bounded along ``axes`` (a right-handed frame), or None when a side grows by
+    more than ``growth`` (the new axes do not bound the object as tightly as the box's own)."""
+    pts = np.asarray(points, dtype=float)[box.indices] - box.center
+    if len(pts) == 0:
+        return None
+    proj = pts @ axes
+    lo_c, hi_c = proj.min(0), proj.max(0)
+    ext = hi_c - lo_c
+    if np.any(np.sort(ext) > np.sort(box.extents) * (1 + growth)):
+        return None
+    return mvbb.Box(box.center + axes @ (0.5 * (lo_c + hi_c)), axes, ext, box.indices, box.depth)
+
+
+def round_box_level(box: mvbb.Box, points, approach, growth: float = 0.03,
+                    squareness: float = 1.15) -> mvbb.Box:
+    """A box round about every axis (a ball) turned so that one axis is along the approach: the MVBB of
+    a sphere has an arbitrary orientation, and its tilted faces gave the 100 mm competition ball only
+    approaches 34 deg off the vertical, none of which held. Kept as it is unless the box is nearly a
+    cube (sides within ``squareness`` of each other) and the box refitted along the approach grows by
+    less than ``growth`` (a true cube keeps its faces). The other two axes: the box's own first axis
+    not along the approach, made square to it."""
+    ext = np.asarray(box.extents, dtype=float)
+    if ext.max() > squareness * ext.min():
+        return box
+    a = _unit(approach, 'approach')
+    k = int(np.argmax(np.abs(box.axes.T @ a)))
+    if abs(float(box.axes[:, k] @ a)) > 1.0 - 1e-9:
+        return box
+    u = next(box.axes[:, j] for j in range(3) if j != k)
+    u = u - (u @ a) * a
+    u /= np.linalg.norm(u)
+    axes = np.column_stack([u, np.cross(a, u), a])
+    level = _refit(box, points, axes, growth)
+    if level is None:
+        return box
+    # x_H lies along the longest side (box_frames): the side along the approach, longer than the
+    # others only by the cloud's sampling, is trimmed to just below them
+    level.extents[2] = min(level.extents[2], level.extents[:2].max() * (1.0 - 1e-9))
+    return level
+
+
 def vary(T0: np.ndarray, box: mvbb.Box, x_t: float, alpha_t: float, axis: int | None = None) -> np.ndarray:
     """T0 translated by x_t along and rotated by alpha_t about a box axis through its centre: the one
     x_H was laid along (the longest, or the second for the pinch)."""
@@ -340,7 +382,7 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
     out: list[Candidate] = []
     draws = free_draws = dropped_support = 0
     for rank, box in enumerate(boxes[:int(n_boxes)]):
-        box = round_box_upright(box, points, approach)
+        box = round_box_level(round_box_upright(box, points, approach), points, approach)
         nominal = box_frames(box, centroid, approach, offset)
         faces = [(m, bool(m), T0, None) for m, T0 in enumerate(nominal)]     # (face, mirrored, T, axis)
         pinch = pinch_frame(box, approach, offset)
