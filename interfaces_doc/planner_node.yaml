@@ -225,7 +225,7 @@ parameters:
     read_only: false
     units: ""
     description: >-
-      Scene (softhand_sim.world.scenes table, shelf or basket) whose fixture boxes filter_grasps checks
+      Scene (softhand_sim.world.scenes table, shelf, basket or balls) whose fixture boxes filter_grasps checks
       against; any other name is refused when set and at start-up.
   - name: engine
     type: string

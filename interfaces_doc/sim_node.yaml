@@ -5,8 +5,9 @@ description: >
   The simulated hand and its world (pybullet, or MuJoCo with engine:=mujoco; softhand_sim.emulator.hand_emulator) over ROS 2. The physics runs in
   its own thread, one control step (10 x 1 ms substeps) at a time, paced to the wall clock times
   real_time_factor (0 = as fast as possible); every step it publishes /clock, joint_states and the
-  palm pose. Scenes (softhand_sim.world.scenes) are the table, the competition shelf with its box, and the
-  hand-in-hand basket with four target boxes; objects come from softhand_sim.world.objects.
+  palm pose. Scenes (softhand_sim.world.scenes) are the table, the competition shelf with its box, the
+  hand-in-hand basket with four target boxes, and the 2016 ball task's two boxes; objects come from
+  softhand_sim.world.objects.
 publishers:
   - name: /clock
     type: rosgraph_msgs/msg/Clock
@@ -158,7 +159,7 @@ parameters:
     default: basket
     read_only: true
     units: ""
-    description: table, shelf or basket.
+    description: table, shelf, basket or balls.
   - name: objects
     type: string
     default: ""

@@ -172,3 +172,17 @@ def test_pybullet_mug_stands_upright_and_stays():
         assert abs(p.getDifferenceQuaternion(q0, q)[3]) > np.cos(np.radians(2.0) / 2)   # turned < 2 deg
     finally:
         p.disconnect(cid)
+
+
+def test_a_copy_is_its_library_object_under_its_own_id():
+    """'ball_085#3' is copy 3 of ball_085: the same shape, mass and friction (and so the same grasps in
+    a database), its own id in a scene; a malformed copy id is refused with the rule."""
+    ball = o.get_object('ball_085')
+    copy = o.get_object('ball_085#3')
+    assert (copy.id, copy.kind, copy.library_id, ball.library_id) == ('ball_085#3', 'ball_085', 'ball_085',
+                                                                      'ball_085')
+    assert copy.mesh_hash == ball.mesh_hash and copy.mass == ball.mass and copy.friction == ball.friction
+    assert 'ball_085' not in o.list_objects() and len(o.list_objects()) == 42
+    for bad in ('ball_085#', '#3', 'ball_085#x', 'ball_085#1#2', 'no_such#1'):
+        with pytest.raises(o.ObjectError):
+            o.get_object(bad)

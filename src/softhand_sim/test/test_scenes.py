@@ -184,7 +184,7 @@ def test_table_with_given_poses():
     assert sc.object_poses[1].as_list() == [0.6, -0.1, 0.5, 0.0, 0.0, 0.0, 1.0]
 
 
-@pytest.mark.parametrize('name', scenes.SCENE_NAMES)
+@pytest.mark.parametrize('name', ('table', 'shelf', 'basket'))
 def test_spawned_scene_settles_in_pybullet(name):
     n = {'table': 3, 'shelf': 5, 'basket': 10}[name]
     sc = scenes.build_scene(name, _objects(n, hi=(0.08, 0.12, 0.08 if name == 'basket' else 0.2)), seed=1)
@@ -207,7 +207,7 @@ def test_spawned_scene_settles_in_pybullet(name):
         p.disconnect(client)
 
 
-@pytest.mark.parametrize('name', scenes.SCENE_NAMES)
+@pytest.mark.parametrize('name', ('table', 'shelf', 'basket'))
 def test_default_library_scenes_place_for_several_seeds(name):
     """The scenes' default sets from softhand_sim.world.objects (the five competition objects on the shelf,
     ten in the basket) place collision-free for several seeds."""
@@ -220,3 +220,36 @@ def test_default_library_scenes_place_for_several_seeds(name):
             v = q.transform_points(o.mesh.vertices)
             for fx in sc.fixtures:
                 assert not np.any(fx.contains(v, margin=-1e-6)), (seed, o.id, fx.name)
+
+
+def test_the_ball_scene_is_the_competitions_and_comes_to_rest():
+    """Task 1 of 2016: 20 balls of 7-12 cm (1 kg x scale^3, friction 1.0) in the 0.45 x 0.45 x 0.25 m
+    start box with a divider of half its height, a second box beside it; sizes and places by seed, the
+    balls where they come to rest, inside the start box and apart from each other."""
+    from softhand_sim.world import objects
+
+    sc = scenes.build_scene('balls', seed=0)
+    assert len(sc.objects) == scenes.BALLS == 20
+    assert len({o.id for o in sc.objects}) == 20
+    for o in sc.objects:
+        d = int(o.library_id[5:])
+        assert o.library_id in objects.BALL_IDS and 70 <= d <= 120
+        assert o.mass == pytest.approx((d / 100) ** 3) and o.friction == 1.0
+        assert max(o.extents) == pytest.approx(d / 1000, abs=2e-3)
+    lo, hi = _bounds(sc.fixtures, 'start_')
+    assert hi - lo == pytest.approx(scenes.BALLS_BOX_OUTER)
+    div = next(f for f in sc.fixtures if f.name == 'start_divider')
+    assert div.size[2] == pytest.approx(0.5 * scenes.BALLS_BOX_OUTER[2])
+    assert 'box' in sc.regions and 'start' in sc.regions
+    start = sc.regions['start']
+    centres = np.array([q.position for q in sc.object_poses])
+    radii = np.array([0.5 * max(o.extents) for o in sc.objects])
+    assert np.all(start.contains_xy(centres[:, :2]))
+    assert np.all(centres[:, 2] >= start.z + radii - 2e-3)
+    gaps = [np.linalg.norm(centres[i] - centres[j]) - radii[i] - radii[j]
+            for i, j in itertools.combinations(range(20), 2)]
+    assert min(gaps) > -2e-3                                           # resting, not inside each other
+    again = scenes.build_scene('balls', seed=0)
+    assert [q.as_list() for q in again.object_poses] == [q.as_list() for q in sc.object_poses]
+    other = scenes.build_scene('balls', seed=1)
+    assert [o.id for o in other.objects] != [o.id for o in sc.objects]

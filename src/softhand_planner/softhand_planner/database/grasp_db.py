@@ -549,12 +549,13 @@ class GraspDB:
 
     def stored_id(self, spec, hand_id: str, engine: str | None = None) -> str:
         """The id this database keeps an object's grasps under (spec: its ObjectSpec): a library
-        object's own id; a file's found by its content (the mesh hash), so a moved or renamed copy is
-        the object it was built as, and an edited file a new one (UnknownObjectError until built)."""
+        object's own id (a scene's copy of one, 'ball_085#3': the library object's); a file's found by
+        its content (the mesh hash), so a moved or renamed file is the object it was built as, and an
+        edited file a new one (UnknownObjectError until built)."""
         from softhand_sim.world.user_objects import is_file_object
 
         if not is_file_object(spec):
-            return spec.id
+            return spec.library_id   # a copy's grasps are its library object's
         engine = engine or self.engine
         ids = self.ids_of_mesh(spec.mesh_hash, hand_id, engine)
         if ids:

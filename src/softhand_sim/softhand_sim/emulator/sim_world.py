@@ -164,7 +164,7 @@ def _rotvec_quat(w, dt: float) -> np.ndarray:
 class SimWorld:
     """One physics world: a scene and the hand. Build, step, command, read, reset.
 
-    hand: a name of softhand_sim.hand; scene: 'table' | 'shelf' | 'basket'; objects: ids (None = the
+    hand: a name of softhand_sim.hand; scene: 'table' | 'shelf' | 'basket' | 'balls'; objects: ids (None = the
     scene's default set); seed: object placement; gui: open pybullet's GUI; workspace: a Workspace;
     max_linear_speed / max_angular_speed: limits of twist commands (m/s, rad/s) and the speeds of
     wrist pose paths; leash (m) / leash_angle (rad): how far the wrist target may lead the measured

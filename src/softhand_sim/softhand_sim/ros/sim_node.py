@@ -108,7 +108,7 @@ def scene_markers(scene) -> MarkerArray:
 class SimNode(Node):
     """The hand simulator node.
 
-    Parameters: hand, scene ('table' | 'shelf' | 'basket'), objects (comma-separated ids, '' = the
+    Parameters: hand, scene ('table' | 'shelf' | 'basket' | 'balls'), objects (comma-separated ids, '' = the
     scene's default set), engine ('pybullet' | 'mujoco': the physics engine of the world; MuJoCo has no
     GUI and no camera), seed (object placement; reset uses its current value), real_time_factor
     (1.0 paces to the wall clock, 0 runs free; changeable at run time), lockstep (step only on a
@@ -220,7 +220,7 @@ class SimNode(Node):
     def _declare_parameters(self) -> None:
         d = self.declare_parameter
         d('hand', 'softhand', descriptor("hand name ('softhand', 'threefinger')", read_only=True))
-        d('scene', 'basket', descriptor("'table', 'shelf' or 'basket'", read_only=True))
+        d('scene', 'basket', descriptor("'table', 'shelf', 'basket' or 'balls'", read_only=True))
         d('objects', '', descriptor("comma-separated object ids, '' = scene default", read_only=True))
         d('engine', DEFAULT_ENGINE, descriptor(f"physics engine ({', '.join(repr(e) for e in ENGINES)})",
                                                read_only=True))

@@ -18,6 +18,7 @@ MuJoCo takes the same convex pieces as meshes) and the decomposition's V-HACD (p
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import math
@@ -144,7 +145,8 @@ class ObjectSpec:
 
     Attributes: ``id``, ``mass`` (kg), ``mesh`` (trimesh, object frame), ``parts`` (convex collision
     pieces), ``friction`` (lateral, pybullet), ``source`` ('procedural', 'pybullet_data' or a path),
-    ``rgba``. ``mesh_hash`` is the sha256 of the mesh geometry and the parts.
+    ``rgba``, ``kind`` (a copy's library id). ``mesh_hash`` is the sha256 of the mesh geometry and
+    the parts.
     """
 
     id: str
@@ -156,6 +158,12 @@ class ObjectSpec:
     rgba: tuple = (0.8, 0.6, 0.3, 1.0)
     rest_rotation: np.ndarray | None = None   # 3x3, object frame -> world at rest; None: stable pose
     _inertia: np.ndarray | None = None         # 3x3 about the CoM, object axes
+    kind: str | None = None                    # a copy's library id ('ball_085#3' is a ball_085)
+
+    @property
+    def library_id(self) -> str:
+        """The library object this one is (itself, or the object a copy was made of)."""
+        return self.kind or self.id
 
     # ---- geometry ----
     @functools.cached_property
@@ -538,6 +546,15 @@ _PROCEDURAL = {
     'apple': (lambda: [_sphere(0.0375)], 0.068, (0.8, 0.1, 0.1, 1)),
     'competition_ball': (lambda: [_sphere(0.05)], 1.0, (0.2, 0.6, 0.9, 1)),   # the 2016 ball task, scale 1
 }
+# The 2016 ball task's balls (competition.md): 7-12 cm, scale 0.7-1.2 of a 10 cm ball of 1 kg, mass
+# scale^3, friction 1.0; in 5 mm steps, so a grasp database labels each size by its own trials.
+BALL_DIAMETERS_MM = tuple(range(70, 121, 5))
+BALL_IDS = tuple(f'ball_{d:03d}' for d in BALL_DIAMETERS_MM)
+for _d, _id in zip(BALL_DIAMETERS_MM, BALL_IDS):
+    _PROCEDURAL[_id] = ((lambda r=_d / 2000.0: [_sphere(r)]), (_d / 100.0) ** 3,
+                        (0.2 + 0.6 * (_d - 70) / 50.0, 0.5, 0.9 - 0.6 * (_d - 70) / 50.0, 1))
+_FRICTIONS = {'competition_ball': 1.0, **{k: 1.0 for k in BALL_IDS}}   # the competition's ball friction
+COPY_MARK = '#'   # 'ball_085#3': copy 3 of ball_085 (a scene that holds several of one object)
 
 # pybullet_data meshes: id -> (urdf or mesh path relative to the data dir, scale, mass kg)
 _PYBULLET_DATA = {
@@ -559,8 +576,9 @@ def make_compound(object_id: str, parts: list, mass: float, rgba) -> ObjectSpec:
 
 
 def list_objects() -> list[str]:
-    """Ids of the library: procedural stand-ins, pybullet's named meshes and the first random_urdfs."""
-    return (list(_PROCEDURAL) + list(_PYBULLET_DATA)
+    """Ids of the library: procedural stand-ins, pybullet's named meshes and the first random_urdfs (the
+    ball task's sizes, BALL_IDS, resolve by id but are not listed: a set of their own)."""
+    return ([k for k in _PROCEDURAL if k not in BALL_IDS] + list(_PYBULLET_DATA)
             + [f'random_{k:03d}' for k in range(N_RANDOM_LISTED)])
 
 
@@ -569,9 +587,16 @@ def get_object(object_id: str) -> ObjectSpec:
     """The ObjectSpec of a library id ('mug', 'pb_duck', 'random_042', ...) or of a file path."""
     if not isinstance(object_id, str) or not object_id:
         raise ObjectError(f'object id must be a non-empty string, got {object_id!r}')
+    kind, mark, copy = object_id.partition(COPY_MARK)
+    if mark:
+        if not kind or not copy.isdigit() or COPY_MARK in kind:
+            raise ObjectError(f'a copy\'s id is a library id, {COPY_MARK!r} and a number, got {object_id!r}')
+        return dataclasses.replace(get_object(kind), id=object_id, kind=kind)
     if object_id in _PROCEDURAL:
         builder, mass, rgba = _PROCEDURAL[object_id]
-        return make_compound(object_id, builder(), mass, rgba)
+        spec = make_compound(object_id, builder(), mass, rgba)
+        spec.friction = _FRICTIONS.get(object_id, spec.friction)
+        return spec
     from softhand_sim.engine import spawn
 
     data = spawn.data_path()
@@ -589,7 +614,8 @@ def get_object(object_id: str) -> ObjectSpec:
     if pathlib.Path(object_id).suffix.lower() in (*MESH_SUFFIXES, '.urdf'):
         return load_object(object_id)
     raise ObjectError(f'unknown object id {object_id!r}; known: {", ".join(list_objects())} '
-                      f'(random_000..random_999, or a path to an OBJ/STL/PLY/DAE/URDF file)')
+                      f'(random_000..random_999, {BALL_IDS[0]}..{BALL_IDS[-1]}, a copy such as '
+                      f'{BALL_IDS[0]}{COPY_MARK}2, or a path to an OBJ/STL/PLY/DAE/URDF file)')
 
 
 def _load_mesh_file(path: pathlib.Path) -> trimesh.Trimesh:

@@ -20,7 +20,7 @@ import numpy as np
 
 from softhand_sim.poses import Pose, matrix_to_quat
 
-SCENE_NAMES = ('table', 'shelf', 'basket')
+SCENE_NAMES = ('table', 'shelf', 'basket', 'balls')
 
 WALL = 0.02            # fixture wall thickness (m)
 DROP_GAP = 0.002       # objects start this far above their support, so they never start in contact
@@ -486,11 +486,93 @@ def basket_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
                  Pose((0.5, 0.0, TABLE_TOP_Z + 0.4), H_DOWN), seed)
 
 
-_BUILDERS = {'table': table_scene, 'shelf': shelf_scene, 'basket': basket_scene}
+# The ball task (competition.md, task 1): 20 balls in a 0.45 x 0.45 x 0.25 m box with a divider of half
+# its height, to be moved into a second box. The reference gives neither the boxes' places nor the
+# divider's direction: both boxes stand on the floor side by side, 0.15 m apart, in front of the hand's
+# start, the second box as large as the first, and the divider runs along x (halves left and right).
+BALLS = 20
+BALLS_BOX_OUTER = (0.45, 0.45, 0.25)
+BALLS_START_XY = (0.6, 0.3)
+BALLS_TARGET_XY = (0.6, -0.3)
+BALLS_SETTLE_TIME = 2.0   # s of pybullet time the dropped balls get to come to rest (the scene's poses)
+BALL_GAP = 0.003          # m between a ball and the walls or the balls it is dropped beside
+
+
+def balls_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
+    """The ball task: ``BALLS`` balls of seeded sizes (library ``ball_070`` .. ``ball_120``, copies
+    ``ball_085#3``) dropped into the two halves of the start box and left to come to rest; the target
+    box beside it. objects: ball ids (library or copies), default the seeded draw."""
+    from softhand_sim.world import objects as library
+
+    rng = np.random.default_rng(seed)
+    if objects is None:
+        kinds = rng.choice(np.array(library.BALL_IDS), BALLS)
+        objects = [f'{k}{library.COPY_MARK}{n}' for n, k in enumerate(kinds)]
+    objs = _resolve_objects(list(objects), (), len(objects))
+    fixtures = [_floor()] + _open_box('start', BALLS_START_XY, 0.0, BALLS_BOX_OUTER, _WOOD)
+    cx, cy = BALLS_START_XY
+    inner = 0.5 * BALLS_BOX_OUTER[0] - WALL
+    fixtures.append(FixtureBox.from_bounds('start_divider', (cx - inner, cy - 0.5 * WALL, 0.0),
+                                           (cx + inner, cy + 0.5 * WALL, 0.5 * BALLS_BOX_OUTER[2]), _WOOD))
+    fixtures += _open_box('box', BALLS_TARGET_XY, 0.0, BALLS_BOX_OUTER, _BOX_COLOR)
+    regions = {'start': _open_box_region('start', BALLS_START_XY, 0.0, BALLS_BOX_OUTER, True),
+               'box': _open_box_region('box', BALLS_TARGET_XY, 0.0, BALLS_BOX_OUTER, True)}
+    if object_poses is None:
+        object_poses = _settled(fixtures, objs, _drop_balls(objs, regions['start'], rng))
+    poses = _place(objs, regions['start'], seed, object_poses)
+    hand_start = Pose((0.6, 0.0, BALLS_BOX_OUTER[2] + 0.35), H_DOWN)
+    return Scene('balls', fixtures, objs, poses, regions, hand_start, seed)
+
+
+def _drop_balls(objs, region: Region, rng: np.random.Generator) -> list:
+    """Seeded drop points: each ball over a random point of its half of the region (alternate halves,
+    split at the region's middle in y), lowered until it rests on the bottom or on a ball dropped
+    before it."""
+    placed = []   # (centre, radius)
+    mid = 0.5 * (region.y[0] + region.y[1])
+    for k, obj in enumerate(objs):
+        r = 0.5 * float(max(obj.extents))
+        lo_y, hi_y = (region.y[0], mid - 0.5 * WALL) if k % 2 == 0 else (mid + 0.5 * WALL, region.y[1])
+        x = rng.uniform(region.x[0] + r + BALL_GAP, region.x[1] - r - BALL_GAP)
+        y = rng.uniform(lo_y + r + BALL_GAP, hi_y - r - BALL_GAP)
+        z = region.z + r
+        for c, rc in placed:
+            d = math.hypot(x - c[0], y - c[1])
+            reach = r + rc + BALL_GAP
+            if d < reach:
+                z = max(z, c[2] + math.sqrt(reach * reach - d * d))
+        placed.append(((x, y, z), r))
+    return [Pose(c) for c, _ in placed]
+
+
+_SETTLED: dict = {}
+
+
+def _settled(fixtures, objs, drops) -> list:
+    """Where the balls dropped at ``drops`` come to rest among the fixtures (pybullet, through the
+    engine boundary), so that a run starts from still balls: the same drops give the same poses."""
+    key = (tuple(o.id for o in objs), tuple(tuple(np.round(p.position, 9)) for p in drops))
+    if key not in _SETTLED:
+        from softhand_sim.engine import make_world
+
+        world = make_world('pybullet')
+        try:
+            for fx in fixtures:
+                world.static_box(fx.half_extents(), fx.pose, FIXTURE_FRICTION, fx.color)
+            bodies = [o.spawn(world, p, visual=False) for o, p in zip(objs, drops)]
+            for _ in range(int(round(BALLS_SETTLE_TIME / world.physics_dt))):
+                world.step()
+            _SETTLED[key] = [world.body_frame_pose(b) for b in bodies]
+        finally:
+            world.close()
+    return list(_SETTLED[key])
+
+
+_BUILDERS = {'table': table_scene, 'shelf': shelf_scene, 'basket': basket_scene, 'balls': balls_scene}
 
 
 def build_scene(name: str, objects=None, seed: int = 0, object_poses=None) -> Scene:
-    """The scene called name ('table', 'shelf', 'basket'); objects None = that scene's default set."""
+    """The scene called name (SCENE_NAMES); objects None = that scene's default set."""
     if name not in _BUILDERS:
         raise SceneError(f'unknown scene {name!r}; known: {", ".join(SCENE_NAMES)}')
     if not isinstance(seed, (int, np.integer)) or seed < 0:
