@@ -121,7 +121,7 @@ class World:
         p = self.objects[k]
         if GEOM.in_box((p[0], p[1], 0.1)):
             p[2] = 0.05
-        elif GEOM.in_shelf((p[0], p[1], 0.6)):
+        elif GEOM.in_pick((p[0], p[1], 0.6)):
             p[2] = 0.56
         else:
             p[2] = 0.03
@@ -190,7 +190,7 @@ def test_approach_is_a_straight_line_and_the_hand_turns_only_at_the_safe_pose():
         if s in (State.ALIGNING, State.APPROACHING):
             assert np.allclose(np.abs(c.palm_target.quaternion), np.abs(H_FORWARD), atol=1e-9)
         if s == State.PARKING:
-            assert c.palm_target.position[0] <= GEOM.safe_x + 1e-9
+            assert c.palm_target.position[0] <= GEOM.safe_at + 1e-9
 
 
 def test_motion_clock_caps_a_sim_time_jump():
@@ -453,11 +453,11 @@ def test_bad_input_and_config_are_refused():
 
 
 def test_geometry_of_the_competition_shelf():
-    assert GEOM.shelf_lo[0] == pytest.approx(0.82) and GEOM.shelf_hi[2] == pytest.approx(0.798)
+    assert GEOM.pick_lo[0] == pytest.approx(0.82) and GEOM.pick_hi[2] == pytest.approx(0.798)
     assert GEOM.box_hi[2] == pytest.approx(0.3)
     assert GEOM.in_box((0.3, 0.65, 0.1)) and not GEOM.in_box((0.3, 0.65, 0.4))
-    assert GEOM.in_shelf((0.9, 0.0, 0.6)) and not GEOM.in_shelf((0.5, 0.0, 0.6))
-    assert GEOM.safe_x < GEOM.shelf_lo[0] - 0.25
+    assert GEOM.in_pick((0.9, 0.0, 0.6)) and not GEOM.in_pick((0.5, 0.0, 0.6))
+    assert GEOM.safe_at < GEOM.pick_lo[0] - 0.25 and (GEOM.safe_axis, GEOM.safe_sign) == (0, -1.0)
 
 
 def test_interpolation_helpers():
@@ -513,7 +513,7 @@ def test_a_drop_after_leaving_the_grasp_goes_on_out_never_back_into_the_shelf(wh
     assert legs and legs[0][0] == State(where)
     xs = [c.palm_target.position[0] for c in legs[0][1]]
     assert max(xs) <= xs[0] + 1e-9                     # never back toward the shelf
-    assert xs[-1] <= GEOM.safe_x + 1e-9                 # and out at the safe distance
+    assert xs[-1] <= GEOM.safe_at + 1e-9                 # and out at the safe distance
     assert task.records['a'].failures and 'dropped' in task.records['a'].failures[0]
 
 
@@ -557,10 +557,10 @@ def test_a_front_grasp_rises_only_where_the_hand_has_room_under_the_shelf_top():
     assert rise(ShelfTask(GEOM, cfg), 0.56) == pytest.approx(cfg.lip_clear + LIFT_TOLERANCE, abs=1e-9)
     assert rise(ShelfTask(GEOM, cfg, hand_points=pts), 0.56) == pytest.approx(cfg.lift, abs=1e-9)
     top = float(np.max(pts @ Pose((0, 0, 0), H_FORWARD).rotation()[2]))   # the reach above H
-    z_tall = GEOM.shelf_hi[2] - top - 0.06                        # 6 cm of room over the hand
+    z_tall = GEOM.pick_hi[2] - top - 0.06                        # 6 cm of room over the hand
     with_points = ShelfTask(GEOM, cfg, hand_points=pts)
     assert rise(with_points, z_tall) == pytest.approx(0.06 - LIFT_TOLERANCE, abs=1e-6)
-    z_taller = GEOM.shelf_hi[2] - top - 0.02
+    z_taller = GEOM.pick_hi[2] - top - 0.02
     with_points = ShelfTask(GEOM, cfg, hand_points=pts)
     assert rise(with_points, z_taller) == pytest.approx(cfg.lip_clear + LIFT_TOLERANCE, abs=1e-9)
 
@@ -572,7 +572,7 @@ def test_a_top_grasp_with_the_hands_points_rises_to_its_back_under_the_shelf_top
     cfg, pts = TaskConfig(), _hand_points()
     back = float(np.max(pts @ Pose((0, 0, 0), H_DOWN).rotation()[2]))   # above H, palm down
     assert 0.015 < back < cfg.palm_back
-    z = GEOM.shelf_hi[2] - back - 0.06
+    z = GEOM.pick_hi[2] - back - 0.06
     task, world = ShelfTask(GEOM, cfg, hand_points=pts), World(objects={'a': np.array([0.95, 0.0, z - 0.02])})
     world.grasps = lambda oid: [Pose(world.objects[oid] + (0.0, 0.0, 0.02), H_DOWN)]
     cmds = run(task, world, until=lambda t: t.state == State.WITHDRAWING)
@@ -596,11 +596,11 @@ def test_a_top_grasp_slides_in_under_the_shelf_top_and_lifts_no_higher_than_it_a
     level = [p for p in appr if p[0] < 0.95 - 1e-6]
     assert level and all(abs(p[2] - (grasp_z + SLIDE_DROP)) < 1e-9 for p in level)   # level, then down
     up = max(c.palm_target.position[2] for s, c in cmds if s in (State.LIFTING, State.WITHDRAWING))
-    room = GEOM.shelf_hi[2] - cfg.palm_back - grasp_z
+    room = GEOM.pick_hi[2] - cfg.palm_back - grasp_z
     assert up - grasp_z == pytest.approx(min(cfg.lift, room), abs=1e-9) and room < cfg.lift
     out = [c.palm_target.position for s, c in cmds if s == State.WITHDRAWING]
     assert all(abs(p[2] - up) < 1e-9 for p in out)                    # out of the shelf level
-    assert out[-1][0] <= GEOM.safe_x + 1e-9
+    assert out[-1][0] <= GEOM.safe_at + 1e-9
 
 
 def test_an_object_clinging_to_the_open_hand_is_shaken_off_palm_down():

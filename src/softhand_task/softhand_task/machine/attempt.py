@@ -3,6 +3,8 @@ after a failure (the phases of ShelfTask between two SELECTs). Plain Python, no 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from softhand_sim.poses import Pose
@@ -28,9 +30,7 @@ class Attempt:
         self.grasp = grasp
         # H poses from the first (outside, or the pre-grasp) to the grasp
         self.approach = machine.approach.path(grasp)
-        safe_pos = self.approach[0].position.copy()
-        safe_pos[0] = min(safe_pos[0], self.geometry.safe_x)
-        self.safe = Pose(safe_pos, grasp.quaternion)
+        self.safe = Pose(self.geometry.safe_point(self.approach[0].position), grasp.quaternion)
         # a top grasp slid in under the shelf's top (ApproachRule.slid)
         self.slid = bool(machine.approach.slid(grasp.rotation()[None])[0])
         self.up_max = self._up_max(machine.hand_points)   # m the hand may rise above the grasp
@@ -48,13 +48,16 @@ class Attempt:
         scene's lift); a grasp rises more only where the whole hand (open or closed) has room under the
         shelf's top; without the hand's points a top grasp rises to palm_back under it, any other only
         lip_clear."""
+        ceiling = self.geometry.ceiling
+        if ceiling is None:
+            return math.inf
         up_max = self.cfg.lip_clear + LIFT_TOLERANCE
         grasp = self.grasp
         if hand_points is not None:
             top = float(np.max(hand_points @ grasp.rotation()[2])) + float(grasp.position[2])
-            up_max = max(up_max, self.geometry.shelf_hi[2] - top - LIFT_TOLERANCE)
+            up_max = max(up_max, ceiling - top - LIFT_TOLERANCE)
         elif self.slid:
-            up_max = max(0.0, self.geometry.shelf_hi[2] - self.cfg.palm_back - float(grasp.position[2]))
+            up_max = max(0.0, ceiling - self.cfg.palm_back - float(grasp.position[2]))
         return up_max
 
     @property
@@ -148,8 +151,8 @@ class Attempt:
                        [(translated(target, (0.0, 0.0, extra)), self.cfg.t_lift)])
             return
         legs = self.machine.approach.retreat(self.grasp, hand_up)
-        last = legs[-1].position
-        legs.append(Pose((self.safe.position[0], last[1], last[2]), self.safe.quaternion))
+        out = self.geometry.at_level_of(legs[-1].position, self.safe.position)   # level with the safe pose
+        legs.append(Pose(out, self.safe.quaternion))
         self._goto(State.WITHDRAWING, obs, f'lifted {rise * 100:.1f} cm',
                    [(p, self.cfg.t_withdraw) for p in legs])
 
@@ -261,7 +264,7 @@ class Attempt:
             here = self.grasp
         open_leg = len(waypoints)
         waypoints.append((here, cfg.t_open))   # opening: the ramp runs on this leg
-        if here.position[0] > self.geometry.safe_x + 1e-3:
+        if not self.geometry.is_safe(here.position, 1e-3):
             if self.state in _IN_SHELF:
                 # back through the approach's poses (a slid grasp: up, then level out under the top)
                 dz = 0.0 if self.slid else max(0.0, float(here.position[2] - self.grasp.position[2]))
@@ -269,9 +272,8 @@ class Attempt:
                               for p in reversed(self.approach[:-1])]
                 waypoints.append((translated(self.safe, (0.0, 0.0, dz)), cfg.t_withdraw))
             else:
-                out = here.position.copy()
-                out[0] = self.geometry.safe_x
-                waypoints.append((Pose(out, here.quaternion), cfg.t_withdraw))
+                waypoints.append((Pose(self.geometry.safe_point(here.position), here.quaternion),
+                                  cfg.t_withdraw))
         self._recover_sigma = m.sigma if m.sigma is not None else cfg.sigma_closed
         self._goto(State.RECOVERING, obs, f'{self.object_id}: {why}', waypoints)
         self._open_from = m.opening_from(open_leg)
@@ -286,8 +288,8 @@ class Attempt:
             pos = self._object_pos(obs)
             if pos is not None and geo.in_box(pos):
                 rec.result, rec.t_end = Result.PLACED, obs.t
-            elif rec.attempts >= self.cfg.max_attempts or pos is None or not geo.in_shelf(pos):
+            elif rec.attempts >= self.cfg.max_attempts or pos is None or not geo.in_pick(pos):
                 rec.t_end = obs.t
-                rec.result = Result.GAVE_UP if pos is not None and geo.in_shelf(pos) else Result.LOST
+                rec.result = Result.GAVE_UP if pos is not None and geo.in_pick(pos) else Result.LOST
             self._goto(State.SELECT, obs, 'recovered')
 

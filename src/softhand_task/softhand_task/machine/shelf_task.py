@@ -13,7 +13,7 @@ One attempt, after the 2016 team's machine (reference competition.md):
 
 - select: remaining objects (still on the shelf, not given up), front-most first; ask the planner for
   each until one has a grasp not tried yet. None for any: done, saying why.
-- parking: rotate to the grasp orientation at a safe pose in front of the shelf (x <= safe_x).
+- parking: rotate to the grasp orientation at a safe pose in front of the shelf (TaskGeometry.is_safe).
 - aligning: straight to the pre-grasp, ``standoff`` behind the grasp along -z of H; for a top grasp
   under the shelf's top (softhand_planner.scene.approach, the planner's rule too) in front of the shelf,
   raised ``SLIDE_DROP`` above the grasp.
@@ -75,11 +75,10 @@ from softhand_task.machine.task_types import (
 )
 
 # the machine's names, where its users import them from
-__all__ = ['FINAL_STATES', 'LIFT_TOLERANCE', 'POINTS_PER_OBJECT', 'Command', 'ObjectRecord', 'Observation',
+__all__ = ['FINAL_STATES', 'LIFT_TOLERANCE', 'Command', 'ObjectRecord', 'Observation',
            'PlanReply', 'PlanRequest', 'Result', 'ShelfTask', 'State', 'TaskConfig', 'TaskError',
            'TaskGeometry', 'interpolate', 'min_jerk', 'ramp', 'slerp', 'translated']
 
-POINTS_PER_OBJECT = 5   # competition scoring: +5 per object extracted and placed in the box
 
 
 class ShelfTask:
@@ -167,8 +166,7 @@ class ShelfTask:
 
         if not self.records and obs.objects:
             self.records = {k: ObjectRecord(k) for k in sorted(obs.objects)}
-        self.score = POINTS_PER_OBJECT * sum(self.geometry.in_box(p.position) for k, p in obs.objects.items()
-                                             if k in self.records)
+        self.score = self._score(obs)
         if self.motion.target is None and obs.palm is not None:
             self.motion.target = obs.palm
 
@@ -262,8 +260,22 @@ class ShelfTask:
                 r.t_end = obs.t
         self.goto(State.FAILED, obs, reason)
 
+    def _score(self, obs) -> float:
+        """The rules' score of the scene now: objects in the box, and objects lost (outside the pick
+        space and the box, the one in the hand aside)."""
+        geo, placed, lost = self.geometry, 0, 0
+        held = self.current_object if self.state not in (State.SELECT, *FINAL_STATES) else ''
+        for k in self.records:
+            p = obs.objects.get(k)
+            if p is not None and geo.in_box(p.position):
+                placed += 1
+            elif k != held and (p is None or not geo.in_pick(p.position)):
+                lost += 1
+        return geo.rules.score(placed, lost)
+
     def _remaining(self, obs) -> list:
-        """Objects still on the shelf and not given up, front-most (smallest x) first."""
+        """Objects still in the pick space, not given up and not buried under another one (the rules'
+        bury_distance), first along the rules' first_along (the shelf: front-most, smallest x)."""
         out = []
         for k, r in self.records.items():
             p = obs.objects.get(k)
@@ -275,7 +287,7 @@ class ShelfTask:
                 if r.result != Result.PLACED:
                     r.result, r.t_end = Result.PLACED, obs.t
                 continue
-            if not self.geometry.in_shelf(p.position):
+            if not self.geometry.in_pick(p.position):
                 if r.result in OPEN_RESULTS:
                     r.result, r.t_end = Result.LOST, obs.t
                 continue
@@ -283,8 +295,17 @@ class ShelfTask:
                 if r.result in OPEN_RESULTS:
                     r.result, r.t_end = Result.GAVE_UP, obs.t
                 continue
-            out.append((float(p.position[0]), k))
-        return [k for _, k in sorted(out)]
+            out.append((float(np.dot(p.position, self.geometry.rules.first_along)), k))
+        return [k for _, k in sorted(out) if not self._buried(k, obs, [j for _, j in out])]
+
+    def _buried(self, k, obs, others) -> bool:
+        d = self.geometry.rules.bury_distance
+        if d <= 0.0:
+            return False
+        p = obs.objects[k].position
+        return any(obs.objects[j].position[2] > p[2] and float(np.linalg.norm(obs.objects[j].position[:2]
+                                                                               - p[:2])) < d
+                   for j in others if j != k)
 
     # ---- select -----------------------------------------------------------------------------------
     def _do_select(self, obs):

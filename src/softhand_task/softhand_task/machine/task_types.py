@@ -1,6 +1,6 @@
-"""The shelf task's vocabulary: its states, the fixed geometry and the configuration it runs with, what
-the node observes and executes at an update, and its account of each object (the summary). Plain
-Python, no rclpy."""
+"""The pick task's vocabulary (the shelf's and the balls'): its states, the fixed geometry and rules, the
+configuration it runs with, what the node observes and executes at an update, and its account of each
+object (the summary). Plain Python, no rclpy."""
 
 from __future__ import annotations
 
@@ -40,45 +40,109 @@ class TaskError(ValueError):
 
 
 @dataclass(frozen=True)
-class TaskGeometry:
-    """The fixed geometry the task needs, in the world frame (metres).
+class PickRules:
+    """What a scene's task counts and the order it picks in (reference competition.md).
 
-    shelf_lo/hi: the shelf's inner space (objects inside it are still to be picked); box_lo/hi: the box's
-    inner space from its bottom to its rim; safe_x: the hand parks and turns at x <= safe_x, clear of the
-    shelf front; drop_height: height of H above the box rim when releasing; slide / slide_entry: the
-    scene's slid approach of top grasps (softhand_planner.scene.approach; None: none).
+    first_along: the remaining objects are tried smallest coordinate along this world direction first
+    (the shelf: front-most; the balls: top-most); bury_distance: an object whose centre is this close
+    (m, horizontally) to the centre of a higher one still to be picked is buried and waits (0: never);
+    points_placed per object in the box, points_lost per object outside both the pick space and the box
+    (the balls: -0.5 per ball dropped); upright_matters: a neighbour an attempt tips over counts
+    against it (a standing book lying down has no grasp left; a ball has no upright)."""
+
+    first_along: tuple = (1.0, 0.0, 0.0)
+    bury_distance: float = 0.0
+    points_placed: float = 5.0
+    points_lost: float = 0.0
+    upright_matters: bool = True
+
+    def score(self, placed: int, lost: int) -> float | int:
+        """The competition's score (a whole number as an int: 'score 25', 'score 11.5')."""
+        value = self.points_placed * placed - self.points_lost * lost
+        return int(value) if float(value).is_integer() else float(value)
+
+
+SHELF_RULES = PickRules()                    # +5 per object in the box, front-most first
+BALL_RULES = PickRules((0.0, 0.0, -1.0), 0.09, 1.0, 0.5, False)   # +1 / -0.5 per ball, top-most first
+BALL_CLEARANCE = 0.1     # m of H above the start box's rim to park at (the open hand reaches 44 mm below H)
+BALL_DROP_HEIGHT = 0.2   # m of H above the box's rim to release at (a ball hangs about 12 cm below H)
+
+
+@dataclass(frozen=True)
+class TaskGeometry:
+    """The fixed geometry the task needs, in the world frame (metres), and its rules.
+
+    pick_lo/hi: the space the objects are picked from (the shelf's inner space, the start box up to its
+    rim; objects inside it are still to be picked); box_lo/hi: the box's inner space from its bottom to
+    its rim; the hand parks and turns where it is clear of the pick space: coordinate safe_axis of H at
+    or beyond safe_at in the direction safe_sign (the shelf: x <= its front less the hand's length; the
+    balls: z >= the rim plus the hand's depth); ceiling: the height of the pick space's top (the
+    shelf's; None: open above); drop_height: height of H above the box rim when releasing; slide /
+    slide_entry: the scene's slid approach of top grasps (softhand_planner.scene.approach; None: none).
     """
 
-    shelf_lo: tuple
-    shelf_hi: tuple
+    pick_lo: tuple
+    pick_hi: tuple
     box_lo: tuple
     box_hi: tuple
-    safe_x: float
+    safe_axis: int
+    safe_sign: float
+    safe_at: float
+    ceiling: float | None = None
     drop_height: float = 0.3
     slide: tuple | None = None
     slide_entry: float | None = None
+    rules: PickRules = SHELF_RULES
 
     @classmethod
     def from_scene(cls, scene, clearance: float = 0.3, drop_height: float = 0.3) -> TaskGeometry:
-        """From a softhand_sim.world.scenes Scene with 'shelf' and 'box' regions and 'box_*' fixtures.
+        """From a softhand_sim.world.scenes Scene: the shelf's ('shelf' and 'box' regions) or the ball
+        task's ('start' and 'box'), with 'box_*' fixtures.
 
-        clearance: distance kept between H and the shelf front while turning (about the hand's length
-        from palm centre to fingertip, 0.235 m, plus a margin)."""
-        try:
-            shelf, box = scene.regions['shelf'], scene.regions['box']
-        except KeyError as exc:
-            raise TaskError(f'scene {scene.name!r} has no {exc} region: not a shelf scene') from None
+        clearance: the distance kept between H and the shelf front while turning (about the hand's
+        length from palm centre to fingertip, 0.235 m, plus a margin); the balls' hand parks
+        BALL_CLEARANCE above the start box's rim and releases BALL_DROP_HEIGHT above the box's."""
+        regions = scene.regions
+        box = regions.get('box')
+        pick = regions.get('shelf') or regions.get('start')
+        if box is None or pick is None:
+            raise TaskError(f'scene {scene.name!r} has no shelf or start region and box region: not a '
+                            'pick-and-place scene')
         rim = max(fx.pose.position[2] + 0.5 * fx.size[2] for fx in scene.fixtures
                   if fx.name.startswith('box_'))
-        return cls((shelf.x[0], shelf.y[0], shelf.z), (shelf.x[1], shelf.y[1], shelf.z + shelf.height),
-                   (box.x[0], box.y[0], box.z), (box.x[1], box.y[1], float(rim)),
-                   float(shelf.x[0] - clearance), float(drop_height), scene.slide, scene.slide_entry)
+        box_lo, box_hi = (box.x[0], box.y[0], box.z), (box.x[1], box.y[1], float(rim))
+        if 'shelf' in regions:
+            return cls((pick.x[0], pick.y[0], pick.z), (pick.x[1], pick.y[1], pick.z + pick.height),
+                       box_lo, box_hi, 0, -1.0, float(pick.x[0] - clearance),
+                       float(pick.z + pick.height), float(drop_height), scene.slide, scene.slide_entry)
+        start_rim = max(fx.pose.position[2] + 0.5 * fx.size[2] for fx in scene.fixtures
+                        if fx.name.startswith('start_'))
+        return cls((pick.x[0], pick.y[0], pick.z), (pick.x[1], pick.y[1], float(start_rim)), box_lo, box_hi,
+                   2, 1.0, float(start_rim + BALL_CLEARANCE), None, BALL_DROP_HEIGHT, scene.slide,
+                   scene.slide_entry, BALL_RULES)
 
-    def in_shelf(self, p, margin: float = 0.03) -> bool:
-        return _inside(p, self.shelf_lo, self.shelf_hi, margin)
+    def in_pick(self, p, margin: float = 0.03) -> bool:
+        return _inside(p, self.pick_lo, self.pick_hi, margin)
 
     def in_box(self, p, margin: float = 0.0) -> bool:
         return _inside(p, self.box_lo, self.box_hi, margin)
+
+    def is_safe(self, p, tolerance: float = 0.0) -> bool:
+        """H at p is clear of the pick space (within tolerance m)."""
+        return self.safe_sign * (float(p[self.safe_axis]) - self.safe_at) >= -tolerance
+
+    def safe_point(self, p) -> np.ndarray:
+        """p, or p moved along the safe axis to safe_at when it is not clear of the pick space."""
+        q = np.array(p, dtype=float)
+        if not self.is_safe(q):
+            q[self.safe_axis] = self.safe_at
+        return q
+
+    def at_level_of(self, p, ref) -> np.ndarray:
+        """p with its safe-axis coordinate taken from ref (the way out ends level with the safe pose)."""
+        q = np.array(p, dtype=float)
+        q[self.safe_axis] = float(ref[self.safe_axis])
+        return q
 
     def box_drop_point(self) -> np.ndarray:
         lo, hi = np.asarray(self.box_lo), np.asarray(self.box_hi)

@@ -177,10 +177,10 @@ def rehearse(world: SimWorld | WorldCache, objects: dict, palm: Pose, object_id:
         return Rehearsal(object_id, False, f'the rehearsal exploded: {e}', (), 0.0,
                          time.perf_counter() - wall0)
     placed = rec.result == 'placed' or geometry.in_box(final[object_id].position)
-    disturbed = tuple(k for k in ids if k != object_id and not geometry.in_shelf(final[k].position)
-                      and not geometry.in_box(final[k].position) and geometry.in_shelf(objects[k].position))
-    toppled = tuple(k for k in ids if k != object_id and k not in disturbed
-                    and geometry.in_shelf(objects[k].position) and tilt(objects[k], final[k]) >= TOPPLE_ANGLE)
+    disturbed = tuple(k for k in ids if k != object_id and not geometry.in_pick(final[k].position)
+                      and not geometry.in_box(final[k].position) and geometry.in_pick(objects[k].position))
+    toppled = tuple(k for k in ids if k != object_id and k not in disturbed and geometry.rules.upright_matters
+                    and geometry.in_pick(objects[k].position) and tilt(objects[k], final[k]) >= TOPPLE_ANGLE)
     if placed:
         reason = 'placed'
     elif rec.failures:
