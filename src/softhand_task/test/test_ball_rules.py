@@ -13,10 +13,11 @@ GEOM = TaskGeometry.from_scene(build_scene('balls', objects=[]))
 START = np.array([0.6, 0.3, 0.06])   # inside the start box, on its bottom
 IN_BOX = np.array([0.6, -0.3, 0.06])
 FLOOR = np.array([0.6, 0.0, 0.05])   # between the boxes
+PALM = Pose((0.6, 0.0, 0.6), H_DOWN)
 
 
-def _obs(t, balls, palm=Pose((0.6, 0.0, 0.6), H_DOWN)):
-    return Observation(t, t, palm, {k: Pose(v) for k, v in balls.items()})
+def _obs(t, balls):
+    return Observation(t, t, PALM, {k: Pose(v) for k, v in balls.items()})
 
 
 def _first_request(balls):
