@@ -193,7 +193,10 @@ parameters:
     default: shelf
     read_only: true
     units: ""
-    description: The simulator's scene whose fixtures a rehearsal copies (its objects are the ones the scene topic shows).
+    description: >-
+      The simulator's scene: shelf or balls, the task's geometry and rules (what it picks from, where it
+      puts, its order and score), and the fixtures a rehearsal copies (its objects are the ones the scene
+      topic shows).
   - name: engine
     type: string
     default: pybullet

@@ -1,5 +1,5 @@
 """The ball task's rules in the pick machine (competition.md task 1): top-most ball first, a ball under
-another waits, +1 per ball in the box and -0.5 per ball dropped outside both boxes."""
+another after the others, +1 per ball in the box and -0.5 per ball dropped outside both boxes."""
 
 import numpy as np
 import pytest
@@ -41,12 +41,12 @@ def test_ball_geometry_is_the_start_box_and_the_box_beside_it():
     assert GEOM.box_drop_point() == pytest.approx((0.6, -0.3, 0.45))
 
 
-def test_the_top_most_ball_goes_first_and_a_buried_one_waits():
+def test_the_top_most_ball_goes_first_and_a_buried_one_comes_last():
     low, high = START + (-0.1, -0.05, 0.0), START + (0.1, 0.05, 0.09)
     under = high + (0.03, 0.0, -0.08)                      # 3 cm beside the high ball's centre, below it
     task, req = _first_request({'low': low, 'high': high, 'under': under})
     assert req.object_id == 'high'
-    assert task._remaining(_obs(0.1, {'low': low, 'high': high, 'under': under})) == ['high', 'low']
+    assert task._remaining(_obs(0.1, {'low': low, 'high': high, 'under': under})) == ['high', 'low', 'under']
     # once the high ball is gone, the one under it is free
     assert task._remaining(_obs(0.2, {'low': low, 'high': IN_BOX, 'under': under})) == ['under', 'low']
 

@@ -333,7 +333,7 @@ class PlannerNode(Node):
                 seen = self.scene_objects(stamp_ns(request.goal.header.stamp))
                 others = {k: p for k, p in seen.items() if k != object_id}
             kept, clear = disputed_last(*filter_neighbours_first(
-                self._hand, scene.fixture_boxes(), stored, T_wo, start, neighbours=others,
+                self._hand, scene.fixture_boxes(), stored, spec.grasp_frame(T_wo), start, neighbours=others,
                 object_clearance=self.get_parameter('object_clearance').value, object_id=object_id,
                 approach=ApproachRule.for_scene(scene, self.get_parameter('approach_distance').value),
                 lift=scene.lift, progress=progress,

@@ -246,6 +246,19 @@ class ObjectSpec:
         t[2, 3] = -z_min
         return Pose.from_matrix(t)
 
+    @property
+    def is_ball(self) -> bool:
+        """A single sphere: every turn of it is the same object."""
+        return len(self.parts) == 1 and self.parts[0].kind == 'sphere'
+
+    def grasp_frame(self, observed: Pose) -> Pose:
+        """The object's frame as its grasps are planned in at ``observed`` (its world pose): that pose,
+        or for a ball its centre with the rest orientation, so that a ball that rolled still gets its
+        grasps from above (a turned ball is the same ball; its own frame would tilt them)."""
+        if not self.is_ball:
+            return observed
+        return Pose(observed.position, self.rest_pose().quaternion)
+
     # ---- pybullet ----
     def collision_file(self) -> pathlib.Path:
         """The cached OBJ whose every 'o' block is one convex piece (pybullet builds a compound)."""

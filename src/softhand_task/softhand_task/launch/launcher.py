@@ -65,20 +65,36 @@ def params_file_path(name: str) -> pathlib.Path:
     return pathlib.Path(get_package_share_directory('softhand_task')) / 'config' / name
 
 
-# Each profile's node parameters are in its ros__parameters file, config/<profile>.yaml.
-PROFILES = {
-    # The competition's simulation task 2: simulator, planner and task on sim time, lock-step.
-    'shelf': [
-        NodeProcess('softhand_sim', 'sim_node', 'sim', params_file='shelf.yaml',
+def _pick_profile(params_file: str) -> list:
+    """Simulator, planner and task on sim time, lock-step (the shelf's and the balls' profiles)."""
+    return [
+        NodeProcess('softhand_sim', 'sim_node', 'sim', params_file=params_file,
                     accepts=frozenset({'seed', 'real_time_factor', 'gui', 'hand', 'objects', 'lockstep',
                                        'engine'})),
-        NodeProcess('softhand_planner', 'planner_node', 'planner', params_file='shelf.yaml',
+        NodeProcess('softhand_planner', 'planner_node', 'planner', params_file=params_file,
                     accepts=frozenset({'seed', 'hand', 'grasp_db', 'engine'})),
-        NodeProcess('softhand_task', 'task_node', 'task', params_file='shelf.yaml',
+        NodeProcess('softhand_task', 'task_node', 'task', params_file=params_file,
                     accepts=frozenset({'seed', 'autostart', 'max_attempts', 'rehearse', 'rehearse_confirm',
                                        'lockstep', 'rehearsal_workers', 'engine'}),
                     ends_profile=True),
-    ],
+    ]
+
+
+def profile_parameters(params_file: str, node: str) -> dict:
+    """The ros__parameters a profile's file gives ``node`` (its '/**/node' key), for code that plays a
+    node's part without ROS (the dry-run parts)."""
+    import yaml
+
+    data = yaml.safe_load(params_file_path(params_file).read_text(encoding='utf-8')) or {}
+    return dict((data.get(f'/**/{node}') or {}).get('ros__parameters') or {})
+
+
+# Each profile's node parameters are in its ros__parameters file, config/<profile>.yaml.
+PROFILES = {
+    # The competition's simulation task 2: the shelf.
+    'shelf': _pick_profile('shelf.yaml'),
+    # The competition's simulation task 1: the balls.
+    'balls': _pick_profile('balls.yaml'),
     # Hand-in-hand: a person drives the hand in the basket scene with the keyboard.
     'teleop': [
         NodeProcess('softhand_sim', 'sim_node', 'sim', params_file='teleop.yaml',

@@ -274,8 +274,9 @@ class ShelfTask:
         return geo.rules.score(placed, lost)
 
     def _remaining(self, obs) -> list:
-        """Objects still in the pick space, not given up and not buried under another one (the rules'
-        bury_distance), first along the rules' first_along (the shelf: front-most, smallest x)."""
+        """Objects still in the pick space and not given up, first along the rules' first_along (the
+        shelf: front-most, smallest x); those buried under another one (the rules' bury_distance) after
+        the others (a ball under one the hand cannot hold still gets its turn)."""
         out = []
         for k, r in self.records.items():
             p = obs.objects.get(k)
@@ -296,7 +297,9 @@ class ShelfTask:
                     r.result, r.t_end = Result.GAVE_UP, obs.t
                 continue
             out.append((float(np.dot(p.position, self.geometry.rules.first_along)), k))
-        return [k for _, k in sorted(out) if not self._buried(k, obs, [j for _, j in out])]
+        order = [k for _, k in sorted(out)]
+        buried = [k for k in order if self._buried(k, obs, order)]
+        return [k for k in order if k not in buried] + buried
 
     def _buried(self, k, obs, others) -> bool:
         d = self.geometry.rules.bury_distance

@@ -1,7 +1,8 @@
-"""The whole shelf task in one process, lock-step, without ROS (no rclpy): sweeps and the shelf benchmark.
+"""The whole pick task (the shelf's or the balls') in one process, lock-step, without ROS (no rclpy):
+sweeps and the shelf and balls benchmarks.
 
 The same parts as `./softhand demo`: SimWorld for the real world, the demo grasp database filtered as
-planner_node's filter_grasps does it with the shelf profile's settings, ShelfTask, and the rehearsals on
+planner_node's filter_grasps does it with the launch profile's settings, ShelfTask, and the rehearsals on
 a RehearsalPool, stepped together, so a run is a function of its seed (the world waits for the
 planner and the rehearsals as the lock-step simulator does). The demo over ROS is the reference; this
 is for trying settings and for `./softhand bench shelf`.
@@ -20,33 +21,37 @@ from softhand_planner.scene.disputed import disputed_last
 from softhand_planner.scene.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
 from softhand_sim.emulator.sim_world import SimWorld
 from softhand_sim.poses import rotation_angle
-from softhand_sim.world.objects import get_object
 from softhand_sim.world.scenes import build_scene
+from softhand_task.launch.launcher import profile_parameters
 from softhand_task.machine.shelf_task import ShelfTask, TaskConfig, TaskGeometry
 from softhand_task.rehearsal.pool import RankedRehearsals, RehearsalPool
 from softhand_task.rehearsal.rehearse import REHEARSALS, drive
 
-SHELF_CLEARANCE = -0.003   # the shelf profile's planner clearance (softhand_task/config/shelf.yaml)
 ROTATION_WEIGHT = 0.1      # planner_node's default
 MAX_SIM = 400.0            # s of sim time one run may take
 
 
 def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARSALS, confirm: bool = True,
              object_clearance: float = OBJECT_CLEARANCE, max_sim: float = MAX_SIM, engine: str = 'pybullet',
-             log=None) -> dict:
-    """One shelf run of ``seed`` on ``engine`` (the real world's and the rehearsals'). log(text), if
+             log=None, scene: str = 'shelf') -> dict:
+    """One run of ``seed`` of ``scene`` ('shelf' or 'balls') on ``engine`` (the real world's and the
+    rehearsals'). log(text), if
     given, gets a line per rehearsal and per object left. Returns the score, what was placed, each
     object's record, the rehearsals the choices looked at, the chosen ranks (1 = the planner's best),
     and the sim and wall seconds spent."""
     # long because plan() is the planner and the rehearsals of task_node in one closure over this
     # run's world, database rows and tallies
     wall0 = time.perf_counter()
-    world = SimWorld('softhand', 'shelf', seed=seed, engine=engine)
+    world = SimWorld('softhand', scene, seed=seed, engine=engine)
     ids = [o.id for o in world.scene.objects]
     with GraspDB(db_path, readonly=True, engine=engine) as db:
-        stored = {k: db.grasps(k, 'softhand', mesh_hash=get_object(k).mesh_hash,
-                               hand_hash=world.model.params_hash) for k in ids}
-    empty = build_scene('shelf', objects=[])
+        stored = {o.id: db.grasps(o.library_id, 'softhand', mesh_hash=o.mesh_hash,
+                                  hand_hash=world.model.params_hash) for o in world.scene.objects}
+    empty = build_scene(scene, objects=[])
+    # planner_node's settings in the scene's launch profile (config/<scene>.yaml)
+    planner = profile_parameters(f'{scene}.yaml', 'planner_node')
+    avoid = bool(planner.get('avoid_objects', True))
+    clearance = float(planner.get('clearance', 0.0))
     fixtures = empty.fixture_boxes()
     approach = ApproachRule.for_scene(empty)
     cfg = TaskConfig()
@@ -58,18 +63,21 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
     spent = {'rehearsal_sim_s': 0.0, 'rehearsal_sim_played_s': 0.0, 'rehearsing_wall_s': 0.0,
              'rehearsals_run': 0}
 
+    specs = {o.id: o for o in world.scene.objects}
+
     def plan(request, poses):
-        others = {k: p for k, p in poses.items() if k != request.object_id}
+        others = {k: p for k, p in poses.items() if k != request.object_id} if avoid else {}
+        frame = specs[request.object_id].grasp_frame(request.object_pose)
         kept, _ = disputed_last(*filter_neighbours_first(
-            world.model, fixtures, stored[request.object_id], request.object_pose, request.palm,
-            neighbours=others, object_clearance=object_clearance, clearance=SHELF_CLEARANCE,
+            world.model, fixtures, stored[request.object_id], frame, request.palm,
+            neighbours=others, object_clearance=object_clearance, clearance=clearance,
             rotation_weight=ROTATION_WEIGHT, approach=approach, lift=empty.lift), stored[request.object_id])
         grasps = [g.pose for g in kept]
         if not rehearse or not grasps:
             choices.append({'object': request.object_id, 'rank': 1 if grasps else None})
             return grasps, []
         t0 = time.perf_counter()
-        work = RankedRehearsals(pool, 'shelf', poses, request.palm, request.object_id, grasps, cfg,
+        work = RankedRehearsals(pool, scene, poses, request.palm, request.object_id, grasps, cfg,
                                 limit=rehearse, confirm=confirm, engine=engine)
         k, last = work.run()
         spent['rehearsing_wall_s'] += time.perf_counter() - t0

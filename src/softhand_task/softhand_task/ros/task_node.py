@@ -77,7 +77,8 @@ PARAMETERS = {
     'sim_timeout': (
         15.0, 'wall seconds without sim time advancing (or without a first scene) before the task fails',
         dict(lo=1.0, hi=600.0)),
-    'scene': ('shelf', "the simulator's scene (its fixtures and object set), which a rehearsal copies", {}),
+    'scene': ('shelf', "the simulator's scene (its fixtures and object set): the task's geometry and rules "
+              "(shelf or balls), and the world a rehearsal copies", {}),
     'engine': ('pybullet', "the simulator's physics engine (pybullet | mujoco), the rehearsals' too", {}),
     'rehearse': (
         REHEARSALS, 'planner grasps played in a copy of the world before an attempt, best first, until one '
@@ -159,8 +160,8 @@ class TaskNode(Node):
                          sim_timeout=float(gp('sim_timeout').value))
         model = _hand_model(self.hand)
         self.T_base_grasp = Pose.from_matrix(model.T_base_grasp)
-        # the shelf's fixed geometry (no objects): the same for every seed
-        self.task = ShelfTask(TaskGeometry.from_scene(build_scene('shelf', objects=[])), cfg,
+        # the scene's fixed geometry and rules (no objects): the same for every seed
+        self.task = ShelfTask(TaskGeometry.from_scene(build_scene(self.scene_name, objects=[])), cfg,
                               hand_points=model.extent_points())
         pool = RehearsalPool(self.workers, stall_timeout=max(STALL_TIMEOUT, cfg.planner_timeout)) \
             if self.rehearse else None
