@@ -102,6 +102,11 @@ PROFILE_VALUES = {
     'shelf': {'sim_node': {'scene': 'shelf', 'real_time_factor': 0.0, 'lockstep': True},
               'planner_node': {'use_sim_time': True, 'clearance': -0.003},
               'task_node': {'use_sim_time': True, 'lockstep': True, 'rehearsal_workers': -1}},
+    'balls': {'sim_node': {'scene': 'balls', 'real_time_factor': 0.0, 'lockstep': True},
+              'planner_node': {'use_sim_time': True, 'scene': 'balls', 'clearance': -0.003,
+                               'avoid_objects': False},
+              'task_node': {'use_sim_time': True, 'lockstep': True, 'scene': 'balls',
+                            'rehearsal_workers': -1}},
     'teleop': {'sim_node': {'scene': 'basket', 'real_time_factor': 1.0}},
     'teleop_joy': {'sim_node': {'scene': 'basket', 'real_time_factor': 1.0}},
 }
@@ -143,3 +148,11 @@ def test_viewer_adds_a_live_view(tmp_path):
     rc = launch([NodeProcess('p', 'task', 'task', ends_profile=True)], ['viewer:=true'],
                 resolve=_resolver(tmp_path), out=out, stop_timeout=3.0)
     assert rc == 0 and '[viewer] viewing' in out.getvalue()
+
+
+def test_a_profile_file_gives_the_dry_run_its_node_parameters():
+    from softhand_task.launch.launcher import profile_parameters
+
+    assert profile_parameters('balls.yaml', 'planner_node')['avoid_objects'] is False
+    assert profile_parameters('shelf.yaml', 'planner_node') == PROFILE_VALUES['shelf']['planner_node']
+    assert profile_parameters('shelf.yaml', 'no_such_node') == {}
