@@ -518,7 +518,7 @@ def balls_scene(objects=None, seed: int = 0, object_poses=None) -> Scene:
     regions = {'start': _open_box_region('start', BALLS_START_XY, 0.0, BALLS_BOX_OUTER, True),
                'box': _open_box_region('box', BALLS_TARGET_XY, 0.0, BALLS_BOX_OUTER, True)}
     if object_poses is None:
-        object_poses = _settled(fixtures, objs, _drop_balls(objs, regions['start'], rng))
+        object_poses = _settled(fixtures, objs, _drop_balls(objs, regions['start'], rng)) if objs else []
     poses = _place(objs, regions['start'], seed, object_poses)
     hand_start = Pose((0.6, 0.0, BALLS_BOX_OUTER[2] + 0.35), H_DOWN)
     return Scene('balls', fixtures, objs, poses, regions, hand_start, seed)
