@@ -321,3 +321,16 @@ def test_a_version_1_file_is_read_as_it_is_and_upgraded_by_a_writer(tmp_path):
     con = sqlite3.connect(path)
     assert con.execute('PRAGMA user_version').fetchone()[0] == 2
     assert [r[1] for r in con.execute('PRAGMA table_info(current)')][-1] == 'engine'
+
+
+def test_a_copy_is_looked_up_under_the_object_it_copies(tmp_path):
+    """A scene's copy of a library object ('ball_085#3') has the grasps of the object itself."""
+    from softhand_sim.world.objects import get_object
+
+    copy = get_object('ball_085#3')
+    built = Provenance('ball_085', copy.mesh_hash, 'softhand', 'h1', 'c1', 'cfg1')
+    with GraspDB(tmp_path / 'g.sqlite') as db:
+        _fill(db, built, n=2)
+        assert db.stored_id(copy, 'softhand') == 'ball_085'
+        assert [g.candidate_index for g in db.grasps(db.stored_id(copy, 'softhand'), 'softhand',
+                                                      mesh_hash=copy.mesh_hash)] == [0]
