@@ -69,3 +69,8 @@ def test_scores_are_whole_numbers_when_they_can_be():
     assert SHELF_RULES.score(5, 0) == 25 and isinstance(SHELF_RULES.score(5, 0), int)
     assert BALL_RULES.score(12, 1) == 11.5
     assert PickRules(points_placed=1.0, points_lost=0.5).score(2, 0) == 2
+
+
+def test_a_scene_without_a_pick_space_is_refused_clearly():
+    with pytest.raises(ValueError, match="scene 'table' has no shelf or start region"):
+        TaskGeometry.from_scene(build_scene('table', objects=[]))
