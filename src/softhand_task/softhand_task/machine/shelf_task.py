@@ -264,12 +264,13 @@ class ShelfTask:
         """The rules' score of the scene now: objects in the box, and objects lost (outside the pick
         space and the box, the one in the hand aside)."""
         geo, placed, lost = self.geometry, 0, 0
+        counts_lost = geo.rules.points_lost != 0.0   # the shelf's rules count only what is placed
         held = self.current_object if self.state not in (State.SELECT, *FINAL_STATES) else ''
         for k in self.records:
             p = obs.objects.get(k)
             if p is not None and geo.in_box(p.position):
                 placed += 1
-            elif k != held and (p is None or not geo.in_pick(p.position)):
+            elif counts_lost and k != held and (p is None or not geo.in_pick(p.position)):
                 lost += 1
         return geo.rules.score(placed, lost)
 

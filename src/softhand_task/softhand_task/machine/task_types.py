@@ -45,7 +45,8 @@ class PickRules:
 
     first_along: the remaining objects are tried smallest coordinate along this world direction first
     (the shelf: front-most; the balls: top-most); bury_distance: an object whose centre is this close
-    (m, horizontally) to the centre of a higher one still to be picked is buried and waits (0: never);
+    (m, horizontally) to the centre of a higher one still to be picked is buried and comes after the
+    others (0: never);
     points_placed per object in the box, points_lost per object outside both the pick space and the box
     (the balls: -0.5 per ball dropped); upright_matters: a neighbour an attempt tips over counts
     against it (a standing book lying down has no grasp left; a ball has no upright)."""
@@ -108,17 +109,14 @@ class TaskGeometry:
         if box is None or pick is None:
             raise TaskError(f'scene {scene.name!r} has no shelf or start region and box region: not a '
                             'pick-and-place scene')
-        rim = max(fx.pose.position[2] + 0.5 * fx.size[2] for fx in scene.fixtures
-                  if fx.name.startswith('box_'))
-        box_lo, box_hi = (box.x[0], box.y[0], box.z), (box.x[1], box.y[1], float(rim))
+        box_lo, box_hi = (box.x[0], box.y[0], box.z), (box.x[1], box.y[1], _rim(scene, 'box_'))
         if 'shelf' in regions:
             return cls((pick.x[0], pick.y[0], pick.z), (pick.x[1], pick.y[1], pick.z + pick.height),
                        box_lo, box_hi, 0, -1.0, float(pick.x[0] - clearance),
                        float(pick.z + pick.height), float(drop_height), scene.slide, scene.slide_entry)
-        start_rim = max(fx.pose.position[2] + 0.5 * fx.size[2] for fx in scene.fixtures
-                        if fx.name.startswith('start_'))
-        return cls((pick.x[0], pick.y[0], pick.z), (pick.x[1], pick.y[1], float(start_rim)), box_lo, box_hi,
-                   2, 1.0, float(start_rim + BALL_CLEARANCE), None, BALL_DROP_HEIGHT, scene.slide,
+        start_rim = _rim(scene, 'start_')
+        return cls((pick.x[0], pick.y[0], pick.z), (pick.x[1], pick.y[1], start_rim), box_lo, box_hi,
+                   2, 1.0, start_rim + BALL_CLEARANCE, None, BALL_DROP_HEIGHT, scene.slide,
                    scene.slide_entry, BALL_RULES)
 
     def in_pick(self, p, margin: float = 0.03) -> bool:
@@ -147,6 +145,12 @@ class TaskGeometry:
     def box_drop_point(self) -> np.ndarray:
         lo, hi = np.asarray(self.box_lo), np.asarray(self.box_hi)
         return np.array([0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2] + self.drop_height])
+
+
+def _rim(scene, prefix: str) -> float:
+    """Height of the top of the fixtures named prefix* (an open box's rim)."""
+    return float(max(fx.pose.position[2] + 0.5 * fx.size[2] for fx in scene.fixtures
+                     if fx.name.startswith(prefix)))
 
 
 def _inside(p, lo, hi, margin) -> bool:

@@ -1,5 +1,5 @@
 """The whole pick task (the shelf's or the balls') in one process, lock-step, without ROS (no rclpy):
-sweeps and the shelf and balls benchmarks.
+sweeps and the shelf benchmark.
 
 The same parts as `./softhand demo`: SimWorld for the real world, the demo grasp database filtered as
 planner_node's filter_grasps does it with the launch profile's settings, ShelfTask, and the rehearsals on
