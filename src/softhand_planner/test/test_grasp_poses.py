@@ -239,3 +239,29 @@ def test_a_tall_box_from_above_gets_the_pinch_and_it_holds(hand):
     assert all((rest @ p.matrix())[2, 2] < -0.9 for p, _, _ in six)
     shifted = [c for c in pinch if c.finger_shift == 0.065 and c.roll in (0.0, math.pi) and c.x_t == 0.0]
     assert any(grasp_trial(hand, obj, c.pose).success for c in shifted)
+
+
+def test_a_rod_gets_its_quarter_rolls_first_and_a_wide_pinch_its_edge_shift(hand):
+    """The marker lying down (one box, 18 mm across) is a rod: the first candidates a small budget
+    tries lay the fingers along it, and the first of them lifts it in a real trial. The upright wood
+    block's top is 85 mm across: its pinch gets the shift that puts the near edge THUMB_CLEAR past H,
+    within the first six, and that pose holds. The cracker box's 60 and 158 mm spans get neither."""
+    from softhand_planner.database.candidate_set import planner_candidates
+    from softhand_sim.emulator.grasp_trial import grasp_trial
+
+    marker, _, cands = _cands('large_marker', hand)
+    assert [abs(c.roll) for c in cands[:6]] == pytest.approx([math.pi / 2] * 6)
+    assert grasp_trial(hand, marker, cands[0].pose).success
+    _, _, clamp = _cands('large_clamp', hand)               # several boxes: not a rod, however thin
+    assert clamp[0].roll == 0.0
+    block = o.get_object('wood_block')
+    edge = 0.085 / 2 + grasp_poses.THUMB_CLEAR
+    six = planner_candidates(block, hand, 6, 0)
+    cands = grasp_poses.candidates(block, hand, seed=0, samples_per_box=40)
+    by_pose = {tuple(c.pose.position): c for c in cands}
+    wide = [by_pose[tuple(p.position)] for p, _, _ in six
+            if by_pose[tuple(p.position)].finger_shift == pytest.approx(edge, abs=1e-3)]
+    assert wide and all(c.face == grasp_poses.FACE_PINCH for c in wide)
+    assert grasp_trial(hand, block, wide[0].pose).success
+    _, _, box = _cands('cracker_box', hand)
+    assert {round(c.finger_shift, 3) for c in box} <= {0.0, 0.04, 0.065}

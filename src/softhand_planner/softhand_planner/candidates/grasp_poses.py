@@ -18,7 +18,9 @@ slid off the box's end, into the ground, were left), rolls of the hand about its
 finger shift that puts the box centre between the fingers and the thumb (or, at 6.5 cm, a thin side
 under the finger roots: the pinch), and the pinch face: when the approach runs along a box's longest
 side (a tall box from above) the paper's x_H cannot lie across it and its frames are the box's sides
-only, so a frame with z_H onto the end face and x_H along the second side is added (``pinch_frame``).
+only, so a frame with z_H onto the end face and x_H along the second side is added (``pinch_frame``);
+a pinch 7-10 cm across gets a finger shift of its own (WIDE_PINCH), and a rod (ROD_WIDTH) its
+quarter rolls first.
 """
 
 from __future__ import annotations
@@ -43,6 +45,18 @@ FINGER_SHIFTS = (0.0, 0.04, 0.065)
 PINCH_ALIGN = math.cos(math.radians(30.0))   # approach this close to a box's longest side: add the pinch
 FACE_PINCH = 4                   # Candidate.face of the pinch across the approach face (see candidates)
 ROLL_MAX_LENGTH = 0.30           # m, longest side up to which the hand may also roll by +-90 deg
+# m: an object that is one box this thin across both short sides is a rod (a marker, a pen). Fingers
+# across a rod lying down close under the palm above it and lift nothing; along it (the quarter
+# roll) they hold it against the thumb, so its quarter rolls are tried first (the 18 mm marker: 0 of
+# its first 6 candidates held, 6 of its quarter rolls' 7 did)
+ROD_WIDTH = 0.03
+# m: a pinch across a side this wide (the span along y_H) gets one more finger shift, the near edge
+# THUMB_CLEAR past H, so the palm lies on the face, the thumb down the near side and the fingers down
+# the far one. The fixed shifts miss it there: 0.04 leaves the thumb on the face (backed off, the
+# fingers reach too little of the far side), 0.065 the fingers past it. The 85 mm wood block upright:
+# 0 of 24 candidates held; palm-down with the block 50-60 mm toward the fingers, 43 of 48 poses did
+WIDE_PINCH = (0.07, 0.10)
+THUMB_CLEAR = 0.01
 
 
 class GraspPoseError(ValueError):
@@ -409,8 +423,9 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
         bases: list[_Base] = []
         for face, mirrored, T_face, axis in faces:
             for roll in roll_set:
-                for shift in shifts:
-                    T = _shift(_rot_z(T_face, roll), along_y=shift)
+                rolled = _rot_z(T_face, roll)
+                for shift in shifts + (_edge_shift(box, rolled) if face == FACE_PINCH else ()):
+                    T = _shift(rolled, along_y=shift)
                     backed = _back_off(checker, T, max_standoff)
                     if backed is None:
                         continue
@@ -429,7 +444,7 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
                     bases.append(_Base(T, mirrored, roll, shift, offset + back, face, 1.0, rngs, lift, axis))
         if not bases:
             continue
-        bases = _interleave(bases, up)
+        bases = _interleave(bases, up, rod=len(boxes) == 1 and sorted(box.extents)[1] <= ROD_WIDTH)
         found: list[Candidate] = []
         for b in bases:                 # every base pose itself first (x_t = alpha_t = 0), best prior first
             if len(found) < samples_per_box:
@@ -453,6 +468,14 @@ def candidates(obj, hand_model, *, n_boxes: int = 5, samples_per_box: int = 40, 
     return [out[i] for i in order]
 
 
+def _edge_shift(box: mvbb.Box, T: np.ndarray) -> tuple:
+    """(the finger shift of a WIDE_PINCH across the span along T's y_H,) or ()."""
+    span = float(np.abs(box.axes.T @ T[:3, 1]) @ box.extents)
+    if WIDE_PINCH[0] <= span <= WIDE_PINCH[1]:
+        return (span / 2 + THUMB_CLEAR,)
+    return ()
+
+
 def _lift_clear(ground: SupportCheck, checker: PoseChecker, T: np.ndarray, box: mvbb.Box, up: np.ndarray):
     """(lift, T moved up by it along world z at rest) just enough for the open hand to clear the
     support, or None when that puts H above the box's top or into the object."""
@@ -465,7 +488,7 @@ def _lift_clear(ground: SupportCheck, checker: PoseChecker, T: np.ndarray, box: 
     return float(lift), t
 
 
-def _interleave(bases: list, up=None) -> list:
+def _interleave(bases: list, up=None, rod: bool = False) -> list:
     """The base poses in a round-robin over their (roll, finger shift) kind, faces in order within a
     kind, so that the first few candidates of a box already differ in kind (a small trial budget tries
     several); prior = 1 for the first (the paper's nominal pose when it is usable), then 0.98, 0.96 ...
@@ -475,7 +498,8 @@ def _interleave(bases: list, up=None) -> list:
     quarter roll whose fingers point up (away from the support, y_H . up > 0.5), then roll pi (both
     shifts), then the shifted up-roll, then the rest in the order made. The up-roll holds a large
     upright box from its side (the cracker box: palm on the 60 mm face, fingers along the height
-    hooking the top, thumb round the vertical edge) and is tried within a budget of 6 trials."""
+    hooking the top, thumb round the vertical edge) and is tried within a budget of 6 trials. For a
+    ``rod`` (see ROD_WIDTH) the quarter rolls come before all of these."""
     kinds: dict = {}
     for b in bases:
         kinds.setdefault((b.roll, b.finger_shift), []).append(b)
@@ -492,6 +516,8 @@ def _interleave(bases: list, up=None) -> list:
             r = 2 if first else 5
         else:
             r = 6
+        if rod and abs(abs(roll) - math.pi / 2) < 1e-9:
+            r -= 7
         return (r, made.index(kind))
     # within a kind the pinch first: where it exists (a tall box from above) it is the top grasp, the
     # paper's faces are then the box's sides
