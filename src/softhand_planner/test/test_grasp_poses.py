@@ -220,8 +220,9 @@ def _rot_x(a):
 def test_a_tall_box_from_above_gets_the_pinch_and_it_holds(hand):
     """The cracker box (158 x 60 x 210 mm) from above: the approach runs along its longest side, where
     the paper's x_H cannot lie across it. The pinch face puts z_H down onto the top, x_H along the
-    158 mm side and the fingers across the 60 mm one; it leads the candidates a default build tries,
-    and with the box's thin side under the finger roots it holds in a real trial."""
+    158 mm side and the fingers across the 60 mm one; it leads the candidates a default build tries
+    (with the up-roll, fingers over the top from a side), and with the box's thin side under the
+    finger roots it holds in a real trial."""
     from softhand_planner.database.candidate_set import planner_candidates
     from softhand_sim.emulator.grasp_trial import grasp_trial
 
@@ -235,8 +236,11 @@ def test_a_tall_box_from_above_gets_the_pinch_and_it_holds(hand):
         assert t[2, 2] <= -math.cos(grasp_poses.ALPHA_MAX) + 1e-9       # palm down, up to the variation
         if c.roll == 0.0 and c.alpha_t == 0.0:
             assert abs(c.pose.rotation()[:, 0] @ [1.0, 0.0, 0.0]) > 0.99    # x_H along the 158 mm side
-    six = planner_candidates(obj, hand, 6, 0)
-    assert all((rest @ p.matrix())[2, 2] < -0.9 for p, _, _ in six)
+    six = [rest @ p.matrix() for p, _, _ in planner_candidates(obj, hand, 6, 0)]
+    assert six[0][2, 2] < -0.9
+    # the rest from above too, but for the up-roll: palm on a side, fingers up over the top
+    assert all(t[2, 2] < -0.9 or t[2, 1] > 0.5 for t in six)
+    assert sum(t[2, 2] < -0.9 for t in six) >= 4
     shifted = [c for c in pinch if c.finger_shift == 0.065 and c.roll in (0.0, math.pi) and c.x_t == 0.0]
     assert any(grasp_trial(hand, obj, c.pose).success for c in shifted)
 

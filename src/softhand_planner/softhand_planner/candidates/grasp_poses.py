@@ -520,8 +520,17 @@ def _interleave(bases: list, up=None, rod: bool = False) -> list:
             r -= 7
         return (r, made.index(kind))
     # within a kind the pinch first: where it exists (a tall box from above) it is the top grasp, the
-    # paper's faces are then the box's sides
-    queues = [sorted(kinds[k], key=lambda b: (b.face != FACE_PINCH, b.face)) for k in sorted(kinds, key=rank)]
+    # paper's faces are then the box's sides; but within the up-roll the faces whose fingers do point
+    # up: the pinch rolled a quarter shares the roll, yet it is a top grasp with the fingers level
+    # (the bleach bottle's up-roll held from its side, its rolled pinch on the cap did not)
+    def fingers_up(b):
+        return up is not None and float(b.T[:3, 1] @ up) > 0.5
+
+    def within(kind):
+        upright = rank(kind)[0] in (2, 5)
+        first = (lambda b: not fingers_up(b)) if upright else (lambda b: b.face != FACE_PINCH)
+        return sorted(kinds[kind], key=lambda b: (first(b), b.face))
+    queues = [within(k) for k in sorted(kinds, key=rank)]
     out = []
     while any(queues):
         for q in queues:
