@@ -21,6 +21,7 @@ import json
 import math
 import os
 import pathlib
+import statistics
 import subprocess
 import sys
 import time
@@ -225,37 +226,100 @@ SETTLE_S = 3.0                     # wall s for the hand to reach it before the 
 CONTROL_TOPIC = '/flood_control'   # a topic nobody subscribes: what the flood costs the machine alone
 
 
-def _rates_side_by_side(probe, rounds, window, sim, hz=1000):
-    """Windows quiet, under a flood of synergy commands, and under the same flood on CONTROL_TOPIC,
-    `rounds` times in turn: ([quiet], [flooded], [control]) of _rate's pairs. The hand is first given
-    the flood's own command and let settle, so every window steps the same hand pose (closing the
-    fingers in the first flooded window once cost it a third of its rate)."""
+# One flooding process for every window, switched by a line on stdin ('flood': /synergy_command,
+# 'control': argv[2], 'quiet': none, 'exit'), so no window pays for a process start or a discovery.
+# Leaving a flood, it prints the phase, the messages it sent and the seconds it took.
+SWITCHED_FLOOD_SCRIPT = r'''
+import sys, threading, time
+import rclpy
+from std_msgs.msg import Float64
+rate, control = float(sys.argv[1]), sys.argv[2]
+rclpy.init()
+node = rclpy.create_node('flood')
+pubs = {'flood': node.create_publisher(Float64, '/synergy_command', 10),
+        'control': node.create_publisher(Float64, control, 10)}
+end = time.monotonic() + 20
+while pubs['flood'].get_subscription_count() == 0 and time.monotonic() < end:
+    time.sleep(0.05)
+phase = ['quiet']
+def read():
+    for line in sys.stdin:
+        phase[0] = line.strip()
+    phase[0] = 'exit'
+threading.Thread(target=read, daemon=True).start()
+print('ready', flush=True)
+msg = Float64(data=0.3)   # FLOOD_SYNERGY, held before: the physics does the same work
+while phase[0] != 'exit':
+    now, t0, k = phase[0], time.monotonic(), 0
+    pub = pubs.get(now)
+    while phase[0] == now:
+        if pub is None:
+            time.sleep(0.005)
+            continue
+        pub.publish(msg)
+        k += 1
+        delay = t0 + k / rate - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    if pub is not None:
+        print(now, k, time.monotonic() - t0, flush=True)
+'''
+
+
+def _rates_side_by_side(probe, pairs, window, sim, hz=1000):
+    """`pairs` times: a quiet window, then a window under a flood of synergy commands and one under
+    the same flood on CONTROL_TOPIC, the two in alternating order (ABBA), from one process that
+    floods throughout: ([quiet], [flooded], [control]) of _rate's pairs and the flood's achieved Hz.
+    Short windows side by side, many times, so a host whose speed drifts from second to second
+    weighs on both halves of a pair alike. The hand is first given the flood's own command and let
+    settle, so every window steps the same hand pose (closing the fingers in the first flooded
+    window once cost it a third of its rate)."""
     from std_msgs.msg import Float64
 
     probe.wait(lambda: probe.synergy_pub.get_subscription_count(), 20, 'synergy_command subscription')
     probe.synergy_pub.publish(Float64(data=FLOOD_SYNERGY))
     probe.spin_for(SETTLE_S)
-    quiet, flooded, control = [], [], []
-    for _ in range(rounds):
-        quiet.append(_rate(probe, window, sim))
-        for topic, out in (('/synergy_command', flooded), (CONTROL_TOPIC, control)):
-            flood = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, str(hz), str(window + 1.5), topic],
-                                     env=_env(), stdout=subprocess.PIPE, text=True)
-            probe.spin_for(1.0)
-            out.append(_rate(probe, window, sim))
-            flood.communicate(timeout=30)
-    return quiet, flooded, control
+    sender = subprocess.Popen([sys.executable, '-c', SWITCHED_FLOOD_SCRIPT, str(hz), CONTROL_TOPIC],
+                              env=_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    out = {'quiet': [], 'flood': [], 'control': []}
+    achieved = {'flood': [], 'control': []}
+    try:
+        ready = sender.stdout.readline().strip()   # blocks until discovery: bounded by the script's 20 s
+        if ready != 'ready':
+            raise RuntimeError(f'the flooding process did not start ({ready!r})')
+        for k in range(pairs):
+            out['quiet'].append(_rate(probe, window, sim))
+            for phase in (('flood', 'control') if k % 2 == 0 else ('control', 'flood')):
+                sender.stdin.write(phase + '\n')
+                sender.stdin.flush()
+                out[phase].append(_rate(probe, window, sim))
+                sender.stdin.write('quiet\n')
+                sender.stdin.flush()
+                left, sent, took = sender.stdout.readline().split()
+                if left != phase:
+                    raise RuntimeError(f'the flooding process reported {left!r} for the {phase!r} window')
+                achieved[phase].append(float(sent) / float(took))
+        sender.stdin.close()
+        sender.wait(timeout=20)
+    finally:
+        stop_process(sender)
+    return out['quiet'], out['flood'], out['control'], achieved
 
 
-def flood_cost(rounds: int = 5, window: float = 3.0, hz: int = 2000) -> dict:
+def _pair_ratios(flooded, control):
+    """Per pair, (flooded rate / control rate, control CPU per sim s / flooded CPU per sim s)."""
+    return ([f[0] / c[0] for f, c in zip(flooded, control)],
+            [c[1] / f[1] for f, c in zip(flooded, control)])
+
+
+def flood_cost(pairs: int = 16, window: float = 1.5, hz: int = 2000) -> dict:
     """sim_node free-running (real_time_factor 0) quiet, under a `hz` synergy-command flood, and under
-    the same flood on a topic nobody takes (the control: the sender's and DDS's own cost): the medians,
-    and flood_vs_control = flooded rate / control rate (target at least 0.9). Beside it,
-    cpu_control_vs_flood = sim_node's CPU seconds per sim second under the control over those under
-    the flood: the node's own cost of the flood, which does not depend on how a loaded machine shares
-    its cores (the rate does: a matched reader also costs the sender CPU)."""
-    import statistics
-
+    the same flood on a topic nobody takes (the control: the sender's and DDS's own cost), in `pairs`
+    interleaved pairs of windows: flood_vs_control = the median over pairs of flooded rate / control
+    rate (target at least 0.9). Beside it, cpu_control_vs_flood = the same median of sim_node's CPU
+    seconds per sim second under the control over those under the flood: the node's own cost of the
+    flood, which depends less on how a loaded machine shares its cores (the rate does: a matched
+    reader also costs the sender CPU)."""
     from softhand_sim.ros.domain import reserve_ros_domain
 
     if 'ROS_DOMAIN_ID' not in os.environ:
@@ -267,20 +331,25 @@ def flood_cost(rounds: int = 5, window: float = 3.0, hz: int = 2000) -> dict:
             probe.wait(lambda: probe.clock_ns, 60, 'sim_node (rtf 0)')
             probe.spin_for(2.0)
             load0 = os.getloadavg()[0]
-            quiet, flooded, control = _rates_side_by_side(probe, rounds, window, sim, hz)
+            quiet, flooded, control, achieved = _rates_side_by_side(probe, pairs, window, sim, hz)
         finally:
             stop_process(sim)
     finally:
         probe.close()
+    rate_ratios, cpu_ratios = _pair_ratios(flooded, control)
     med = {k: statistics.median(r for r, _ in v) for k, v in
            (('quiet', quiet), ('flooded', flooded), ('control', control))}
     cpu = {k: statistics.median(c for _, c in v) for k, v in (('flooded', flooded), ('control', control))}
-    return {'flood_hz': hz, 'rtf_quiet': round(med['quiet'], 4), 'rtf_flooded': round(med['flooded'], 4),
+    return {'flood_hz': hz, 'pairs': pairs, 'window_s': window,
+            'achieved_hz_flooded': round(statistics.median(achieved['flood'])),
+            'achieved_hz_control': round(statistics.median(achieved['control'])),
+            'rtf_quiet': round(med['quiet'], 4), 'rtf_flooded': round(med['flooded'], 4),
             'rtf_control': round(med['control'], 4),
-            'flood_vs_control': round(med['flooded'] / med['control'], 4) if med['control'] else None,
+            'flood_vs_control': round(statistics.median(rate_ratios), 4),
+            'flood_vs_control_pairs': [round(r, 3) for r in rate_ratios],
             'cpu_per_sim_s_flooded': round(cpu['flooded'], 4),
             'cpu_per_sim_s_control': round(cpu['control'], 4),
-            'cpu_control_vs_flood': round(cpu['control'] / cpu['flooded'], 4) if cpu['flooded'] else None,
+            'cpu_control_vs_flood': round(statistics.median(cpu_ratios), 4),
             'flood_load_average': [round(load0, 2), round(os.getloadavg()[0], 2)]}
 
 
@@ -325,7 +394,7 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
             probe.spin_for(2.0)
             _log(f'free-running rate, quiet and under a 1 kHz flood, {rounds} x {window} s each')
             result['load_average_before'] = round(os.getloadavg()[0], 2)
-            quiet, flooded, control = _rates_side_by_side(probe, rounds, window, sim)
+            quiet, flooded, control, _ = _rates_side_by_side(probe, rounds, window, sim)
             result['load_average_after'] = round(os.getloadavg()[0], 2)
         finally:
             stop_process(sim)
@@ -334,7 +403,7 @@ def run(trials: int = 30, window: float = 3.0, rounds: int = 2) -> dict:
         result['rtf_flood_windows'] = [round(r, 4) for r, _ in flooded]
         result['flood_rate_ratio'] = round(max(r for r, _ in flooded) / result['rtf_achieved'], 4)
         result['rtf_control_windows'] = [round(r, 4) for r, _ in control]
-        result['flood_vs_control'] = round(max(r for r, _ in flooded) / max(r for r, _ in control), 4)
+        result['flood_vs_control'] = round(statistics.median(_pair_ratios(flooded, control)[0]), 4)
         # CPU seconds per simulated second: 1 / this is the rate one free core would give
         result['cpu_per_sim_s_windows'] = [round(c, 4) for _, c in quiet]
         result['cpu_per_sim_s_flood_windows'] = [round(c, 4) for _, c in flooded]

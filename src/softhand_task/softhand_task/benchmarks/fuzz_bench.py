@@ -20,7 +20,8 @@ alive, its output holds no Python traceback, and it still answers a parameter re
 Then the grasp database CLI meets every kind of bad database file (softhand_task.benchmarks.fuzz_files):
 one line and no traceback each, and ``data_lost`` counts the files a command changed.
 Last, sim_node's free-running rate under a 2 kHz synergy-command flood is set against its rate under
-the same flood on a topic nobody takes (``flood_vs_control``, at least FLOOD_TARGET). A refused or
+the same flood on a topic nobody takes, in interleaved pairs of short windows from one flooding
+process (``flood_vs_control``, the median of the pairs' ratios, at least FLOOD_TARGET). A refused or
 clamped value is the expected outcome; a parameter write that succeeds is listed as accepted (a
 finding, not a crash).
 
