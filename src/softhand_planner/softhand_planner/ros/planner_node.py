@@ -26,6 +26,7 @@ from softhand_planner.candidates import grasp_poses, mvbb
 from softhand_planner.scene.approach import ApproachRule
 from softhand_planner.scene.disputed import disputed_last
 from softhand_planner.scene.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
+from softhand_planner.scene.symmetry import symmetric_grasps
 from softhand_sim.poses import Pose, rotation_angle
 from softhand_sim.ros.common import (
     SceneObjects,
@@ -333,7 +334,8 @@ class PlannerNode(Node):
                 seen = self.scene_objects(stamp_ns(request.goal.header.stamp))
                 others = {k: p for k, p in seen.items() if k != object_id}
             kept, clear = disputed_last(*filter_neighbours_first(
-                self._hand, scene.fixture_boxes(), stored, spec.grasp_frame(T_wo), start, neighbours=others,
+                self._hand, scene.fixture_boxes(), symmetric_grasps(spec, stored), spec.grasp_frame(T_wo),
+                start, neighbours=others,
                 object_clearance=self.get_parameter('object_clearance').value, object_id=object_id,
                 approach=ApproachRule.for_scene(scene, self.get_parameter('approach_distance').value),
                 lift=scene.lift, progress=progress,

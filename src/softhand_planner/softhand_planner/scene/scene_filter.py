@@ -345,9 +345,14 @@ def filter_neighbours_first(hand_model, fixtures, grasps, object_pose: Pose, pal
     clear = free_of(object_clearance)
     if progress is not None:
         progress()
-    first = {g.candidate_index for g in clear}
+    # a candidate may come at several poses (symmetry.turned): a grasp is its index and pose
+    first = {_grasp_key(g) for g in clear}
     pushing = free_of(min(push_clearance, object_clearance))
-    return clear + [g for g in pushing if g.candidate_index not in first], len(clear)
+    return clear + [g for g in pushing if _grasp_key(g) not in first], len(clear)
+
+
+def _grasp_key(g) -> tuple:
+    return (g.candidate_index, *np.round(g.pose.position, 6), *np.round(g.pose.quaternion, 6))
 
 
 def filter_grasps(db, scene_or_fixtures, object_id: str, object_pose: Pose, hand_model,

@@ -19,6 +19,7 @@ from softhand_planner.database.grasp_db import GraspDB
 from softhand_planner.scene.approach import ApproachRule
 from softhand_planner.scene.disputed import disputed_last
 from softhand_planner.scene.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
+from softhand_planner.scene.symmetry import symmetric_grasps
 from softhand_sim.emulator.sim_world import SimWorld
 from softhand_sim.poses import rotation_angle
 from softhand_sim.world.scenes import build_scene
@@ -33,16 +34,16 @@ MAX_SIM = 400.0            # s of sim time one run may take
 
 def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARSALS, confirm: bool = True,
              object_clearance: float = OBJECT_CLEARANCE, max_sim: float = MAX_SIM, engine: str = 'pybullet',
-             log=None, scene: str = 'shelf') -> dict:
+             log=None, scene: str = 'shelf', objects=None) -> dict:
     """One run of ``seed`` of ``scene`` ('shelf' or 'balls') on ``engine`` (the real world's and the
-    rehearsals'). log(text), if
-    given, gets a line per rehearsal and per object left. Returns the score, what was placed, each
+    rehearsals'); objects: the scene's object ids (None: its default set). log(text), if given, gets a
+    line per rehearsal and per object left. Returns the score, what was placed, each
     object's record, the rehearsals the choices looked at, the chosen ranks (1 = the planner's best),
     and the sim and wall seconds spent."""
     # long because plan() is the planner and the rehearsals of task_node in one closure over this
     # run's world, database rows and tallies
     wall0 = time.perf_counter()
-    world = SimWorld('softhand', scene, seed=seed, engine=engine)
+    world = SimWorld('softhand', scene, objects=objects, seed=seed, engine=engine)
     ids = [o.id for o in world.scene.objects]
     with GraspDB(db_path, readonly=True, engine=engine) as db:
         stored = {o.id: db.grasps(o.library_id, 'softhand', mesh_hash=o.mesh_hash,
@@ -69,7 +70,8 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
         others = {k: p for k, p in poses.items() if k != request.object_id} if avoid else {}
         frame = specs[request.object_id].grasp_frame(request.object_pose)
         kept, _ = disputed_last(*filter_neighbours_first(
-            world.model, fixtures, stored[request.object_id], frame, request.palm,
+            world.model, fixtures, symmetric_grasps(specs[request.object_id], stored[request.object_id]),
+            frame, request.palm,
             neighbours=others, object_clearance=object_clearance, clearance=clearance,
             rotation_weight=ROTATION_WEIGHT, approach=approach, lift=empty.lift), stored[request.object_id])
         grasps = [g.pose for g in kept]
