@@ -19,7 +19,8 @@ SYSTEM_STREAMS = (('system_shelf', ('tests/test_shelf_system.py', 'tests/test_de
                   ('system', ('tests', '--ignore=tests/test_shelf_system.py',
                               '--ignore=tests/test_demo_user_objects_system.py')))
 
-# bench NAME -> module with main(argv); each prints one JSON object with --json.
+# bench NAME -> module with main(argv) (and its arguments, BENCH_ARGS); each prints one JSON object with
+# --json.
 BENCHMARKS = {
     'emulator': 'softhand_sim.benchmarks.emulator_bench',
     'teleop': 'softhand_sim.benchmarks.teleop_bench',
@@ -27,6 +28,7 @@ BENCHMARKS = {
     'db': 'softhand_planner.benchmarks.db_bench',
     'objects': 'softhand_planner.benchmarks.objects_bench',
     'shelf': 'softhand_task.benchmarks.shelf_bench',
+    'balls': 'softhand_task.benchmarks.shelf_bench',
     'fuzz': 'softhand_task.benchmarks.fuzz_bench',
     'record': 'softhand_task.benchmarks.record_bench',
     'faults': 'softhand_task.benchmarks.fault_bench',
@@ -93,12 +95,15 @@ def cmd_picture(args) -> int:
     return subprocess.call([sys.executable, '-m', 'softhand_sim.recording.bag_picture', *args.args])
 
 
+BENCH_ARGS = {'balls': ('--scene', 'balls')}   # the ball task's seeds on the shelf benchmark
+
+
 def cmd_bench(args) -> int:
     if args.name not in BENCHMARKS:
         print(f'softhand bench: unknown benchmark {args.name!r}; benchmarks: {", ".join(BENCHMARKS)}',
               file=sys.stderr)
         return 2
-    argv = [*(['--json'] if args.json else []), *args.args]
+    argv = [*(['--json'] if args.json else []), *BENCH_ARGS.get(args.name, ()), *args.args]
     return subprocess.call([sys.executable, '-m', BENCHMARKS[args.name], *argv])
 
 

@@ -4,7 +4,9 @@ A sphere is the same sphere at any yaw, so a grasp its trials found to hold hold
 grasp frame about the frame's z axis (up: ObjectSpec.grasp_frame gives a ball its rest orientation).
 The database keeps the grasps of one yaw; the scene filter gets them at BALL_TURNS yaws and keeps those
 the box leaves room for (a ball against a wall or the divider is grasped with the fingers along it).
-Turned copies keep their candidate_index: they are the same trial's grasp.
+Turned copies keep their candidate_index: they are the same trial's grasp. A ranked list of them tries
+every candidate at its best turn before any candidate at its second (candidates_first): the scene's
+rehearsals then look at different grasps, not one grasp at neighbouring yaws.
 """
 
 from __future__ import annotations
@@ -33,3 +35,18 @@ def symmetric_grasps(spec, grasps) -> list:
     """The grasps the scene filter should consider for the object ``spec`` (world.objects.ObjectSpec):
     a ball's at every turn, any other object's as stored."""
     return turned(grasps) if getattr(spec, 'is_ball', False) else list(grasps)
+
+
+def candidates_first(kept: list, clear: int) -> tuple:
+    """(kept, clear) as scene_filter.filter_neighbours_first returns them, reordered within the
+    clear and the pushing groups: each candidate's first (best ranked) pose, in rank order, then each
+    one's second, and so on."""
+    def spread(grasps):
+        seen: dict = {}
+        keyed = []
+        for k, g in enumerate(grasps):
+            n = seen.get(g.candidate_index, 0)
+            seen[g.candidate_index] = n + 1
+            keyed.append((n, k, g))
+        return [g for _, _, g in sorted(keyed, key=lambda t: (t[0], t[1]))]
+    return spread(kept[:clear]) + spread(kept[clear:]), clear
