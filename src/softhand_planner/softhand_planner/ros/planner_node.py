@@ -24,9 +24,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from softhand_planner.candidates import grasp_poses, mvbb
 from softhand_planner.scene.approach import ApproachRule
-from softhand_planner.scene.disputed import disputed_last
-from softhand_planner.scene.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
-from softhand_planner.scene.symmetry import candidates_first, symmetric_grasps
+from softhand_planner.scene.scene_filter import OBJECT_CLEARANCE, rank_for_scene
 from softhand_sim.poses import Pose, rotation_angle
 from softhand_sim.ros.common import (
     SceneObjects,
@@ -333,15 +331,14 @@ class PlannerNode(Node):
             if self.get_parameter('avoid_objects').value:
                 seen = self.scene_objects(stamp_ns(request.goal.header.stamp))
                 others = {k: p for k, p in seen.items() if k != object_id}
-            kept, clear = disputed_last(*candidates_first(*filter_neighbours_first(
-                self._hand, scene.fixture_boxes(), symmetric_grasps(spec, stored), spec.grasp_frame(T_wo),
-                start, neighbours=others,
+            kept, clear = rank_for_scene(
+                self._hand, scene.fixture_boxes(), spec, stored, T_wo, start, neighbours=others,
                 object_clearance=self.get_parameter('object_clearance').value, object_id=object_id,
                 approach=ApproachRule.for_scene(scene, self.get_parameter('approach_distance').value),
                 lift=scene.lift, progress=progress,
                 closed_sigma=self.get_parameter('closed_sigma').value,
                 clearance=self.get_parameter('clearance').value,
-                rotation_weight=self.get_parameter('rotation_weight').value)), stored)
+                rotation_weight=self.get_parameter('rotation_weight').value)
             _fill_plan(response, [g.pose for g in kept])
             status.level = DiagnosticStatus.OK
             status.message = (f'{len(kept)} of {len(stored)} successful grasps are free of the scene\'s '

@@ -33,7 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from softhand_planner.scene.approach import ApproachRule
+from softhand_planner.scene.disputed import disputed_last
 from softhand_planner.scene.hand_boxes import BatchedHandBoxes, BoxCheckError, BoxSet, hand_boxes
+from softhand_planner.scene.symmetry import candidates_first, symmetric_grasps
 from softhand_sim.poses import Pose
 
 APPROACH_DISTANCE = 0.10   # m, length of the checked straight approach
@@ -353,6 +355,17 @@ def filter_neighbours_first(hand_model, fixtures, grasps, object_pose: Pose, pal
 
 def _grasp_key(g) -> tuple:
     return (g.candidate_index, *np.round(g.pose.position, 6), *np.round(g.pose.quaternion, 6))
+
+
+def rank_for_scene(hand_model, fixtures, spec, stored, observed: Pose, palm_pose: Pose | None = None,
+                   **options) -> tuple[list, int]:
+    """The online filter as planner_node's filter_grasps runs it: the object's (spec, an ObjectSpec)
+    stored grasps, a ball's at every turn (symmetry), filtered in its grasp frame at ``observed``
+    (filter_neighbours_first with ``options``), each candidate at its best turn first, and those
+    another engine disputes after the rest. Returns (grasps, how many are clear of the neighbours)."""
+    kept, clear = filter_neighbours_first(hand_model, fixtures, symmetric_grasps(spec, stored),
+                                          spec.grasp_frame(observed), palm_pose, **options)
+    return disputed_last(*candidates_first(kept, clear), stored)
 
 
 def filter_grasps(db, scene_or_fixtures, object_id: str, object_pose: Pose, hand_model,

@@ -11,6 +11,7 @@ rehearsals then look at different grasps, not one grasp at neighbouring yaws.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 
@@ -42,11 +43,10 @@ def candidates_first(kept: list, clear: int) -> tuple:
     clear and the pushing groups: each candidate's first (best ranked) pose, in rank order, then each
     one's second, and so on."""
     def spread(grasps):
-        seen: dict = {}
-        keyed = []
+        turn = collections.Counter()   # poses of each candidate met so far
+        order = []
         for k, g in enumerate(grasps):
-            n = seen.get(g.candidate_index, 0)
-            seen[g.candidate_index] = n + 1
-            keyed.append((n, k, g))
-        return [g for _, _, g in sorted(keyed, key=lambda t: (t[0], t[1]))]
+            order.append((turn[g.candidate_index], k))
+            turn[g.candidate_index] += 1
+        return [grasps[k] for _, k in sorted(order)]
     return spread(kept[:clear]) + spread(kept[clear:]), clear

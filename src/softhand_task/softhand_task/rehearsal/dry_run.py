@@ -17,9 +17,7 @@ import numpy as np
 
 from softhand_planner.database.grasp_db import GraspDB
 from softhand_planner.scene.approach import ApproachRule
-from softhand_planner.scene.disputed import disputed_last
-from softhand_planner.scene.scene_filter import OBJECT_CLEARANCE, filter_neighbours_first
-from softhand_planner.scene.symmetry import candidates_first, symmetric_grasps
+from softhand_planner.scene.scene_filter import OBJECT_CLEARANCE, rank_for_scene
 from softhand_sim.emulator.sim_world import SimWorld
 from softhand_sim.poses import rotation_angle
 from softhand_sim.world.scenes import build_scene
@@ -68,12 +66,10 @@ def run_seed(seed: int, db_path, pool: RehearsalPool, *, rehearse: int = REHEARS
 
     def plan(request, poses):
         others = {k: p for k, p in poses.items() if k != request.object_id} if avoid else {}
-        frame = specs[request.object_id].grasp_frame(request.object_pose)
-        kept, _ = disputed_last(*candidates_first(*filter_neighbours_first(
-            world.model, fixtures, symmetric_grasps(specs[request.object_id], stored[request.object_id]),
-            frame, request.palm,
-            neighbours=others, object_clearance=object_clearance, clearance=clearance,
-            rotation_weight=ROTATION_WEIGHT, approach=approach, lift=empty.lift)), stored[request.object_id])
+        kept, _ = rank_for_scene(
+            world.model, fixtures, specs[request.object_id], stored[request.object_id], request.object_pose,
+            request.palm, neighbours=others, object_clearance=object_clearance, clearance=clearance,
+            rotation_weight=ROTATION_WEIGHT, approach=approach, lift=empty.lift)
         grasps = [g.pose for g in kept]
         if not rehearse or not grasps:
             choices.append({'object': request.object_id, 'rank': 1 if grasps else None})
