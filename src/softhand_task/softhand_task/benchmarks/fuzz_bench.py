@@ -53,7 +53,12 @@ CONCURRENT = 8
 # A node is hung when it neither answers nor gains CPU time for ANSWER_TIMEOUT s: on a starved machine
 # it starts and answers slowly, but keeps gaining CPU. HUNG_LIMIT bounds a node that spins without answering.
 ANSWER_TIMEOUT = 30.0
-HUNG_LIMIT = 600.0
+HUNG_LIMIT = 240.0
+# A service's first responses to a new client are lost when the server has not matched the client's
+# response reader within rmw_fastrtps's 100 ms (a starved machine): an unanswered call is sent again
+# after RESEND_AFTER s, then twice that, up to RESENDS times.
+RESEND_AFTER = 5.0
+RESENDS = 3
 NODE_ARGS = {'sim_node': {'gui': 'false', 'camera_rate': 0.0}}
 FLOOD_TARGET = 0.9   # the simulation's rate under a command flood over its rate under the control's
 HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e300, -1e300)
@@ -204,13 +209,30 @@ class FuzzRun:
         return self._wait(client.service_is_ready)
 
     def _answer(self, client, request):
-        future = client.call_async(request)
-        if not self._wait(future.done):
-            return None
-        try:
-            return future.result()
-        except FutureTimeout:
-            return None
+        """The node's answer to one request, or None (no answer from a node gaining no CPU time)."""
+        return self._answers(client, [request])[0]
+
+    def _answers(self, client, requests: list) -> list:
+        """The answers to requests sent together (None where unanswered); each unanswered one is sent
+        again, RESEND_AFTER s after it was sent, then twice as long, up to RESENDS times."""
+        calls = [[client.call_async(r), time.monotonic(), RESEND_AFTER, RESENDS] for r in requests]
+
+        def all_answered() -> bool:
+            now = time.monotonic()
+            for i, (future, sent, after, left) in enumerate(calls):
+                if not future.done() and left and now - sent > after:
+                    client.remove_pending_request(future)
+                    calls[i] = [client.call_async(requests[i]), now, 2 * after, left - 1]
+            return all(c[0].done() for c in calls)
+
+        self._wait(all_answered)
+        out = []
+        for future, *_ in calls:
+            try:
+                out.append(future.result() if future.done() else None)
+            except FutureTimeout:
+                out.append(None)
+        return out
 
     def responsive(self) -> bool:
         """The node answers a parameter read (its executor is not stuck)."""
@@ -310,10 +332,10 @@ class FuzzRun:
             if not self._wait_for_service(cli):
                 self.failures.append(f'{srv["name"]}: service not available')
                 continue
-            futures = [cli.call_async(cls.Request()) for _ in range(CONCURRENT)]
+            answers = self._answers(cli, [cls.Request() for _ in range(CONCURRENT)])
             self.cases += CONCURRENT
-            if not self._wait(lambda futures=futures: all(f.done() for f in futures)):
-                self.failures.append(f'{srv["name"]}: {sum(not f.done() for f in futures)} of {CONCURRENT} '
+            if None in answers:
+                self.failures.append(f'{srv["name"]}: {answers.count(None)} of {CONCURRENT} '
                                      'concurrent calls unanswered by a node gaining no CPU time')
 
     def parameters(self) -> None:
