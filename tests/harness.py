@@ -22,6 +22,8 @@ from softhand_sim.ros.domain import stop_process
 from softhand_sim.ros.interface_spec import LiveNode
 from softhand_task.launch.launcher import find_executable
 
+RESEND_READ = 3.0   # s after which an unanswered parameter read is sent again (Probe.call)
+
 
 class NodeProcess:
     """A node started from its installed executable; its output goes to a log file."""
@@ -106,11 +108,20 @@ class Probe:
             self.executor.spin_once(timeout_sec=0.05)
         raise TimeoutError(f'timed out after {timeout:.1f} s waiting for {what}')
 
-    def call(self, client, request, timeout: float = 10.0):
+    def call(self, client, request, timeout: float = 10.0, resend: float | None = None):
+        """The reply to one request. resend: s after which an unanswered read is sent again (a new
+        client's first reply is dropped when the server has not matched its reader in 100 ms)."""
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f'service {client.srv_name} not available after {timeout} s')
-        future = client.call_async(request)
-        self.wait_for(future.done, timeout, f'reply of {client.srv_name}')
+        future, sent = client.call_async(request), time.monotonic()
+
+        def replied() -> bool:
+            nonlocal future, sent
+            if resend is not None and not future.done() and time.monotonic() - sent > resend:
+                client.remove_pending_request(future)
+                future, sent = client.call_async(request), time.monotonic()
+            return future.done()
+        self.wait_for(replied, timeout, f'reply of {client.srv_name}')
         return future.result()
 
     def close(self):
@@ -212,14 +223,14 @@ def _parameters(probe: Probe, fq_node: str) -> dict:
     from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters
 
     lst = probe.call(probe.node.create_client(ListParameters, f'{fq_node}/list_parameters'),
-                     ListParameters.Request())
+                     ListParameters.Request(), resend=RESEND_READ)
     names = list(lst.result.names)
     if not names:
         return {}
     desc = probe.call(probe.node.create_client(DescribeParameters, f'{fq_node}/describe_parameters'),
-                      DescribeParameters.Request(names=names))
+                      DescribeParameters.Request(names=names), resend=RESEND_READ)
     vals = probe.call(probe.node.create_client(GetParameters, f'{fq_node}/get_parameters'),
-                      GetParameters.Request(names=names))
+                      GetParameters.Request(names=names), resend=RESEND_READ)
     out = {}
     for d, v in zip(desc.descriptors, vals.values):
         rng = None
