@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from softhand_sim.benchmarks.emulator_bench import TILTED, box, cylinder, side_grasp
+from softhand_sim.emulator.contact_torques import ContactTorqueMap
 from softhand_sim.emulator.grasp_trial import GraspTrialWorld
 from softhand_sim.emulator.hand_emulator import HandEmulator
 from softhand_sim.engine import as_world, check_engine, make_world
@@ -113,6 +114,34 @@ def test_grasp_lifts_a_box_by_contact_alone(world):
     assert r.success and r.reason == 'held' and not r.exploded
     assert r.object_rise > 0.15 and r.hand_rise == pytest.approx(0.2, abs=0.005)
     assert r.contact_count >= 3 and 0.0 <= r.peak_penetration < 0.005 and r.slip < 0.05
+
+
+class _ContactPointsOnly:
+    """A MuJoCo hand without its solver's J^T f: the contact-torque map sums its contact points."""
+
+    def __init__(self, hand):
+        self._hand = hand
+
+    def __getattr__(self, name):
+        if name == 'contact_force_reader':
+            raise AttributeError(name)
+        return getattr(self._hand, name)
+
+
+def test_contact_torques_from_the_solver_match_the_contact_points(world):
+    """tau_c = J^T f over MuJoCo's contact rows equals the map's sum over the contact points (pybullet's
+    way: per-link wrenches, joint axes through their points) in a held grasp."""
+    pairs = []
+
+    def on_step(phase, em):
+        if phase == 'hold' and len(pairs) < 3:
+            points = ContactTorqueMap(em.model, _ContactPointsOnly(em.hand), em.law.A, 1)
+            pairs.append((np.array(em.contact_map.compute()), np.array(points.compute())))
+    r = world.run(box(), side_grasp(0.028, 0.0, toward_fingers=0.04), on_step=on_step)
+    assert r.success and len(pairs) == 3
+    for solver, summed in pairs:
+        assert np.abs(solver).max() > 0.05             # the fingers press on the box
+        assert solver == pytest.approx(summed, abs=1e-6)
 
 
 def test_missed_grasp_fails_and_the_world_repeats_itself(world):

@@ -173,7 +173,10 @@ def _held_trial(world, obj, grasp) -> dict:
     r = world.run(obj, grasp, on_step=on_step)
     cpu = time.process_time() - c0
     n = st['steps'] - before['steps']
-    per = {k: (st[k] - before[k]) / n * 1e6 for k in ('physics_s', 'total_s', 'physics_cpu_s', 'total_cpu_s')}
+    per = {k: (st[k] - before[k]) / n * 1e6 for k in ('physics_s', 'total_s', 'total_cpu_s')}
+    # the physics step's CPU time: its wall time at the control steps' CPU/wall share (the emulator
+    # reads no CPU clock per substep)
+    per['physics_cpu_s'] = per['physics_s'] * per['total_cpu_s'] / per['total_s']
     jitter = float(np.sqrt(np.mean(np.square(speeds[10:])))) if len(speeds) > 10 else float('nan')
     return {'rtf': r.sim_time / r.wall_time, 'cpu_rtf': r.sim_time / cpu, 'success': r.success,
             'raw_step_us': per['physics_s'], 'emulated_step_us': per['total_s'],

@@ -8,6 +8,10 @@ a . (M - o x F). A joint's tau_c sums its axes with weights w (a rolling pair: o
 midpoint of its two halves, see ContactTorqueMap._build_tables). The joint axes and points are re-read
 every geometry_refresh substeps and for a newly touched link; the wrenches every substep. All pybullet
 calls go through ``softhand_sim.engine.physics`` (the HandBody).
+
+An engine whose solver has the contacts' Jacobian (MuJoCo) gives J^T f itself at the hand's joints
+(HandBody.contact_force_reader); tau_c[k] is then the weighted sum of its joint and partners' entries,
+the same torques without the per-link sums and axes.
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ class ContactTorqueMap:
     Parameters: model (HandModel), hand (physics.HandBody), weights (rows W, each n_u long: weighted()
     gives W tau_c in one pass per link, the emulator's W is the law's A), geometry_refresh (substeps
     between re-reads of the joint axes and points). State of the last query: last_contacts (pybullet's
-    tuples), per_link ({link index: [Fx, Fy, Fz, Mx, My, Mz]}), tau_c (a list, or None until formed).
+    tuples; None when the engine gives J^T f: read hand.contacts()), per_link ({link index: [Fx, Fy, Fz,
+    Mx, My, Mz]}), tau_c (a list, or None until formed).
     The caller ages the geometry cache with tick() once per substep.
     """
 
@@ -35,7 +40,26 @@ class ContactTorqueMap:
         # per tau_c axis and row of W, the coefficient W[r][k] w
         self._axis_coef = [[row[k] * w for k, _, _, _, w in self._axes] for row in weights]
         self._n_w = len(self._axis_coef)
+        self._engine_forces = None
+        if getattr(hand, 'contact_force_reader', None) is not None:
+            self._build_joint_weights(weights)
         self.reset()
+
+    def _build_joint_weights(self, weights) -> None:
+        """tau_c = T g and W tau_c = (W T) g for g = J^T f at the joints feeding tau_c: T[k, j] = w, a
+        rolling pair's halves 1/2 each (the mean of their torques, as the axis through the midpoint)."""
+        m = self.model
+        joints = []
+        for u in m.underactuated:
+            joints += [u] + [mm for mm, uu in m.matched_to.items() if uu == u]
+        self._engine_forces = self.hand.contact_force_reader([self.hand.joint_index[j] for j in joints])
+        T = np.zeros((self.n_u, len(joints)))
+        col = 0
+        for k, u in enumerate(m.underactuated):
+            group = 1 + sum(1 for uu in m.matched_to.values() if uu == u)
+            T[k, col:col + group] = 1.0 / group
+            col += group
+        self._T, self._WT = T, np.asarray(weights, dtype=float) @ T
 
     def _build_tables(self) -> None:
         """For every hand link, the axes between it and the base that feed tau_c.
@@ -88,7 +112,7 @@ class ContactTorqueMap:
 
     def clear(self) -> None:
         """Forget the last query (contact feedback off)."""
-        self.last_contacts, self.per_link, self.tau_c = (), {}, None
+        self.last_contacts, self.per_link, self.tau_c, self._generalized = (), {}, None, None
 
     def tick(self) -> None:
         """One substep older: the cached axes are re-read once geometry_refresh substeps old."""
@@ -99,17 +123,26 @@ class ContactTorqueMap:
         self._age = self.geometry_refresh
 
     # ---- the map ------------------------------------------------------------------------------------
+    def query(self) -> None:
+        """One contact query: the engine's J^T f at the joints, or the per-link wrench sums."""
+        if self._engine_forces is not None:
+            self.last_contacts, self.per_link, self.tau_c = None, {}, None
+            self._generalized = self._engine_forces()
+        else:
+            self.link_wrenches()
+
+    def contact_term(self) -> list:
+        """W tau_c from a fresh contact query (the emulator's per-substep input, eq. 4's A tau_c)."""
+        self.query()
+        if self._generalized is not None:
+            return (self._WT @ self._generalized).tolist()
+        return self.weighted(self.per_link)
+
     def link_wrenches(self) -> dict:
-        """One contact query: per touched hand link the summed world force F and moment about the world
-        origin M = sum p x F, as [Fx, Fy, Fz, Mx, My, Mz]. The force on the hand link is the normal part
-        plus s (f1 d1 + f2 d2), s = sign((d1 x d2) . n) (physics.contact_force_on_a, inlined: it runs for
-        every contact of every substep). An engine that sums them itself (a HandBody with
-        link_wrenches: MuJoCo, numpy over its contact arrays) gives them directly; last_contacts is then
-        None (read hand.contacts() for the tuples)."""
-        engine_sums = getattr(self.hand, 'link_wrenches', None)
-        if engine_sums is not None:
-            self.last_contacts, self.per_link, self.tau_c = None, engine_sums(), None
-            return self.per_link
+        """One contact query of the engine's contact points: per touched hand link the summed world force
+        F and moment about the world origin M = sum p x F, as [Fx, Fy, Fz, Mx, My, Mz]. The force on the
+        hand link is the normal part plus s (f1 d1 + f2 d2), s = sign((d1 x d2) . n)
+        (physics.contact_force_on_a, inlined: it runs for every contact of every substep)."""
         cs = self.hand.contacts()
         self.last_contacts = cs
         per_link = {}
@@ -200,13 +233,14 @@ class ContactTorqueMap:
     def joint_torques(self) -> list:
         """tau_c of the last query, formed once (kept in self.tau_c)."""
         if self.tau_c is None:
-            self.tau_c = self.tau_c_from(self.per_link)
+            g = self._generalized
+            self.tau_c = (self._T @ g).tolist() if g is not None else self.tau_c_from(self.per_link)
         return self.tau_c
 
     def compute(self) -> list:
         """tau_c from a fresh contact query with freshly read joint axes (the exact value)."""
         self.expire()
-        self.link_wrenches()
+        self.query()
         return self.joint_torques()
 
     # ---- geometry cache -----------------------------------------------------------------------------

@@ -133,11 +133,10 @@ class HandEmulator:
         self._q = [0.0] * len(self._movable)
         self._dq = [0.0] * len(self._movable)
         self._saturated = 0           # consecutive substeps with a joint at pybullet's speed clamp
-        # wall (perf_counter) and CPU (process_time) seconds: physics_* around each stepSimulation,
-        # total_* around each control step (the substeps' emulator work, physics and loop); the machine
-        # is shared, CPU time is the figure that depends least on other processes
-        self.step_timing = {'steps': 0, 'physics_s': 0.0, 'total_s': 0.0, 'physics_cpu_s': 0.0,
-                            'total_cpu_s': 0.0}
+        # wall seconds (perf_counter) around each physics step (physics_s) and each control step
+        # (total_s: the substeps' emulator work, physics and loop), CPU seconds (process_time) around
+        # each control step; a CPU clock read is a system call, too dear for every substep
+        self.step_timing = {'steps': 0, 'physics_s': 0.0, 'total_s': 0.0, 'total_cpu_s': 0.0}
         self.reset_state()
 
     def _index_tables(self) -> None:
@@ -248,10 +247,10 @@ class HandEmulator:
         s = law.s([q[p] for p in self._a_pos])   # eq. 7, sigma the synergy joint's angle (the servo)
         cmap.tick()
         if self.contact_feedback:
-            per_link = cmap.link_wrenches()
             if self._R_of_q is None:     # constant A: the contact term A tau_c directly
-                contact = cmap.weighted(per_link)
+                contact = cmap.contact_term()
             else:
+                cmap.query()
                 contact = law.contact_term(cmap.joint_torques())
         else:
             cmap.clear()
@@ -272,14 +271,12 @@ class HandEmulator:
         self._tau = tau
         h.apply_torques(self._drive_idx, tau)
         h.servo_base()
-        t1, c1 = time.perf_counter(), time.process_time()
+        t1 = time.perf_counter()
         self._step()
-        t2, c2 = time.perf_counter(), time.process_time()
-        self._t += self.physics_dt
         st = self.step_timing
+        st['physics_s'] += time.perf_counter() - t1
+        self._t += self.physics_dt
         st['steps'] += 1
-        st['physics_s'] += t2 - t1
-        st['physics_cpu_s'] += c2 - c1
 
     def _check_speeds(self, dq) -> None:
         """Raise SimulationExploded on a NaN joint speed, one past pybullet's clamp, or one held at the

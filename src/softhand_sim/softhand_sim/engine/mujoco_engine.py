@@ -282,51 +282,20 @@ class MujocoWorld(MujocoSpawning):
                       n, ds, fn, f1, d1, f2, d2)
                      for g, o, p, n, d1, d2, fn, f1, f2, ds in self._contacts_of(body_a, body_b))
 
-    def link_wrenches(self, body_a: int, link_of_geom) -> dict:
-        """Per link of body_a that carries contact force: the summed world force F on it and moment about
-        the world origin M = sum p x F, [Fx, Fy, Fz, Mx, My, Mz] (the contact-torque map's input). The
-        frame force acts on geom 2, minus it on geom 1 (one loop: it runs every substep)."""
+    def contact_generalized_forces(self) -> np.ndarray:
+        """J^T f over the last step's contact rows (nv): the generalized forces of the contacts alone. The
+        solver orders its rows equality, friction, limits, contacts; one C product over the last."""
         if self._dirty:
             self._compile()
-        d = self.data
-        if d.ncon == 0:
-            return {}
-        con = d.contact
-        gh = self._geom_handle_list
-        per_link, frame = {}, None
-        for i, (g1, g2) in enumerate(con.geom.tolist()):
-            if gh[g2] == body_a:
-                g, sgn = g2, 1.0
-            elif gh[g1] == body_a:
-                g, sgn = g1, -1.0
-            else:
-                continue
-            if frame is None:
-                frame, pos, adr, efc = (con.frame.tolist(), con.pos.tolist(), con.efc_address.tolist(),
-                                        d.efc_force.tolist())
-            e = adr[i]
-            if e < 0:
-                continue
-            fn, f1, f2 = sgn * efc[e], sgn * efc[e + 1], sgn * efc[e + 2]
-            if fn == 0.0 and f1 == 0.0 and f2 == 0.0:
-                continue                      # a contact within the margin that carries no force
-            fr = frame[i]
-            fx = fn * fr[0] + f1 * fr[3] + f2 * fr[6]
-            fy = fn * fr[1] + f1 * fr[4] + f2 * fr[7]
-            fz = fn * fr[2] + f1 * fr[5] + f2 * fr[8]
-            px, py, pz = pos[i]
-            li = link_of_geom[g]
-            acc = per_link.get(li)
-            if acc is None:
-                per_link[li] = [fx, fy, fz, py * fz - pz * fy, pz * fx - px * fz, px * fy - py * fx]
-            else:
-                acc[0] += fx
-                acc[1] += fy
-                acc[2] += fz
-                acc[3] += py * fz - pz * fy
-                acc[4] += pz * fx - px * fz
-                acc[5] += px * fy - py * fx
-        return per_link
+        m, d = self.model, self.data
+        first = d.ne + d.nf + d.nl
+        if d.nefc == first:
+            return np.zeros(m.nv)
+        f = d.efc_force.copy()
+        f[:first] = 0.0
+        out = np.empty(m.nv)
+        mj.mj_mulJacTVec(m, d, out, f)
+        return out
 
     def min_distance(self, body_a: int, body_b: int, max_distance: float = 0.0) -> float:
         """Smallest signed distance between the geoms of two bodies (negative = penetration); inf beyond

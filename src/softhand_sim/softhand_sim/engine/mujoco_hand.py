@@ -253,10 +253,17 @@ class MujocoHand:
     def contacts(self) -> tuple:
         return self.world.contact_points(self.body, None, self.link_of_geom)
 
-    def link_wrenches(self) -> dict:
-        """Per touched link the summed contact force and moment about the world origin (numpy over the
-        engine's contact arrays; the contact-torque map sums pybullet's tuples itself)."""
-        return self.world.link_wrenches(self.body, self.link_of_geom)
+    def contact_force_reader(self, indices):
+        """A function giving J^T f of the last step's contacts at the dofs of these joints (the
+        generalized forces the contacts put on them; the contact-torque map's input)."""
+        indices, forces, resolved = list(indices), self.world.contact_generalized_forces, [None, None]
+
+        def read() -> np.ndarray:
+            g = forces()                      # compiles a changed model first
+            if resolved[0] is not self._m:    # dof addresses of this compile
+                resolved[:] = self._m, np.array([self._dadr[k] for k in indices], dtype=int)
+            return g[resolved[1]]
+        return read
 
     def close(self) -> None:
         """Nothing of its own to release (the bodies belong to the world)."""

@@ -49,8 +49,10 @@ class HandBody(Protocol):
     """A hand in a World: body (its handle), joint_index / link_index (name -> index, base link -1),
     link_name (index -> name), movable (indices of the non-fixed joints); joint_states(indices) gives
     (q, dq, reaction, applied torque) tuples. gravity_in_engine: the engine compensates the hand's
-    gravity itself (compensate_gravity switches it), so the emulator adds no G(q). An engine that sums
-    contact wrenches per link itself may offer link_wrenches() (the contact-torque map's input)."""
+    gravity itself (compensate_gravity switches it), so the emulator adds no G(q). An engine whose solver
+    has the contacts' Jacobian may offer contact_force_reader(indices): a function giving J^T f of the
+    last step's contacts at those joints (the contact-torque map's input, in place of its per-link sums
+    of contacts())."""
 
     gravity_in_engine: bool
 
