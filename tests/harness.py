@@ -22,7 +22,7 @@ from softhand_sim.ros.domain import stop_process
 from softhand_sim.ros.interface_spec import LiveNode
 from softhand_task.launch.launcher import find_executable
 
-RESEND_READ = 3.0   # s after which an unanswered parameter read is sent again (Probe.call)
+RESEND = 3.0   # s after which an unanswered idempotent call (a read, a pause) is sent again (Probe.call)
 
 
 class NodeProcess:
@@ -109,8 +109,9 @@ class Probe:
         raise TimeoutError(f'timed out after {timeout:.1f} s waiting for {what}')
 
     def call(self, client, request, timeout: float = 10.0, resend: float | None = None):
-        """The reply to one request. resend: s after which an unanswered read is sent again (a new
-        client's first reply is dropped when the server has not matched its reader in 100 ms)."""
+        """The reply to one request. resend: s after which an unanswered call is sent again, for calls
+        that may run twice (a new client's first reply is dropped when the server has not matched its
+        reader in 100 ms)."""
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f'service {client.srv_name} not available after {timeout} s')
         future, sent = client.call_async(request), time.monotonic()
@@ -223,14 +224,14 @@ def _parameters(probe: Probe, fq_node: str) -> dict:
     from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters
 
     lst = probe.call(probe.node.create_client(ListParameters, f'{fq_node}/list_parameters'),
-                     ListParameters.Request(), resend=RESEND_READ)
+                     ListParameters.Request(), resend=RESEND)
     names = list(lst.result.names)
     if not names:
         return {}
     desc = probe.call(probe.node.create_client(DescribeParameters, f'{fq_node}/describe_parameters'),
-                      DescribeParameters.Request(names=names), resend=RESEND_READ)
+                      DescribeParameters.Request(names=names), resend=RESEND)
     vals = probe.call(probe.node.create_client(GetParameters, f'{fq_node}/get_parameters'),
-                      GetParameters.Request(names=names), resend=RESEND_READ)
+                      GetParameters.Request(names=names), resend=RESEND)
     out = {}
     for d, v in zip(desc.descriptors, vals.values):
         rng = None

@@ -4,7 +4,7 @@ launch shelf namespace:=/left` (and ros2 run --params-file) start it."""
 import pytest
 from rcl_interfaces.srv import GetParameters
 
-from harness import Probe
+from harness import RESEND, Probe
 from softhand_sim.ros.domain import stop_process
 from softhand_task.launch.launcher import PROFILES, find_executable
 
@@ -30,7 +30,7 @@ def test_sim_node_takes_the_shelf_file_in_a_namespace(probe, tmp_path):
     try:
         client = probe.node.create_client(GetParameters, '/left/sim_node/get_parameters')
         names = ['scene', 'real_time_factor', 'lockstep', 'seed']
-        reply = probe.call(client, GetParameters.Request(names=names), timeout=60.0, resend=5.0)
+        reply = probe.call(client, GetParameters.Request(names=names), timeout=60.0, resend=RESEND)
         values = [reply.values[0].string_value, reply.values[1].double_value, reply.values[2].bool_value,
                   reply.values[3].integer_value]
         assert values == ['shelf', 0.0, True, 3]

@@ -22,7 +22,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 
-from harness import Probe
+from harness import RESEND, Probe
 from softhand_sim.benchmarks.teleop_bench import CONTROL_TOPIC, FLOOD_SCRIPT
 from softhand_sim.hand import hand_urdf_path
 from softhand_sim.hand.model import load_hand_model
@@ -183,7 +183,7 @@ def test_synergy_wrist_clock_pause_step_reset(probe):
         assert _pose(wrist.last).rotation() == pytest.approx(target.rotation(), abs=0.02)
 
         # pause: /clock stops; step: exactly one control step
-        assert probe.call(pause, SetBool.Request(data=True)).success
+        assert probe.call(pause, SetBool.Request(data=True), resend=RESEND).success   # idempotent
         probe.spin_for(0.3)
         n_clock, n_js = len(clock), len(js)
         probe.spin_for(0.6)
@@ -199,7 +199,7 @@ def test_synergy_wrist_clock_pause_step_reset(probe):
 
         # reset (paused) restores the initial state with the same seed; the same steps replay identically
         def run_after_reset(k):
-            assert probe.call(reset, Trigger.Request()).success
+            assert probe.call(reset, Trigger.Request(), resend=RESEND).success   # paused: idempotent
             n0, m0 = len(js), len(objs)
             for _ in range(k):
                 assert probe.call(step, Trigger.Request()).success
@@ -218,7 +218,7 @@ def test_synergy_wrist_clock_pause_step_reset(probe):
         assert math.dist(palm1.position, start.position) < 0.003  # back at the start pose
         for got, want in zip(objs1[0].poses, scene.object_poses):
             assert math.dist((got.position.x, got.position.y, got.position.z), want.position) < 0.005
-        assert probe.call(pause, SetBool.Request(data=False)).success
+        assert probe.call(pause, SetBool.Request(data=False), resend=RESEND).success
         n_clock = len(clock)
         probe.wait_for(lambda: len(clock) > n_clock + 10, 10, '/clock running again')
         assert proc.poll() is None
