@@ -18,6 +18,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
+from softhand_sim.ros.common import ResentCall
 from softhand_sim.ros.domain import stop_process
 from softhand_sim.ros.interface_spec import LiveNode
 from softhand_task.launch.launcher import find_executable
@@ -109,21 +110,13 @@ class Probe:
         raise TimeoutError(f'timed out after {timeout:.1f} s waiting for {what}')
 
     def call(self, client, request, timeout: float = 10.0, resend: float | None = None):
-        """The reply to one request. resend: s after which an unanswered call is sent again, for calls
-        that may run twice (a new client's first reply is dropped when the server has not matched its
-        reader in 100 ms)."""
+        """The reply to one request. resend: s after which an unanswered call is sent again, the
+        interval doubling (softhand_sim.ros.common.ResentCall), for calls that may run twice."""
         if not client.wait_for_service(timeout_sec=timeout):
             raise TimeoutError(f'service {client.srv_name} not available after {timeout} s')
-        future, sent = client.call_async(request), time.monotonic()
-
-        def replied() -> bool:
-            nonlocal future, sent
-            if resend is not None and not future.done() and time.monotonic() - sent > resend:
-                client.remove_pending_request(future)
-                future, sent = client.call_async(request), time.monotonic()
-            return future.done()
-        self.wait_for(replied, timeout, f'reply of {client.srv_name}')
-        return future.result()
+        call = ResentCall(client, request, resend)
+        self.wait_for(call.done, timeout, f'reply of {client.srv_name}')
+        return call.result()
 
     def close(self):
         self.executor.shutdown()

@@ -118,6 +118,33 @@ def take_latest(sub):
     return waiting[-1] if waiting else None
 
 
+class ResentCall:
+    """A service call sent again while it is unanswered, for calls that may run twice (reads, idempotent
+    commands): a new client's first reply is dropped when the server has not matched the client's
+    response reader within rmw_fastrtps's 100 ms, as on a starved machine. Sent again ``after`` s
+    after each send, the interval doubling, up to ``resends`` times; ``after`` None: sent once.
+    The caller spins its executor and polls done()."""
+
+    def __init__(self, client, request, after: float | None = None, resends: int = 3):
+        self.client, self.request = client, request
+        self.after, self.left = after, resends if after is not None else 0
+        self.future, self.sent = client.call_async(request), time.monotonic()
+
+    def done(self) -> bool:
+        """True once answered; sends the request again when it is due."""
+        if self.future.done():
+            return True
+        if self.left and time.monotonic() - self.sent > self.after:
+            self.client.remove_pending_request(self.future)
+            self.future, self.sent = self.client.call_async(self.request), time.monotonic()
+            self.after, self.left = 2 * self.after, self.left - 1
+        return False
+
+    def result(self):
+        """The answer, or None while there is none."""
+        return self.future.result() if self.future.done() else None
+
+
 def stamp_ns(stamp) -> int:
     """builtin_interfaces/Time -> integer nanoseconds."""
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)

@@ -54,9 +54,8 @@ CONCURRENT = 8
 # it starts and answers slowly, but keeps gaining CPU. HUNG_LIMIT bounds a node that spins without answering.
 ANSWER_TIMEOUT = 30.0
 HUNG_LIMIT = 240.0
-# A service's first responses to a new client are lost when the server has not matched the client's
-# response reader within rmw_fastrtps's 100 ms (a starved machine): an unanswered call is sent again
-# after RESEND_AFTER s, then twice that, up to RESENDS times.
+# an unanswered call is sent again after RESEND_AFTER s, then twice that, up to RESENDS times (a new
+# client's first reply may be lost: common.ResentCall)
 RESEND_AFTER = 5.0
 RESENDS = 3
 NODE_ARGS = {'sim_node': {'gui': 'false', 'camera_rate': 0.0}}
@@ -214,22 +213,16 @@ class FuzzRun:
 
     def _answers(self, client, requests: list) -> list:
         """The answers to requests sent together (None where unanswered); each unanswered one is sent
-        again, RESEND_AFTER s after it was sent, then twice as long, up to RESENDS times."""
-        calls = [[client.call_async(r), time.monotonic(), RESEND_AFTER, RESENDS] for r in requests]
+        again (common.ResentCall), RESEND_AFTER s after it was sent, then twice as long, up to RESENDS
+        times."""
+        from softhand_sim.ros.common import ResentCall
 
-        def all_answered() -> bool:
-            now = time.monotonic()
-            for i, (future, sent, after, left) in enumerate(calls):
-                if not future.done() and left and now - sent > after:
-                    client.remove_pending_request(future)
-                    calls[i] = [client.call_async(requests[i]), now, 2 * after, left - 1]
-            return all(c[0].done() for c in calls)
-
-        self._wait(all_answered)
+        calls = [ResentCall(client, r, RESEND_AFTER, RESENDS) for r in requests]
+        self._wait(lambda: all([c.done() for c in calls]))   # a list: every call gets its resend
         out = []
-        for future, *_ in calls:
+        for c in calls:
             try:
-                out.append(future.result() if future.done() else None)
+                out.append(c.result())
             except FutureTimeout:
                 out.append(None)
         return out
