@@ -226,8 +226,10 @@ parameters:
     description: >-
       A grasp whose rehearsal placed the object is played once more with the object nudged 3 mm along
       world x and y and turned 1.5 deg (softhand_task.rehearsal.rehearse.nudged, about the difference between the
-      copy and the world it copies); only one that places it again is tried at once, else the first such
-      marginal grasp after the others were rehearsed, then one that knocked a neighbour over.
+      copy and the world it copies); only one that places it again is tried at once. Failing that, the
+      first marginal one (placed, not nudged), else one that knocked a neighbour over, is a last resort:
+      tried once every other object of the round has been asked, and its object asked last in the
+      rounds after.
   - name: rehearsal_workers
     type: integer
     default: 0

@@ -106,8 +106,8 @@ def _choose(results, n, **kw):
 
 def test_ranked_rule_prefers_a_clean_grasp_and_falls_back_to_one_that_tips_a_neighbour():
     """The ranked rule (the rehearsal itself is tested above): the first clean placement wins; one that
-    knocked a neighbour over is taken only when no other was clean (last resort); a rehearsal that
-    failed to run (None) is skipped; at most ``limit`` are played."""
+    fails nudged (marginal) or knocked a neighbour over is taken only when no other was clean (last
+    resort); a rehearsal that failed to run (None) is skipped; at most ``limit`` are played."""
     J = Job
     res = {J(0): _r(False), J(1): _r(True, True), J(2): _r(True)}
     assert _choose(res, 3, confirm=False) == ((2, False), [J(0), J(1), J(2)])
@@ -120,7 +120,7 @@ def test_ranked_rule_prefers_a_clean_grasp_and_falls_back_to_one_that_tips_a_nei
     (k, last), played = _choose(res, 3)
     assert (k, last) == (2, False) and played == [J(0), J(1), J(1, True), J(2), J(2, True)]
     res = {J(0): _r(True, True), J(1): _r(True), J(1, True): _r(False), J(2): _r(False)}
-    assert _choose(res, 3)[0] == (1, False)                          # marginal before tipping
+    assert _choose(res, 3)[0] == (1, True)     # marginal: a last resort, before tipping
 
 
 def test_ranked_rule_gives_the_serial_choice_in_any_order_of_results():

@@ -619,8 +619,10 @@ def test_an_object_clinging_to_the_open_hand_is_shaken_off_palm_down():
     assert task2.records['a'].result != 'placed' and 'not in the box' in task2.records['a'].failures[0]
 
 
-def test_a_grasp_that_tips_a_neighbour_waits_until_no_other_object_has_one():
-    """The front-most object 'a' only has a last-resort grasp: 'b' and 'c' go first, 'a' last."""
+def test_a_last_resort_grasp_waits_until_no_other_object_has_one():
+    """The front-most object 'a' only has a last-resort grasp (marginal, or tipping a neighbour): 'b'
+    and 'c' go first, 'a' last; once deferred, 'a' is asked after the others in the later rounds, so it
+    is asked (and rehearsed) twice, not once per round."""
     task, world = ShelfTask(GEOM, TaskConfig()), World()
     world.last_resort = {'a'}
     run(task, world)
@@ -628,3 +630,5 @@ def test_a_grasp_that_tips_a_neighbour_waits_until_no_other_object_has_one():
     attempts = [to for _, frm, to, why in task.transitions if to == 'parking']
     order = [why.split(':')[0] for _, frm, to, why in task.transitions if to == 'parking']
     assert len(attempts) == 3 and order[-1] == 'a' and order[0] != 'a', order
+    asked = [r.object_id for r in world.requests]
+    assert asked.count('a') == 2 and asked[0] == 'a', asked

@@ -1,7 +1,7 @@
 """The machine's side of the planner exchange in SELECT: a round over the remaining objects, one
 request out at a time, the replies, a retry after an error, the timeout counted from the planner's
-last sign of progress, and the last resort (grasps that knock a neighbour over, tried after every
-other object of the round). Plain Python, no ROS: ShelfTask owns one."""
+last sign of progress, and the last resort (marginal grasps and grasps that knock a neighbour over,
+tried after every other object of the round). Plain Python, no ROS: ShelfTask owns one."""
 
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ class PlanRequest:
 class PlanReply:
     """The planner's answer to one PlanRequest: ranked grasps (poses of H in the world, may be empty)
     with their labels, or ``error``, why the call failed (service missing, call failed).
-    ``last_resort``: the grasps knock a neighbour over (a rehearsal saw it), tried only when no other
-    object of the round has a grasp."""
+    ``last_resort``: the grasps are marginal or knock a neighbour over (rehearsals saw it), tried only
+    when no other object of the round has a grasp."""
 
     request_id: int
     grasps: tuple = ()
@@ -58,7 +58,8 @@ class PlannerExchange:
         self.cfg = cfg                # planner_timeout, planner_retries, planner_retry_delay
         self.queue: list | None = None   # objects still to ask about this round (None: no round)
         self.no_grasp: list = []      # objects with no untried grasp in this round
-        self.last_resort: list = []   # (request, grasps, labels) that knock a neighbour over
+        self.last_resort: list = []   # (request, grasps, labels) of last-resort replies
+        self.deferred: set = set()    # objects whose newest reply was a last resort: asked last
         self.pending: PlanRequest | None = None
         self.pending_wall = 0.0       # wall time of the pending request's last sign of progress
         self.tries = 0                # consecutive failed or silent requests
@@ -86,7 +87,10 @@ class PlannerExchange:
 
     # ---- the round --------------------------------------------------------------------------------
     def new_round(self, object_ids) -> None:
-        self.queue = list(object_ids)
+        """Ask about object_ids in their order, the ones deferred by a previous round last: the
+        others may well have a clean grasp, and asking a deferred one again costs its rehearsals."""
+        ids = list(object_ids)
+        self.queue = [k for k in ids if k not in self.deferred] + [k for k in ids if k in self.deferred]
         self.no_grasp = []
         self.last_resort = []
 
@@ -120,7 +124,7 @@ class PlannerExchange:
             self._next_id += 1
             self.pending_wall = obs.wall
             return self.pending
-        # every remaining object asked: none has a clean untried grasp; one that tips a neighbour then
+        # every remaining object asked: none has a clean untried grasp; a last resort then
         while self.last_resort:
             req, grasps, labels = self.last_resort.pop(0)
             if choose(req, grasps, labels):
@@ -148,7 +152,9 @@ class PlannerExchange:
             grasps, labels = list(reply.grasps), list(reply.labels)
             if reply.last_resort and grasps:
                 self.last_resort.append((req, grasps, labels))   # after every other object
+                self.deferred.add(req.object_id)
                 continue
+            self.deferred.discard(req.object_id)
             if choose(req, grasps, labels):
                 return None
             self.no_grasp.append(req.object_id)

@@ -227,9 +227,10 @@ class RankedChoice:
     Played one at a time, best first, the rule is: the first grasp whose rehearsal is ok and (with
     ``confirm``) ok again with the object nudged (``nudged``: a few mm and a degree off, about the
     difference between a copy and the world it copies, which a marginal grasp does not survive) wins;
-    else the first that was ok but not nudged (marginal); else the first that placed its object but
-    knocked a neighbour over, as a last resort for the task to try only when no other object has a clean
-    grasp. At most ``limit`` grasps. A rehearsal that failed to run (None) is skipped.
+    else, as a last resort for the task to try only when no other object has a clean grasp, the first
+    that was ok but not nudged (marginal: the real attempt may well drop the object in the shelf, in
+    front of the others), else the first that placed its object but knocked a neighbour over. At most
+    ``limit`` grasps. A rehearsal that failed to run (None) is skipped.
 
     ``wanted()`` lists the rehearsals that rule may still need, in the order it would play them, so
     parallel workers can play ahead; ``decision()`` is the rule's answer once every rehearsal it needs is
@@ -269,7 +270,7 @@ class RankedChoice:
             elif tipping is None and main.placed and not main.disturbed:
                 tipping = rank
         if marginal is not None:
-            return not wanted, (marginal, False), wanted
+            return not wanted, (marginal, True), wanted
         return not wanted, (tipping, tipping is not None), wanted
 
     def wanted(self) -> list:
