@@ -8,6 +8,7 @@ always stopped, SIGINT first, at the end of the test.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import subprocess
 import tempfile
@@ -108,6 +109,22 @@ class Probe:
                 return value
             self.executor.spin_once(timeout_sec=0.05)
         raise TimeoutError(f'timed out after {timeout:.1f} s waiting for {what}')
+
+    def publish_until(self, pub, msg, predicate, timeout: float, what: str = 'condition',
+                      every: float = 0.5):
+        """Publish msg every ``every`` s, as a teleop streams its command, until predicate() holds: a
+        subscriber that has not yet matched a new publisher drops what it sends first. For commands
+        that may arrive twice."""
+        sent = [-math.inf]
+
+        def done():
+            if predicate():
+                return True
+            if time.monotonic() - sent[0] >= every:
+                pub.publish(msg)
+                sent[0] = time.monotonic()
+            return False
+        return self.wait_for(done, timeout, what)
 
     def call(self, client, request, timeout: float = 10.0, resend: float | None = None):
         """The reply to one request. resend: s after which an unanswered call is sent again, the

@@ -3,7 +3,6 @@ holds every topic sim_node publishes and TF for every control step, and a subscr
 receives byte for byte what was recorded."""
 
 import pathlib
-import time
 
 import pytest
 from geometry_msgs.msg import PoseStamped
@@ -46,23 +45,15 @@ def _record(probe, bag, steps=100):
     sub = probe.node.create_subscription(JointState, '/joint_states', seen.append, RELIABLE)
     synergy = probe.node.create_publisher(Float64, '/synergy_command', 10)
     sigma_joint = load_hand_model('softhand').synergy_joint
-    sent = [0.0]
 
     def closing():
-        """The close command sent again every 0.5 s, as a teleop streams it, until the hand closes: a
-        reader that has not yet matched the new publisher drops the first message."""
-        if seen and sigma_joint in seen[-1].name and \
-                seen[-1].position[list(seen[-1].name).index(sigma_joint)] > 0.05:
-            return True
-        if time.monotonic() - sent[0] > 0.5:
-            synergy.publish(Float64(data=1.0))
-            sent[0] = time.monotonic()
-        return False
+        m = seen[-1] if seen else None
+        return m is not None and sigma_joint in m.name and m.position[list(m.name).index(sigma_joint)] > 0.05
     with running('softhand_sim', 'sim_node', params={'camera_rate': 0.0, 'gui': False}):
         with running('softhand_sim', 'recorder', params={'out': str(bag)}) as rec:
             probe.wait_for(subscribed, 60, 'the recorder to subscribe')
             probe.wait_for(lambda: synergy.get_subscription_count() > 0, 60, 'sim_node to take synergy')
-            probe.wait_for(closing, 60, 'the hand to close')     # while recorded
+            probe.publish_until(synergy, Float64(data=1.0), closing, 60, 'the hand to close')   # recorded
             start = len(seen)
             probe.wait_for(lambda: len(seen) >= start + steps, 120, f'{steps} joint states')
             assert rec.alive(), rec.output()[-3000:]

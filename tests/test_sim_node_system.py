@@ -164,8 +164,8 @@ def test_synergy_wrist_clock_pause_step_reset(probe):
 
         # synergy 0 -> 1: the free closure q_rest + D sigma the model predicts
         _wait_connected(probe, syn_pub)
-        syn_pub.publish(Float64(data=1.0))
-        probe.wait_for(lambda: _joints(js.last)[SYNERGY] > 0.995, 30, 'the synergy joint at 1')
+        probe.publish_until(syn_pub, Float64(data=1.0), lambda: _joints(js.last)[SYNERGY] > 0.995, 30,
+                            'the synergy joint at 1')
         probe.spin_for(1.5)
         q = _joints(js.last)
         expected = model.free_closure(1.0)
@@ -286,10 +286,10 @@ def test_bad_input_never_stops_the_simulation(probe):
             syn_pub.publish(Float64(data=bad))
             still_publishing()
         assert synergy() == pytest.approx(0.0, abs=1e-3)     # rejected: the previous command (0) stays
-        syn_pub.publish(Float64(data=7.0))                     # clamped to 1
-        probe.wait_for(lambda: synergy() > 0.995, 10, 'the clamped synergy')
-        syn_pub.publish(Float64(data=-3.0))                    # clamped to 0
-        probe.wait_for(lambda: synergy() < 0.005, 10, 'the synergy clamped to 0')
+        probe.publish_until(syn_pub, Float64(data=7.0), lambda: synergy() > 0.995, 10,   # clamped to 1
+                            'the clamped synergy')
+        probe.publish_until(syn_pub, Float64(data=-3.0), lambda: synergy() < 0.005, 10,  # clamped to 0
+                            'the synergy clamped to 0')
 
         start = _pose(wrist.last)
         q = start.quaternion.tolist()
