@@ -47,8 +47,7 @@ def _record(probe, bag, steps=100):
     sigma_joint = load_hand_model('softhand').synergy_joint
 
     def closing():
-        m = seen[-1] if seen else None
-        return m is not None and sigma_joint in m.name and m.position[list(m.name).index(sigma_joint)] > 0.05
+        return bool(seen) and dict(zip(seen[-1].name, seen[-1].position)).get(sigma_joint, 0.0) > 0.05
     with running('softhand_sim', 'sim_node', params={'camera_rate': 0.0, 'gui': False}):
         with running('softhand_sim', 'recorder', params={'out': str(bag)}) as rec:
             probe.wait_for(subscribed, 60, 'the recorder to subscribe')
