@@ -4,7 +4,8 @@ stepped or read.
 Settings that grasped (a probe of the same hand and grasp-and-lift, MuJoCo 4.0): 1 ms steps, the Newton
 solver with 100 iterations, 50 line-search iterations and tolerance 1e-8, elliptic friction cones with
 impratio 10 (pyramidal cones let the phalanges slide over a rim), condim 3, the default solimp and a
-5 ms contact time constant (CONTACT_SOLREF). Hand geoms never touch each other (contype/conaffinity
+5 ms contact time constant (CONTACT_SOLREF). Sparse constraint Jacobians: a contact row touches one
+finger's chain and the object, so the solver's J^T D J costs less than dense (the same labels). Hand geoms never touch each other (contype/conaffinity
 bits; pybullet's self-collision is off too). Friction: MuJoCo takes the larger of two geoms'
 coefficients, pybullet their product. Contacts are handed out in pybullet's tuple layout
 (engine/world.py) so the contact-torque map reads one format; a contact's force in its frame (normal,
@@ -62,6 +63,7 @@ class MujocoWorld(MujocoSpawning):
         o.solver = mj.mjtSolver.mjSOL_NEWTON
         o.iterations, o.ls_iterations, o.tolerance = self.iterations, LS_ITERATIONS, TOLERANCE
         o.cone = mj.mjtCone.mjCONE_ELLIPTIC
+        o.jacobian = mj.mjtJacobian.mjJAC_SPARSE
         o.impratio = IMPRATIO
         self.spec, self.model, self.data = spec, None, None
         self._bodies, self._hands, self._states = {}, [], {}
