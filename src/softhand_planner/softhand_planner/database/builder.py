@@ -46,7 +46,8 @@ _CANDIDATE_MODULES = ('softhand_planner.candidates.mvbb', 'softhand_planner.cand
 # until then its rows keep the digest they were built with.
 _ENGINE_MODULES = {'pybullet': (),
                    'mujoco': ('softhand_sim.engine.world', 'softhand_sim.engine.mujoco_engine',
-                              'softhand_sim.engine.mujoco_hand', 'softhand_sim.engine.mujoco_spawn')}
+                              'softhand_sim.engine.mujoco_hand', 'softhand_sim.engine.mujoco_spawn',
+                              'softhand_sim.engine.mujoco_friction')}
 DEFAULT_MAX_CANDIDATES = 40   # per object; the paper's 5 boxes x 40 variations = 200 is the full set
 WORKER_START_TIMEOUT = 120.0  # s for every pool worker to build its world
 

@@ -5,11 +5,12 @@ Settings that grasped (a probe of the same hand and grasp-and-lift, MuJoCo 4.0):
 solver with 100 iterations, 50 line-search iterations and tolerance 1e-8, elliptic friction cones with
 impratio 10 (pyramidal cones let the phalanges slide over a rim), condim 3, the default solimp and a
 5 ms contact time constant (CONTACT_SOLREF). Sparse constraint Jacobians: a contact row touches one
-finger's chain and the object, so the solver's J^T D J costs less than dense (the same labels). Hand geoms never touch each other (contype/conaffinity
-bits; pybullet's self-collision is off too). Friction: MuJoCo takes the larger of two geoms'
-coefficients, pybullet their product. Contacts are handed out in pybullet's tuple layout
-(engine/world.py) so the contact-torque map reads one format; a contact's force in its frame (normal,
-tangent 1, tangent 2; the normal from geom 1 to geom 2) acts on geom 2, the opposite on geom 1.
+finger's chain and the object, so the solver's J^T D J costs less than dense (the same labels). Hand
+geoms never touch each other (contype/conaffinity bits; pybullet's self-collision is off too).
+Friction: pybullet's product of two geoms' coefficients, through MuJoCo's priorities and explicit pairs
+(mujoco_friction). Contacts are handed out in pybullet's tuple layout (engine/world.py) so the
+contact-torque map reads one format; a contact's force in its frame (normal, tangent 1, tangent 2; the
+normal from geom 1 to geom 2) acts on geom 2, the opposite on geom 1.
 """
 
 from __future__ import annotations
@@ -67,6 +68,7 @@ class MujocoWorld(MujocoSpawning):
         o.impratio = IMPRATIO
         self.spec, self.model, self.data = spec, None, None
         self._bodies, self._hands, self._states = {}, [], {}
+        self._friction_geoms, self._friction_pairs = [], set()
         self._next, self._dirty, self._stale = 0, True, True
         self.geom_handle = np.zeros(0, dtype=int)
         self._geom_handle_list = []
@@ -84,6 +86,7 @@ class MujocoWorld(MujocoSpawning):
         return self.model, self.data
 
     def _compile(self) -> None:
+        self._apply_friction()
         if self.model is None:
             self.model = self.spec.compile()
             self.data = mj.MjData(self.model)

@@ -1,7 +1,8 @@
 """Bodies spawned into a MuJoCo world's MjSpec: planes, fixtures, primitives, spawn.dynamic_body's
 compounds and convex-piece OBJ meshes, one-link URDF objects, and the hand's geoms (MujocoSpawning, a
 part of MujocoWorld). Every geom has condim 3 and the contact settings below; world geoms touch
-everything, hand geoms only the world (pybullet's self-collision is off too).
+everything, hand geoms only the world (pybullet's self-collision is off too). Friction coefficients
+are combined as pybullet combines them (mujoco_friction), applied before each compile.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import xml.etree.ElementTree as ET
 import mujoco as mj
 import numpy as np
 
+from softhand_sim.engine import mujoco_friction as friction_rule
 from softhand_sim.poses import Pose
 
 WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 3   # world bodies touch everything
@@ -78,9 +80,10 @@ class MujocoSpawning:
     (self._handle(), self._bodies) and marks the model for recompiling (self._dirty)."""
 
     def _geom(self, parent, handle: int, kind: str, size, friction: float, pos=(0, 0, 0),
-              quat=(0, 0, 0, 1), contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY, name=None, **kw):
+              quat=(0, 0, 0, 1), contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY, name=None,
+              role: str = friction_rule.BODY, **kw):
         """A geom of a spawned body: kind box (full extents), sphere (r,), cylinder / capsule (r, length)
-        as pybullet takes them, plane, or mesh (meshname given)."""
+        as pybullet takes them, plane, or mesh (meshname given); role as mujoco_friction names it."""
         if kind == 'box':
             size = [s / 2 for s in size]
         elif kind in ('cylinder', 'capsule'):
@@ -94,7 +97,24 @@ class MujocoSpawning:
                             contype=contype, conaffinity=conaffinity, solref=list(CONTACT_SOLREF),
                             solimp=list(CONTACT_SOLIMP), **kw)
         self._bodies[handle].geoms.append(name)
+        self._friction_geoms.append((friction_rule.FrictionGeom(name, role, handle, float(friction)), g))
         return g
+
+    def _apply_friction(self) -> None:
+        """Every geom's MuJoCo friction and priority, and the explicit pairs not yet in the spec, for
+        pybullet's product rule (mujoco_friction); before each compile."""
+        geoms = [fg for fg, _ in self._friction_geoms]
+        mu_ref = friction_rule.reference_friction(geoms)
+        settings = friction_rule.geom_settings(geoms, mu_ref)
+        for (_, mu, priority), (_, g) in zip(settings, self._friction_geoms):
+            g.friction = [mu, TORSION_FRICTION, ROLLING_FRICTION]
+            g.priority = priority
+        for a, b, mu in friction_rule.explicit_pairs(geoms, mu_ref):
+            if (a, b) not in self._friction_pairs:
+                self._friction_pairs.add((a, b))
+                self.spec.add_pair(geomname1=a, geomname2=b, condim=3,
+                                   friction=[mu, mu, TORSION_FRICTION, ROLLING_FRICTION, ROLLING_FRICTION],
+                                   solref=list(CONTACT_SOLREF), solimp=list(CONTACT_SOLIMP))
 
     def _free_body(self, pose: Pose, inertial: Pose | None = None):
         h = self._handle()
@@ -108,7 +128,7 @@ class MujocoSpawning:
     def load_plane(self, friction: float = 0.5) -> int:
         h = self._handle()
         self._bodies[h] = _Body(f'plane{h}', False)
-        self._geom(self.spec.worldbody, h, 'plane', [0.0, 0.0, 1.0], friction)
+        self._geom(self.spec.worldbody, h, 'plane', [0.0, 0.0, 1.0], friction, role=friction_rule.STATIC)
         self._dirty = True
         return h
 
@@ -116,7 +136,8 @@ class MujocoSpawning:
         h = self._handle()
         self._bodies[h] = _Body(f'fixture{h}', False)
         self._geom(self.spec.worldbody, h, 'box', [2.0 * float(v) for v in half_extents], friction,
-                   pose.position.tolist(), pose.quaternion.tolist(), rgba=list(rgba))
+                   pose.position.tolist(), pose.quaternion.tolist(), rgba=list(rgba),
+                   role=friction_rule.STATIC)
         self._dirty = True
         return h
 
@@ -186,4 +207,5 @@ class MujocoSpawning:
 
     def add_hand_geom(self, body, h: int, kind, size, friction, pos, quat, name) -> None:
         """A hand link's collision shape (called by MujocoHand)."""
-        self._geom(body, h, kind, size, friction, pos, quat, HAND_CONTYPE, HAND_CONAFFINITY, name=name)
+        self._geom(body, h, kind, size, friction, pos, quat, HAND_CONTYPE, HAND_CONAFFINITY, name=name,
+                   role=friction_rule.HAND)
