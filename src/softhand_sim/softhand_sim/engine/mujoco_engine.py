@@ -3,10 +3,12 @@ stepped or read.
 
 Settings that grasped (a probe of the same hand and grasp-and-lift, MuJoCo 4.0): 1 ms steps, the Newton
 solver with 100 iterations, 50 line-search iterations and tolerance 1e-8, elliptic friction cones with
-impratio 10 (pyramidal cones let the phalanges slide over a rim), condim 3, the default solimp and a
-5 ms contact time constant (CONTACT_SOLREF). Sparse constraint Jacobians: a contact row touches one
-finger's chain and the object, so the solver's J^T D J costs less than dense (the same labels). Hand
-geoms never touch each other (contype/conaffinity bits; pybullet's self-collision is off too).
+impratio 100 (pyramidal cones let the phalanges slide over a rim; under pybullet's friction rule
+impratio 10 let two of the bench grid's twelve grasps creep out of the hand), condim 3, the default
+solimp and a 5 ms contact time constant (CONTACT_SOLREF). Sparse constraint Jacobians: a contact row
+touches one finger's chain and the object, so the solver's J^T D J costs less than dense (the same
+labels). Hand geoms never touch each other (contype/conaffinity bits; pybullet's self-collision is off
+too).
 Friction: pybullet's product of two geoms' coefficients, through MuJoCo's priorities and explicit pairs
 (mujoco_friction). Contacts are handed out in pybullet's tuple layout (engine/world.py) so the
 contact-torque map reads one format; a contact's force in its frame (normal, tangent 1, tangent 2; the
@@ -28,7 +30,7 @@ GRAVITY = -9.81
 SOLVER_ITERATIONS = 100
 LS_ITERATIONS = 50
 TOLERANCE = 1e-8
-IMPRATIO = 10.0
+IMPRATIO = 100.0   # friction stiffer than the normal: soft friction creeps where pybullet holds
 # rad/s: MuJoCo clamps no joint speed, so a pinched phalanx's contact spike may pass pybullet's 100 rad/s
 # clamp for a substep or two and settle (the shelf's book, seed 0: 102 rad/s, then a sane rehearsal);
 # a blow-up diverges past this within a few substeps, and the emulator's saturation rule catches one
