@@ -154,8 +154,8 @@ def _rim(scene, prefix: str) -> float:
 
 
 def _inside(p, lo, hi, margin) -> bool:
-    p = np.asarray(p, dtype=float)
-    return bool(np.all(p >= np.asarray(lo) - margin) and np.all(p <= np.asarray(hi) + margin))
+    # plain floats: three comparisons, asked for every object at every step of the machine
+    return all(float(a) - margin <= float(x) <= float(b) + margin for x, a, b in zip(p, lo, hi))
 
 
 @dataclass(frozen=True)
