@@ -6,6 +6,7 @@ import contextlib
 import math
 import os
 import pathlib
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -374,20 +375,22 @@ def _window(probe, clock, pid, seconds):
 
 
 def flood_windows(probe, clock, pid, rounds, window=2.5):
-    """Interleaved (control, flooded) windows, each during a 1 kHz flood of synergy commands from
-    another process: first on a topic nobody takes (what the flood costs the machine alone), then on
-    sim_node's command topic."""
+    """(control, flooded) pairs of windows, each during a 1 kHz flood of synergy commands from another
+    process: on a topic nobody takes (what the flood costs the machine alone) and on sim_node's
+    command topic, the two in alternating order (ABBA), so a load that rises or falls in the course
+    of a round weighs on both halves alike."""
     pairs = []
-    for _ in range(rounds):
-        pair = []
-        for topic in (CONTROL_TOPIC, '/synergy_command'):
+    for k in range(rounds):
+        got = {}
+        for topic in ((CONTROL_TOPIC, '/synergy_command') if k % 2 == 0 else
+                      ('/synergy_command', CONTROL_TOPIC)):
             flood = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, '1000', str(window + 1.5), topic],
                                      env=_env(), stdout=subprocess.PIPE, text=True)
             probe.spin_for(1.0)
-            pair.append(_window(probe, clock, pid, window))
+            got[topic] = _window(probe, clock, pid, window)
             sent, took = map(float, flood.communicate(timeout=30)[0].split())
             assert sent / took > 600, f'the flood reached only {sent / took:.0f} Hz'
-        pairs.append(tuple(pair))
+        pairs.append((got[CONTROL_TOPIC], got['/synergy_command']))
     return pairs
 
 
@@ -398,7 +401,8 @@ def test_command_flood_does_not_slow_the_simulation(probe, rtf):
 
     Commands are taken by the physics loop itself: under the flood the executor (main) thread stays
     idle (< 5 % CPU per simulated second), and the physics thread's CPU per simulated second stays
-    within 25 % of what it is under the same flood on a topic nobody takes. The control carries the
+    within 25 % of what it is under the same flood on a topic nobody takes (the median of four
+    pairs of windows side by side). The control carries the
     flood's cache and context-switch churn on a busy machine, so the comparison does not depend on
     the load; the wall-clock rate does (every cycle the sender and DDS take is taken from everyone)
     and is measured by ``./softhand bench fuzz`` (flood_vs_control), not asserted here.
@@ -412,17 +416,18 @@ def test_command_flood_does_not_slow_the_simulation(probe, rtf):
         pre.communicate(timeout=20)
         probe.spin_for(1.0)
         busy = os.getloadavg()[0]
-        pairs = flood_windows(probe, clock, proc.pid, 3)
+        pairs = flood_windows(probe, clock, proc.pid, 4)
         busy = max(busy, os.getloadavg()[0])
         assert proc.poll() is None
         print(f'real_time_factor {rtf}, load {busy:.1f}: rates (control, flooded)',
               [(round(c[0], 3), round(f[0], 3)) for c, f in pairs])
         physics_tid = max(pairs[0][0][1], key=pairs[0][0][1].get)   # the busiest thread: the loop
         assert physics_tid != proc.pid
-        loop_c = sorted(c[1][physics_tid] for c, _ in pairs)[1]
-        loop_f = sorted(f[1].get(physics_tid, 0.0) for _, f in pairs)[1]
-        main_f = sorted(f[1].get(proc.pid, 0.0) for _, f in pairs)[1]
-        assert loop_f <= 1.25 * loop_c, (loop_c, loop_f)
+        # the physics thread's CPU per sim second, flooded over control, pair by pair (the suite runs
+        # beside other streams: a pair's two windows share the load of their moment)
+        ratios = [f[1].get(physics_tid, 0.0) / c[1][physics_tid] for c, f in pairs]
+        main_f = statistics.median(f[1].get(proc.pid, 0.0) for _, f in pairs)
+        assert statistics.median(ratios) <= 1.25, [round(r, 3) for r in ratios]
         assert main_f < 0.05, f'the executor thread used {main_f:.3f} CPU s per sim s during the flood'
 
 
