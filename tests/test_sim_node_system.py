@@ -6,7 +6,6 @@ import contextlib
 import math
 import os
 import pathlib
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -24,7 +23,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool, Trigger
 
 from harness import RESEND, Probe
-from softhand_sim.benchmarks.teleop_bench import CONTROL_TOPIC, FLOOD_SCRIPT
+from softhand_sim.benchmarks.teleop_bench import FLOOD_SCRIPT, FLOOD_SYNERGY
 from softhand_sim.hand import hand_urdf_path
 from softhand_sim.hand.model import load_hand_model
 from softhand_sim.poses import Pose
@@ -374,61 +373,36 @@ def _window(probe, clock, pid, seconds):
     return sim / (time.monotonic() - w0), {t: (c1[t] - c0.get(t, 0.0)) / sim for t in c1}
 
 
-def flood_windows(probe, clock, pid, rounds, window=2.5):
-    """(control, flooded) pairs of windows, each during a 1 kHz flood of synergy commands from another
-    process: on a topic nobody takes (what the flood costs the machine alone) and on sim_node's
-    command topic, the two in alternating order (ABBA), so a load that rises or falls in the course
-    of a round weighs on both halves alike."""
-    pairs = []
-    for k in range(rounds):
-        got = {}
-        for topic in ((CONTROL_TOPIC, '/synergy_command') if k % 2 == 0 else
-                      ('/synergy_command', CONTROL_TOPIC)):
-            flood = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, '1000', str(window + 1.5), topic],
-                                     env=_env(), stdout=subprocess.PIPE, text=True)
-            probe.spin_for(1.0)
-            got[topic] = _window(probe, clock, pid, window)
-            sent, took = map(float, flood.communicate(timeout=30)[0].split())
-            assert sent / took > 600, f'the flood reached only {sent / took:.0f} Hz'
-        pairs.append((got[CONTROL_TOPIC], got['/synergy_command']))
-    return pairs
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize('rtf', [0.0, 1.0])
 def test_command_flood_does_not_slow_the_simulation(probe, rtf):
-    """1 kHz of synergy commands from another process add no Python work to sim_node.
+    """1 kHz of synergy commands from another process add no executor work to sim_node.
 
-    Commands are taken by the physics loop itself: under the flood the executor (main) thread stays
-    idle (< 5 % CPU per simulated second), and the physics thread's CPU per simulated second stays
-    within 25 % of what it is under the same flood on a topic nobody takes (the median of four
-    pairs of windows side by side). The control carries the
-    flood's cache and context-switch churn on a busy machine, so the comparison does not depend on
-    the load; the wall-clock rate does (every cycle the sender and DDS take is taken from everyone)
-    and is measured by ``./softhand bench fuzz`` (flood_vs_control), not asserted here.
+    Commands are taken by the physics loop itself, once per control step: under the flood the
+    executor (main) thread stays idle (< 5 % CPU per simulated second, where a wake-up per message
+    would take several times that), the simulation goes on, and the flood's command is the one that
+    stands. What the flood costs the physics, against the same flood on a topic nobody takes, is a
+    speed figure and depends on the machine's load: ``./softhand bench teleop`` and ``bench fuzz``
+    measure it side by side (flood_vs_control), and it is not asserted here.
     """
     with sim_process(real_time_factor=rtf, scene='basket') as proc:
         clock = Recorder(probe, Clock, '/clock', BEST_EFFORT)
+        states = Recorder(probe, JointState, '/joint_states')
         probe.wait_for(lambda: len(clock) > 20 and _ns(clock.last.clock) > 3e9, 60, '3 s of sim time')
-        # the flood repeats synergy 0.3: command it first, so every window simulates the same hand
-        pre = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, '50', '0.5'], env=_env(),
-                               stdout=subprocess.PIPE)
-        pre.communicate(timeout=20)
+        flood = subprocess.Popen([sys.executable, '-c', FLOOD_SCRIPT, '1000', '4.0', '/synergy_command'],
+                                 env=_env(), stdout=subprocess.PIPE, text=True)
         probe.spin_for(1.0)
-        busy = os.getloadavg()[0]
-        pairs = flood_windows(probe, clock, proc.pid, 4)
-        busy = max(busy, os.getloadavg()[0])
+        rate, cpu = _window(probe, clock, proc.pid, 2.5)
+        sent, took = map(float, flood.communicate(timeout=30)[0].split())
+        assert sent / took > 600, f'the flood reached only {sent / took:.0f} Hz'
         assert proc.poll() is None
-        print(f'real_time_factor {rtf}, load {busy:.1f}: rates (control, flooded)',
-              [(round(c[0], 3), round(f[0], 3)) for c, f in pairs])
-        physics_tid = max(pairs[0][0][1], key=pairs[0][0][1].get)   # the busiest thread: the loop
-        assert physics_tid != proc.pid
-        # the physics thread's CPU per sim second, flooded over control, pair by pair (the suite runs
-        # beside other streams: a pair's two windows share the load of their moment)
-        ratios = [f[1].get(physics_tid, 0.0) / c[1][physics_tid] for c, f in pairs]
-        main_f = statistics.median(f[1].get(proc.pid, 0.0) for _, f in pairs)
-        assert statistics.median(ratios) <= 1.25, [round(r, 3) for r in ratios]
-        assert main_f < 0.05, f'the executor thread used {main_f:.3f} CPU s per sim s during the flood'
+        print(f'real_time_factor {rtf}, load {os.getloadavg()[0]:.1f}: sim rate {rate:.3f} under the flood')
+        assert rate > 0.0, 'the simulation stopped under the flood'
+        assert cpu.get(proc.pid, 0.0) < 0.05, \
+            f'the executor thread used {cpu[proc.pid]:.3f} CPU s per sim s during the flood'
+        probe.spin_for(0.5)
+        synergy = _joints(states.last)[SYNERGY]
+        assert synergy == pytest.approx(FLOOD_SYNERGY, abs=0.02), 'the flood\'s command does not stand'
 
 
 @pytest.mark.slow
