@@ -2,7 +2,8 @@
 
 Measures, in one run:
 - trials_per_s_1, trials_per_s_2: real grasp trials per second with a process pool of one and of two
-  workers on the same object and candidates (the trial phase, after every worker holds its world);
+  workers on the same object and candidates (the trial phase, after every worker started; a worker
+  builds its world (for MuJoCo a model compile) at its first trial, inside the phase);
   scaling = their quotient; the two tables must agree row for row (rows_agree).
 - engines: the same 2-worker build on MuJoCo right after pybullet's: trials_per_s_2_mujoco,
   engine_speedup (MuJoCo / pybullet trials per second) and engine_agreement (the share of candidates
