@@ -205,6 +205,44 @@ def test_sim_world_runs_the_shelf_on_mujoco():
         w.close()
 
 
+def test_scene_objects_at_rest_sleep_and_wake_when_moved():
+    """A MuJoCo scene world lets its objects at rest sleep (no contacts to solve) but never the hand; an
+    object whose pose is set wakes and falls; a restart from the same poses repeats the run to the bit
+    whatever slept before it. Grasp trial worlds keep every body awake."""
+    from softhand_sim.emulator.sim_world import SimWorld
+
+    w = SimWorld('softhand', 'shelf', seed=0, engine='mujoco')
+    try:
+        m, d = w.world.compiled()
+        hand_tree = int(m.body_treeid[m.body(w.emulator.hand.pfx + w.model.base_link).id])
+
+        def run(steps):
+            out = []
+            for _ in range(steps):
+                w.step()
+                out.append((w.emulator.joint_state()[1], [p.position.tolist() for p in w.object_poses()]))
+            return out
+
+        first = run(50)
+        asleep = [t for t in range(m.ntree) if d.tree_asleep[t] >= 0]
+        assert hand_tree not in asleep and len(asleep) == len(w.bodies.object_bodies)
+        body = w.bodies.object_bodies[0]
+        lifted = w.object_poses()[0]
+        lifted = Pose(lifted.position + [0.0, 0.0, 0.03], lifted.quaternion)
+        w.world.reset_body(body, lifted)
+        run(20)
+        assert w.object_poses()[0].position[2] < lifted.position[2] - 0.01   # woken: it fell
+        w.restart(list(w.scene.object_poses), w.scene.hand_start)
+        assert run(50) == first
+    finally:
+        w.close()
+    trial = GraspTrialWorld(load_hand_model('softhand'), engine='mujoco')
+    try:
+        assert not trial.world.sleep
+    finally:
+        trial.close()
+
+
 @pytest.mark.ros
 def test_sim_node_runs_on_mujoco_without_camera_topics():
     """sim_node's read-only engine parameter: engine:=mujoco steps the same scene headless, with no

@@ -231,7 +231,7 @@ class SimWorld:
             self.world = make_world('pybullet', gui=self.gui, solver_iterations=self.solver_iterations)
             self.cid = self.world.cid          # pybullet callers (pictures, tests) use the client id
         else:
-            self.world = self.cid = make_world(self.engine)
+            self.world = self.cid = make_world(self.engine, sleep=True)   # objects at rest sleep
         self._boost_until = -1
         self.bodies = scene.spawn(self.cid)
         h_start = self.hand_start if self.hand_start is not None else scene.hand_start

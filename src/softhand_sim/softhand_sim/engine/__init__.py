@@ -40,7 +40,7 @@ def check_engine(engine: str) -> str:
 
 def make_world(engine: str = DEFAULT_ENGINE, **kwargs):
     """A new, empty World of the named engine (kwargs: gui, solver_iterations for pybullet; solver
-    settings for mujoco), owning its client."""
+    settings and sleep for mujoco), owning its client."""
     check_engine(engine)
     if engine == 'mujoco':
         from softhand_sim.engine.mujoco_engine import MujocoWorld

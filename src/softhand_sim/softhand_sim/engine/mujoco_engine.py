@@ -10,9 +10,13 @@ touches one finger's chain and the object, so the solver's J^T D J costs less th
 labels). Hand geoms never touch each other (contype/conaffinity bits; pybullet's self-collision is off
 too).
 Friction: pybullet's product of two geoms' coefficients, through MuJoCo's priorities and explicit pairs
-(mujoco_friction). Contacts are handed out in pybullet's tuple layout (engine/world.py) so the
-contact-torque map reads one format; a contact's force in its frame (normal, tangent 1, tangent 2; the
-normal from geom 1 to geom 2) acts on geom 2, the opposite on geom 1.
+(mujoco_friction). With ``sleep`` (the scene worlds: a shelf's or a box's objects at rest), bodies that
+come to rest sleep and cost nothing until something awake touches them or their pose is set; the hand
+never sleeps, and every restored state starts with every body awake, so a restart gives the same run
+whatever slept before it. Grasp trials keep every body awake (their labels). Contacts are handed out
+in pybullet's tuple layout (engine/world.py) so the contact-torque map reads one format; a contact's
+force in its frame (normal, tangent 1, tangent 2; the normal from geom 1 to geom 2) acts on geom 2,
+the opposite on geom 1.
 """
 
 from __future__ import annotations
@@ -48,8 +52,9 @@ class MujocoWorld(MujocoSpawning):
     physics_dt = PHYSICS_DT
     velocity_cap = VELOCITY_CAP
 
-    def __init__(self, integrator: str = 'implicitfast', iterations: int = SOLVER_ITERATIONS):
-        self.integrator, self.iterations = integrator, int(iterations)
+    def __init__(self, integrator: str = 'implicitfast', iterations: int = SOLVER_ITERATIONS,
+                 sleep: bool = False):
+        self.integrator, self.iterations, self.sleep = integrator, int(iterations), bool(sleep)
         self.reset()
 
     # ---- model life cycle ---------------------------------------------------------------------------
@@ -68,6 +73,8 @@ class MujocoWorld(MujocoSpawning):
         o.cone = mj.mjtCone.mjCONE_ELLIPTIC
         o.jacobian = mj.mjtJacobian.mjJAC_SPARSE
         o.impratio = IMPRATIO
+        if self.sleep:
+            o.enableflags |= int(mj.mjtEnableBit.mjENBL_SLEEP)
         self.spec, self.model, self.data = spec, None, None
         self._bodies, self._hands, self._states = {}, [], {}
         self._friction_geoms, self._friction_pairs = [], set()
@@ -152,6 +159,8 @@ class MujocoWorld(MujocoSpawning):
     def restore_state(self, state: int) -> None:
         m, d = self.compiled()
         spec, arr, hands = self._states[state]
+        if self.sleep:   # the state holds no sleep: wake every body (a reset), then set the state
+            mj.mj_resetData(m, d)
         mj.mj_setState(m, d, arr, spec)
         for h, snap in zip(self._hands, hands):
             h.restore(snap)

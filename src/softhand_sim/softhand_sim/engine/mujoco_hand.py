@@ -57,7 +57,9 @@ class MujocoHand:
         pos, quat = base_pose.position.tolist(), wxyz(base_pose.quaternion)
         self._mocap_name = p + 'target'
         spec.worldbody.add_body(name=self._mocap_name, mocap=True, pos=pos, quat=quat)
-        palm = spec.worldbody.add_body(name=p + m.base_link, pos=pos, quat=quat, gravcomp=1.0)
+        # the palm roots the hand's tree: never asleep, whatever it holds
+        palm = spec.worldbody.add_body(name=p + m.base_link, pos=pos, quat=quat, gravcomp=1.0,
+                                       sleep=mj.mjtSleepPolicy.mjSLEEP_NEVER)
         bodies = {m.base_link: palm}
         bodies[m.base_link].add_freejoint(name=p + 'free')
         self._inertial(bodies[m.base_link], m.base_link)
