@@ -216,24 +216,24 @@ def test_scene_objects_at_rest_sleep_and_wake_when_moved():
         m, d = w.world.compiled()
         hand_tree = int(m.body_treeid[m.body(w.emulator.hand.pfx + w.model.base_link).id])
 
-        def run(steps):
+        def record(steps):
             out = []
             for _ in range(steps):
                 w.step()
                 out.append((w.emulator.joint_state()[1], [p.position.tolist() for p in w.object_poses()]))
             return out
 
-        first = run(50)
+        first = record(50)
         asleep = [t for t in range(m.ntree) if d.tree_asleep[t] >= 0]
         assert hand_tree not in asleep and len(asleep) == len(w.bodies.object_bodies)
         body = w.bodies.object_bodies[0]
         lifted = w.object_poses()[0]
         lifted = Pose(lifted.position + [0.0, 0.0, 0.03], lifted.quaternion)
         w.world.reset_body(body, lifted)
-        run(20)
+        record(20)
         assert w.object_poses()[0].position[2] < lifted.position[2] - 0.01   # woken: it fell
         w.restart(list(w.scene.object_poses), w.scene.hand_start)
-        assert run(50) == first
+        assert record(50) == first
     finally:
         w.close()
     trial = GraspTrialWorld(load_hand_model('softhand'), engine='mujoco')
